@@ -1,0 +1,64 @@
+"""chaindiff: differentiable design of multistable chains driven by one input rate.
+
+Units throughout: mm, N, s (damping N s/mm, stiffness N/mm, rates mm/s).
+float64 is not switched on here; entry points (the CLI, the tests) do it with
+`jax.config.update("jax_enable_x64", True)`.
+"""
+
+from ._analytic import two_element_closed_form, two_element_linear
+from ._chain import Chain, Element
+from ._critical import CriticalRates, Interval, critical_rate, critical_rates
+from ._equilibria import is_stable, plane_curves
+from ._errors import ChainDiffError, LawError, SceneError, SolverError
+from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
+from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
+from ._scene import Scene, load_scene, parse_scene
+from ._schedule import Schedule, Segment
+from ._simulate import Simulation, Transition, default_duration, simulate
+from ._solver import Solver
+from ._stage import pair_margin
+from ._start import start_state, state_string
+from ._sweep import Sweep, sweep
+
+__all__ = [
+    "AbstractLaw",
+    "Chain",
+    "ChainDiffError",
+    "CriticalRates",
+    "Element",
+    "Extrema",
+    "Interval",
+    "LawError",
+    "PHASE_LABELS",
+    "Polynomial",
+    "Scene",
+    "SceneError",
+    "Schedule",
+    "Segment",
+    "Simulation",
+    "Solver",
+    "SolverError",
+    "Sweep",
+    "Transition",
+    "Trilinear",
+    "critical_rate",
+    "critical_rates",
+    "default_duration",
+    "fit_polynomial",
+    "is_stable",
+    "load_scene",
+    "pair_margin",
+    "parse_scene",
+    "phase_of",
+    "plane_curves",
+    "polynomial_with_extrema",
+    "simulate",
+    "start_state",
+    "state_string",
+    "sweep",
+    "trilinear_approximation",
+    "two_element_closed_form",
+    "two_element_linear",
+]
+
+__version__ = "0.1.0"

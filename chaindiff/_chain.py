@@ -1,0 +1,314 @@
+"""The chain: N bistable elements in series with viscous dampers at the inner nodes
+(MODEL.md section 1), and the effects a scene may add to it.
+
+Units: mm, N, s; damping in N s/mm; rates in mm/s.
+
+The ODE state `y` holds one coordinate `q_i` per element, followed by one internal
+coordinate per element whose series spring folds back:
+
+- a plain element: q_i = e_i, its elongation;
+- an element with a stiff series spring (k_s > max |k_b| on the spinodal branch):
+  q_i = e_b,i, the elongation of its bistable part. Then e_i = q_i + F_b(q_i)/k_s is
+  explicit and dq_i/dt = (de_i/dt) / (1 + k_b(q_i)/k_s) is well defined, so the
+  combined law needs neither an extra state nor an inner solve;
+- an element whose series spring folds (snap-back, k_s < max |k_b|): q_i = e_i and
+  an internal coordinate z = e_b,i with a small internal damping eta,
+  eta dz/dt = k_s (e_i - z) - F_b(z). This keeps the snap-back well posed.
+
+An effect the chain does not have adds no state and no operation to the vector
+field: with only plain elements the field is exactly de/dt = W F(e) + v e_N.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float
+
+from ._errors import LawError
+from ._laws import AbstractLaw, Extrema, phase_of
+
+# Default internal damping of a folding series spring, as a fraction of the smallest
+# node damping: fast enough that the internal node is slaved to the quasi-static
+# spring balance away from the fold, slow enough to keep the ODE moderately stiff.
+FOLD_DAMPING_FRACTION = 0.01
+
+
+class Element(eqx.Module):
+    """One element: a bistable law, optionally with a linear spring in series.
+
+    **Arguments:**
+    - `law`: the bistable part's force law.
+    - `series_spring`: stiffness k_s of the series spring in N/mm (the paper's safety
+      pin released), or `None`.
+    - `series_damping`: internal damping (N s/mm) used only if the spring folds;
+      default `FOLD_DAMPING_FRACTION` times the chain's smallest node damping.
+    """
+
+    law: AbstractLaw
+    series_spring: Float[Array, ""] | None = None
+    series_damping: Float[Array, ""] | None = None
+
+    def __check_init__(self):
+        if self.series_spring is not None and not float(self.series_spring) > 0:
+            raise LawError("series_spring must be a positive stiffness (N/mm)")
+
+    @property
+    def folds(self) -> bool:
+        """Whether the series spring is softer than the steepest spinodal slope."""
+        if self.series_spring is None:
+            return False
+        return float(self.series_spring) < self.law.spinodal_stiffness()
+
+
+def _stack(laws: Sequence[AbstractLaw]) -> AbstractLaw:
+    """Stack laws of one class along a new leading axis (padding polynomial degrees)."""
+    if hasattr(laws[0], "coeffs"):
+        width = max(law.coeffs.shape[-1] for law in laws)
+        laws = [
+            eqx.tree_at(lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, width - law.coeffs.shape[-1]))) for law in laws
+        ]
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *laws)
+
+
+class Chain(eqx.Module):
+    """N elements in series, element 1 at the fixed wall, element N at the driven end.
+
+    Build it with `Chain(elements, damping)`: `elements` a sequence of `Element` or of
+    laws; `damping` one value for every inner node or `(N-1,)` values, in N s/mm.
+
+    The fields are PyTrees of differentiable parameters: laws stacked by class, the
+    node damping, the series springs. Which element is what is static.
+    """
+
+    laws: tuple[AbstractLaw, ...]
+    damping: Float[Array, " n_minus_1"]
+    spring_stiffness: Float[Array, " n_spring"]
+    fold_stiffness: Float[Array, " n_fold"]
+    fold_damping: Float[Array, " n_fold"]
+    law_index: tuple[tuple[int, ...], ...] = eqx.field(static=True)
+    spring_index: tuple[int, ...] = eqx.field(static=True)
+    fold_index: tuple[int, ...] = eqx.field(static=True)
+    n: int = eqx.field(static=True)
+
+    def __init__(self, elements: Sequence[Element | AbstractLaw], damping: ArrayLike):
+        elements = [e if isinstance(e, Element) else Element(e) for e in elements]
+        if len(elements) == 0:
+            raise LawError("a chain needs at least one element")
+        n = len(elements)
+        damping = jnp.asarray(damping, dtype=float)
+        if damping.ndim == 0:
+            damping = jnp.full((n - 1,), damping)
+        if damping.shape != (n - 1,):
+            raise LawError(
+                f"damping must be one number or a list of {n - 1} (one per inner node), got shape {damping.shape}"
+            )
+        if not isinstance(damping, jax.core.Tracer) and not bool(jnp.all(damping > 0)):
+            raise LawError("damping must be positive")
+        classes: dict[type, list[int]] = {}
+        for i, e in enumerate(elements):
+            classes.setdefault(type(e.law), []).append(i)
+        self.laws = tuple(_stack([elements[i].law for i in idx]) for idx in classes.values())
+        self.law_index = tuple(tuple(idx) for idx in classes.values())
+        self.damping = damping
+        self.n = n
+        self.spring_index = tuple(i for i, e in enumerate(elements) if e.series_spring is not None and not e.folds)
+        self.fold_index = tuple(i for i, e in enumerate(elements) if e.folds)
+        self.spring_stiffness = jnp.asarray([float(elements[i].series_spring) for i in self.spring_index], dtype=float)
+        self.fold_stiffness = jnp.asarray([float(elements[i].series_spring) for i in self.fold_index], dtype=float)
+        c_min = float(jnp.min(damping)) if n > 1 else 1.0
+        self.fold_damping = jnp.asarray(
+            [
+                FOLD_DAMPING_FRACTION * c_min
+                if elements[i].series_damping is None
+                else float(elements[i].series_damping)
+                for i in self.fold_index
+            ],
+            dtype=float,
+        )
+
+    # -- structure -----------------------------------------------------------------
+
+    @property
+    def state_size(self) -> int:
+        """Length of the ODE state: N plus one per folding series spring."""
+        return self.n + len(self.fold_index)
+
+    def law(self, i: int) -> AbstractLaw:
+        """The bistable law of element `i` (0-based), unstacked."""
+        for laws, idx in zip(self.laws, self.law_index):
+            if i in idx:
+                k = idx.index(i)
+                return jax.tree.map(lambda x, k=k: x[k], laws)
+        raise IndexError(i)
+
+    def _gather(self, method: str, p: Float[Array, " n"]) -> Float[Array, " n"]:
+        if len(self.laws) == 1:
+            return jax.vmap(lambda law, x: getattr(law, method)(x))(self.laws[0], p)
+        out = jnp.zeros_like(p)
+        for laws, idx in zip(self.laws, self.law_index):
+            idx = np.asarray(idx)
+            out = out.at[idx].set(jax.vmap(lambda law, x: getattr(law, method)(x))(laws, p[idx]))
+        return out
+
+    # -- per-element quantities -------------------------------------------------------
+
+    def bistable_force(self, p: Float[Array, " n"]) -> Float[Array, " n"]:
+        """Force (N) of each element's bistable part at its elongation `p` (mm)."""
+        return self._gather("force", p)
+
+    def bistable_stiffness(self, p: Float[Array, " n"]) -> Float[Array, " n"]:
+        """dF_b/dp (N/mm) of each element's bistable part."""
+        return self._gather("stiffness", p)
+
+    def extrema(self) -> Extrema:
+        """Extrema of each element's bistable part, fields of shape `(N,)`."""
+        parts = [jax.vmap(lambda law: law.extrema())(laws) for laws in self.laws]
+        if len(parts) == 1:
+            return parts[0]
+        fields = []
+        for name in ("eps_max", "f_max", "eps_min", "f_min"):
+            out = jnp.zeros(self.n)
+            for part, idx in zip(parts, self.law_index):
+                out = out.at[np.asarray(idx)].set(getattr(part, name))
+            fields.append(out)
+        return Extrema(*fields)
+
+    def rest_phase1(self) -> Float[Array, " n"]:
+        """Bistable-part elongation (mm) of each element at rest in phase 1 under zero
+        force (NaN where the phase-1 branch has no zero)."""
+        return self._gather_scalar("rest_phase1")
+
+    def _gather_scalar(self, method: str) -> Float[Array, " n"]:
+        out = jnp.zeros(self.n)
+        for laws, idx in zip(self.laws, self.law_index):
+            out = out.at[np.asarray(idx)].set(jax.vmap(lambda law: getattr(law, method)())(laws))
+        return out
+
+    # -- state <-> physical quantities ------------------------------------------------
+
+    def phase_coordinates(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
+        """Elongation (mm) of each element's bistable part: what its phase depends on."""
+        q = y[: self.n]
+        if self.fold_index:
+            q = q.at[np.asarray(self.fold_index)].set(y[self.n :])
+        return q
+
+    def elongations(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
+        """Elongation e_i (mm) of each whole element."""
+        q = y[: self.n]
+        if self.spring_index:
+            idx = np.asarray(self.spring_index)
+            q = q.at[idx].add(self.bistable_force(q)[idx] / self.spring_stiffness)
+        return q
+
+    def forces(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
+        """Force (N) carried by each element."""
+        f = self.bistable_force(self.phase_coordinates(y))
+        if self.fold_index:
+            idx = np.asarray(self.fold_index)
+            f = f.at[idx].set(self.fold_stiffness * (y[idx] - y[self.n :]))
+        return f
+
+    def phases(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
+        """Phase code of each element (0, 1, 2 for "0", "s", "1")."""
+        return phase_of(self.phase_coordinates(y), self.extrema())
+
+    def state_from_phase_coordinates(self, p: Float[Array, " n"]) -> Float[Array, " state"]:
+        """The state at rest-consistent internal coordinates: bistable parts at `p`,
+        series springs carrying the same force as their bistable part."""
+        if not self.fold_index:
+            return p
+        idx = np.asarray(self.fold_index)
+        fb = self.bistable_force(p)[idx]
+        q = p.at[idx].add(fb / self.fold_stiffness)
+        return jnp.concatenate([q, p[idx]])
+
+    def state_from_elongations(self, e: Float[Array, " n"]) -> Float[Array, " state"]:
+        """Invert `elongations` at rest: find the bistable-part elongations whose
+        element elongations are `e`. Exact for plain chains; a Newton solve per spring."""
+        e = jnp.asarray(e, dtype=float)
+        if not (self.spring_index or self.fold_index):
+            return e
+        import optimistix as optx
+
+        ks = (
+            jnp.zeros(self.n)
+            .at[np.asarray(self.spring_index + self.fold_index, dtype=int)]
+            .set(jnp.concatenate([self.spring_stiffness, self.fold_stiffness]))
+        )
+        has = np.zeros(self.n, bool)
+        has[list(self.spring_index + self.fold_index)] = True
+
+        def residual(p, _):
+            return jnp.where(has, p + self.bistable_force(p) / jnp.where(has, ks, 1.0) - e, p - e)
+
+        p = optx.root_find(residual, optx.Newton(rtol=1e-12, atol=1e-12), e, throw=True).value
+        if not self.fold_index:
+            return p
+        idx = np.asarray(self.fold_index)
+        return jnp.concatenate([p.at[idx].set(e[idx]), p[idx]])
+
+    def rest_state(self, phase1: Sequence[bool] | None = None) -> Float[Array, " state"]:
+        """Rest at zero force: each element at e = 0, or at the zero of its phase-1
+        branch where `phase1[i]` (default: all in phase 0)."""
+        p = jnp.zeros(self.n)
+        if phase1 is not None and any(phase1):
+            p = jnp.where(jnp.asarray(phase1), self.rest_phase1(), p)
+        return self.state_from_phase_coordinates(p)
+
+    # -- dynamics --------------------------------------------------------------------
+
+    def vector_field(
+        self, t: Float[Array, ""], y: Float[Array, " state"], rate: Float[Array, ""]
+    ) -> Float[Array, " state"]:
+        """dy/dt at time t (s) for input rate `rate` = dL/dt (mm/s).
+
+        Node balance c_j dx_j/dt = F_{j+1} - F_j for the inner nodes, x_0 fixed,
+        dx_N/dt = rate; de_i/dt = dx_i/dt - dx_{i-1}/dt.
+        """
+        del t
+        n = self.n
+        q = y[:n]
+        p = self.phase_coordinates(y)
+        f_b = self.bistable_force(p)
+        f = f_b
+        if self.fold_index:
+            idx = np.asarray(self.fold_index)
+            z = y[n:]
+            f = f.at[idx].set(self.fold_stiffness * (q[idx] - z))
+        node_rate = jnp.concatenate(
+            [jnp.zeros(1, f.dtype), (f[1:] - f[:-1]) / self.damping, jnp.reshape(rate, (1,)).astype(f.dtype)]
+        )
+        de = jnp.diff(node_rate)
+        if self.spring_index:
+            idx = np.asarray(self.spring_index)
+            k_b = self.bistable_stiffness(q)[idx]
+            de = de.at[idx].divide(1.0 + k_b / self.spring_stiffness)
+        if self.fold_index:
+            idx = np.asarray(self.fold_index)
+            dz = (f[idx] - f_b[idx]) / self.fold_damping
+            return jnp.concatenate([de, dz])
+        return de
+
+    def elongation_thresholds(self) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
+        """Whole-element elongations (mm) at each element's force maximum and minimum:
+        eps_max + f_max/k_s and eps_min + f_min/k_s (the bistable part's without a
+        series spring)."""
+        ext = self.extrema()
+        compliance = jnp.zeros(self.n)
+        for idx, k in ((self.spring_index, self.spring_stiffness), (self.fold_index, self.fold_stiffness)):
+            if idx:
+                compliance = compliance.at[np.asarray(idx)].set(1.0 / k)
+        return ext.eps_max + ext.f_max * compliance, ext.eps_min + ext.f_min * compliance
+
+    def relaxation_time(self) -> float:
+        """A characteristic relaxation time c/k (s) from the phase-0 slopes, concrete."""
+        ext = self.extrema()
+        k = float(jnp.max(ext.f_max / ext.eps_max))
+        c = float(jnp.min(self.damping)) if self.n > 1 else 1.0
+        return c / k

@@ -1,0 +1,277 @@
+"""Force laws F(eps) of one bistable element (MODEL.md section 2).
+
+Units: elongation `eps` in mm, force in N, stiffness in N/mm.
+
+A law is an `eqx.Module` whose array fields are ordinary differentiable parameters.
+Every method is written for one element and a scalar (or any-shaped) `eps`; a chain
+stacks laws of one class along a leading axis and `jax.vmap`s the methods.
+
+Phases: 0 for eps < eps_max, "s" (spinodal) for eps_max <= eps <= eps_min, 1 for
+eps > eps_min, encoded as the integers 0, 1, 2 (`PHASE_LABELS` maps them to text).
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from ._errors import LawError
+
+PHASE_LABELS = ("0", "s", "1")
+_GRID = 512  # grid points used to bracket the critical points of a polynomial
+_NEWTON = optx.Newton(rtol=1e-13, atol=1e-13)
+
+
+class Extrema(eqx.Module):
+    """The two critical points of a bistable law: (eps_max, f_max) and (eps_min, f_min).
+
+    Each field has the law's batch shape (scalar for one law, `(n,)` for a stack).
+    """
+
+    eps_max: Float[Array, "*batch"]
+    f_max: Float[Array, "*batch"]
+    eps_min: Float[Array, "*batch"]
+    f_min: Float[Array, "*batch"]
+
+
+def phase_of(eps: ArrayLike, extrema: Extrema) -> Int[Array, "*batch"]:
+    """Phase code 0 ("0"), 1 ("s") or 2 ("1") of elongations `eps` under `extrema`."""
+    eps = jnp.asarray(eps)
+    return jnp.where(eps < extrema.eps_max, 0, jnp.where(eps <= extrema.eps_min, 1, 2))
+
+
+class AbstractLaw(eqx.Module):
+    """A bistable force law of one element."""
+
+    @abc.abstractmethod
+    def force(self, eps: ArrayLike) -> Float[Array, "..."]:
+        """Force F(eps) in N at elongation `eps` in mm."""
+
+    @abc.abstractmethod
+    def stiffness(self, eps: ArrayLike) -> Float[Array, "..."]:
+        """Local stiffness dF/deps in N/mm."""
+
+    @abc.abstractmethod
+    def extrema(self) -> Extrema:
+        """eps_max, f_max, eps_min, f_min, differentiable in the law's parameters."""
+
+    @abc.abstractmethod
+    def rest_phase1(self) -> Float[Array, ""]:
+        """Elongation (mm) of the zero of the phase-1 branch: the element at rest in
+        phase 1 under zero force. NaN if the branch has no zero (f_min >= 0)."""
+
+    @abc.abstractmethod
+    def spinodal_stiffness(self) -> float:
+        """max |dF/deps| on the spinodal branch, in N/mm (concrete, for validation)."""
+
+    def phase(self, eps: ArrayLike) -> Int[Array, "..."]:
+        """Phase code of `eps` (0, 1, 2 for "0", "s", "1")."""
+        return phase_of(eps, self.extrema())
+
+
+class Trilinear(AbstractLaw):
+    """The tri-linear law of the paper's Fig. 1b.
+
+    Slope k0 = f_max/eps_max from the origin to (eps_max, f_max), a straight spinodal
+    branch to (eps_min, f_min), then slope `k1` (default k0, as in the paper).
+    """
+
+    eps_max: Float[Array, ""]
+    f_max: Float[Array, ""]
+    eps_min: Float[Array, ""]
+    f_min: Float[Array, ""]
+    k1: Float[Array, ""]
+
+    def __init__(self, eps_max, f_max, eps_min, f_min, k1=None):
+        self.eps_max = jnp.asarray(eps_max, dtype=float)
+        self.f_max = jnp.asarray(f_max, dtype=float)
+        self.eps_min = jnp.asarray(eps_min, dtype=float)
+        self.f_min = jnp.asarray(f_min, dtype=float)
+        self.k1 = self.f_max / self.eps_max if k1 is None else jnp.asarray(k1, dtype=float)
+        _check_trilinear(self)
+
+    @property
+    def k0(self) -> Float[Array, ""]:
+        """Phase-0 slope f_max/eps_max in N/mm."""
+        return self.f_max / self.eps_max
+
+    def force(self, eps):
+        eps = jnp.asarray(eps)
+        slope_s = (self.f_min - self.f_max) / (self.eps_min - self.eps_max)
+        spinodal = self.f_max + slope_s * (eps - self.eps_max)
+        phase1 = self.f_min + self.k1 * (eps - self.eps_min)
+        return jnp.where(eps < self.eps_max, self.k0 * eps, jnp.where(eps <= self.eps_min, spinodal, phase1))
+
+    def stiffness(self, eps):
+        eps = jnp.asarray(eps)
+        slope_s = (self.f_min - self.f_max) / (self.eps_min - self.eps_max)
+        return jnp.where(
+            eps < self.eps_max,
+            self.k0 + 0 * eps,
+            jnp.where(eps <= self.eps_min, slope_s + 0 * eps, self.k1 + 0 * eps),
+        )
+
+    def extrema(self):
+        return Extrema(self.eps_max, self.f_max, self.eps_min, self.f_min)
+
+    def rest_phase1(self):
+        return jnp.where(self.f_min < 0, self.eps_min - self.f_min / self.k1, jnp.nan)
+
+    def spinodal_stiffness(self):
+        return float(abs((self.f_min - self.f_max) / (self.eps_min - self.eps_max)))
+
+
+def _check_trilinear(law: Trilinear) -> None:
+    fields = ("eps_max", "f_max", "eps_min", "f_min", "k1")
+    if any(isinstance(getattr(law, k), jax.core.Tracer) for k in fields):
+        return  # traced: checked where the values were concrete
+    values = {k: float(getattr(law, k)) for k in fields}
+    if not all(np.isfinite(list(values.values()))):
+        raise LawError("trilinear law: every parameter must be finite")
+    if values["eps_max"] <= 0:
+        raise LawError("trilinear law: eps_max must be positive")
+    if values["f_max"] <= 0:
+        raise LawError("trilinear law: f_max must be positive")
+    if values["eps_min"] <= values["eps_max"]:
+        raise LawError("trilinear law: eps_min must be greater than eps_max")
+    if values["f_min"] >= values["f_max"]:
+        raise LawError("trilinear law: f_min must be less than f_max (no spinodal branch)")
+    if values["k1"] <= 0:
+        raise LawError("trilinear law: k1 must be positive")
+
+
+class Polynomial(AbstractLaw):
+    """F(eps) = sum_k coeffs[k] eps^k, coefficients ascending (numpy.polynomial order).
+
+    Degree >= 3. `span` (mm) bounds the range searched for the critical points; by
+    default twice the eps_min found at construction.
+    """
+
+    coeffs: Float[Array, " degree_plus_1"]
+    span: Float[Array, ""]
+
+    def __init__(self, coeffs, span=None):
+        coeffs = jnp.asarray(coeffs, dtype=float)
+        if coeffs.ndim != 1 or coeffs.shape[0] < 4:
+            raise LawError("polynomial law: coeffs must be a list of at least 4 numbers (degree >= 3)")
+        self.coeffs = coeffs
+        if span is None:
+            eps_max, eps_min = polynomial_critical_points(np.asarray(coeffs))
+            span = 2.0 * eps_min
+        self.span = jnp.asarray(span, dtype=float)
+
+    @property
+    def degree(self) -> int:
+        return self.coeffs.shape[-1] - 1
+
+    def force(self, eps):
+        return jnp.polyval(self.coeffs[::-1], jnp.asarray(eps))
+
+    def stiffness(self, eps):
+        k = jnp.arange(1, self.coeffs.shape[-1], dtype=self.coeffs.dtype)
+        return jnp.polyval((k * self.coeffs[1:])[::-1], jnp.asarray(eps))
+
+    def curvature(self, eps):
+        k = jnp.arange(2, self.coeffs.shape[-1], dtype=self.coeffs.dtype)
+        return jnp.polyval((k * (k - 1) * self.coeffs[2:])[::-1], jnp.asarray(eps))
+
+    def extrema(self):
+        # Bracket the first fall and the next rise of F' on a grid, then polish each
+        # with Newton; optimistix's implicit adjoint makes them differentiable.
+        x = self.span * jnp.linspace(0.0, 1.0, _GRID)
+        d = self.stiffness(x)
+        cell = jnp.arange(_GRID - 1)
+        falls = (d[:-1] > 0) & (d[1:] <= 0)
+        i_max = jnp.argmax(falls)
+        rises = (d[:-1] < 0) & (d[1:] >= 0) & (cell > i_max)
+        i_min = jnp.argmax(rises)
+        ok = jnp.any(falls) & jnp.any(rises)
+        eps_max = self._critical_point(x[i_max], x[i_max + 1])
+        eps_min = self._critical_point(x[i_min], x[i_min + 1])
+        eps_max = jnp.where(ok, eps_max, jnp.nan)
+        eps_min = jnp.where(ok, eps_min, jnp.nan)
+        return Extrema(eps_max, self.force(eps_max), eps_min, self.force(eps_min))
+
+    def _critical_point(self, lo, hi):
+        sol = optx.root_find(
+            lambda x, law: law.stiffness(x),
+            _NEWTON,
+            0.5 * (lo + hi),
+            args=self,
+            options=dict(lower=lo, upper=hi),
+            throw=False,
+        )
+        return sol.value
+
+    def rest_phase1(self):
+        ext = self.extrema()
+        # Start Newton past the flat minimum, where F' != 0: eps_min + sqrt(2|f_min|/F'').
+        start = ext.eps_min + jnp.sqrt(2 * jnp.abs(ext.f_min) / self.curvature(ext.eps_min))
+        sol = optx.root_find(
+            lambda x, law: law.force(x),
+            _NEWTON,
+            start,
+            args=self,
+            options=dict(lower=ext.eps_min),
+            throw=False,
+        )
+        good = (ext.f_min < 0) & (sol.result == optx.RESULTS.successful)
+        return jnp.where(good, sol.value, jnp.nan)
+
+    def spinodal_stiffness(self):
+        eps_max, eps_min = polynomial_critical_points(np.asarray(self.coeffs))
+        x = np.linspace(eps_max, eps_min, 257)
+        return float(
+            np.max(
+                np.abs(np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyder(np.asarray(self.coeffs))))
+            )
+        )
+
+
+def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:
+    """(eps_max, eps_min) of an ascending-coefficient polynomial, with numpy.
+
+    Raises `LawError` saying which critical point is missing if the law is not
+    bistable: eps_max and eps_min must be the first two positive roots of F', with
+    F'' < 0 at the first and F'' > 0 at the second, and f_max > 0.
+    """
+    coeffs = np.asarray(coeffs, dtype=float)
+    if not np.all(np.isfinite(coeffs)):
+        raise LawError("polynomial law: coefficients must be finite")
+    P = np.polynomial.polynomial
+    d1, d2 = P.polyder(coeffs), P.polyder(coeffs, 2)
+    roots = P.polyroots(d1) if np.any(d1 != 0) else np.array([])
+    scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
+    real = np.sort(roots[np.abs(roots.imag) <= 1e-9 * scale].real)
+    positive = real[real > 0]
+    if positive.size == 0:
+        raise LawError(
+            "polynomial law is not bistable: F'(eps) has no positive root, so there is "
+            "no force maximum (eps_max) and no force minimum (eps_min)"
+        )
+    eps_max = positive[0]
+    if P.polyval(eps_max, d2) >= 0:
+        raise LawError(
+            f"polynomial law is not bistable: its first positive critical point "
+            f"(eps = {eps_max:.6g}) is not a force maximum (F'' >= 0 there), so eps_max is missing"
+        )
+    if positive.size == 1:
+        raise LawError(
+            f"polynomial law is not bistable: F' has a maximum at eps_max = {eps_max:.6g} "
+            "but no later root, so there is no force minimum (eps_min)"
+        )
+    eps_min = positive[1]
+    if P.polyval(eps_min, d2) <= 0:
+        raise LawError(
+            f"polynomial law is not bistable: the critical point after eps_max is at "
+            f"eps = {eps_min:.6g} but is not a force minimum (F'' <= 0 there), so eps_min is missing"
+        )
+    if P.polyval(eps_max, coeffs) <= 0:
+        raise LawError(f"polynomial law: f_max = F(eps_max) = {P.polyval(eps_max, coeffs):.6g} N must be positive")
+    return float(eps_max), float(eps_min)

@@ -1,0 +1,175 @@
+"""Figures a researcher would put in a paper: time responses with phase thresholds
+(paper Fig. 3a-c), force laws with extrema and tri-linear approximation (Fig. 1b),
+and the (e_1, e_2) plane with equilibrium curves, the v = 0 field and trajectories
+(Fig. 4). Matplotlib on the Agg backend; PNG by default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ._chain import Chain  # noqa: E402
+from ._equilibria import plane_curves  # noqa: E402
+from ._fit import trilinear_approximation  # noqa: E402
+from ._simulate import Simulation  # noqa: E402
+
+plt.rcParams.update({"font.size": 11, "axes.titlesize": 12, "axes.labelsize": 11, "legend.fontsize": 9})
+COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def _color(i: int) -> str:
+    return COLORS[i % len(COLORS)]
+
+
+def save(fig, path: str | Path) -> Path:
+    """Write `fig` atomically (a temporary file renamed into place) and close it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+    tmp.replace(path)
+    plt.close(fig)
+    return path
+
+
+def plot_response(sim: Simulation, title: str = "", ax=None, linestyle="-", label_suffix=""):
+    """e_i(t) with each element's thresholds (dotted: force maximum, dashed: force
+    minimum), transitions marked, and v(t) underneath. Returns the figure."""
+    if ax is None:
+        fig, (ax, axv) = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    else:
+        fig, axv = ax.figure, None
+    n = sim.elongations.shape[1]
+    for i in range(n):
+        ax.plot(sim.times, sim.elongations[:, i], color=_color(i), ls=linestyle, label=f"element {i + 1}{label_suffix}")
+        ax.axhline(sim.thresholds[i, 0], color=_color(i), ls=":", lw=0.9)
+        ax.axhline(sim.thresholds[i, 1], color=_color(i), ls="--", lw=0.9)
+    for tr in sim.transitions:
+        if tr.after != "s":
+            ax.axvline(tr.time, color="0.8", lw=0.6, zorder=0)
+    ax.set_ylabel("elongation $\\varepsilon_i$ (mm)")
+    ax.legend(loc="upper left", ncol=min(n, 4))
+    if title:
+        ax.set_title(title)
+    if axv is not None:
+        axv.step(sim.times, sim.rates, where="post", color="k")
+        axv.set_ylabel("$v$ (mm/s)")
+        axv.set_xlabel("time $t$ (s)")
+        axv.axhline(0, color="0.7", lw=0.6)
+        states = " → ".join(sim.binary_states)
+        axv.set_title(f"binary states: {states}", fontsize=9, loc="left")
+    else:
+        ax.set_xlabel("time $t$ (s)")
+    return fig
+
+
+def plot_laws(chain: Chain, title: str = ""):
+    """Each element's force law (whole element, and bistable part where a series
+    spring is present), its extrema, and its tri-linear approximation."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    rest = np.asarray(chain.rest_phase1())
+    top = float(np.nanmax(np.where(np.isfinite(rest), rest, 1.3 * ext.eps_min))) * 1.15
+    p = np.linspace(0, top, 600)
+    springs = dict(zip(chain.spring_index, np.asarray(chain.spring_stiffness)))
+    springs.update(dict(zip(chain.fold_index, np.asarray(chain.fold_stiffness))))
+    for i in range(chain.n):
+        law = chain.law(i)
+        f = np.asarray(law.force(p))
+        if i in springs:
+            ax.plot(p + f / springs[i], f, color=_color(i), label=f"element {i + 1} (with series spring)")
+            ax.plot(p, f, color=_color(i), lw=0.8, alpha=0.5)
+        else:
+            ax.plot(p, f, color=_color(i), label=f"element {i + 1}")
+        tri = trilinear_approximation(law)
+        ax.plot(p, np.asarray(tri.force(p)), color=_color(i), ls="--", lw=0.9)
+        ax.plot([ext.eps_max[i], ext.eps_min[i]], [ext.f_max[i], ext.f_min[i]], "o", color=_color(i), ms=5)
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("elongation $\\varepsilon$ (mm)")
+    ax.set_ylabel("force $F$ (N)")
+    ax.set_title(title or "force laws (dashed: tri-linear approximation; dots: extrema)")
+    ax.legend()
+    return fig
+
+
+def plot_plane(chain: Chain, trajectories: list[tuple[str, Simulation]] = (), title: str = "", ax=None):
+    """The (e_1, e_2) plane of a two-element chain: equilibrium curves (solid stable,
+    dashed unstable), the v = 0 vector field, and simulated trajectories."""
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.2, 6))
+    else:
+        fig = ax.figure
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    rest = np.asarray(chain.rest_phase1())
+    p_max = tuple(float(x) for x in np.where(np.isfinite(rest), 1.15 * rest, 1.4 * ext.eps_min))
+    for e1, e2, stable in plane_curves(chain, p_max):
+        _plot_masked(ax, e1, e2, stable, dict(color="k", lw=1.6))
+        _plot_masked(ax, e1, e2, ~stable, dict(color="k", lw=1.0, ls="--"))
+    lim = [ax.get_xlim(), ax.get_ylim()]
+    if not chain.fold_index:
+        g1, g2 = np.meshgrid(np.linspace(*lim[0], 21), np.linspace(*lim[1], 21))
+        e = jnp.stack([g1.ravel(), g2.ravel()], axis=1)
+
+        def field(e):
+            y = chain.state_from_elongations(e)
+            _, de = jax.jvp(chain.elongations, (y,), (chain.vector_field(0.0, y, 0.0),))
+            return de
+
+        de = np.asarray(jax.jit(jax.vmap(field))(e))
+        norm = np.hypot(de[:, 0], de[:, 1]) + 1e-30
+        ax.quiver(g1.ravel(), g2.ravel(), de[:, 0] / norm, de[:, 1] / norm, color="0.65", scale=32, width=0.003)
+    for k, (label, sim) in enumerate(trajectories):
+        ax.plot(sim.elongations[:, 0], sim.elongations[:, 1], color=_color(k + 2), lw=2, label=label)
+        mid = len(sim.times) // 3
+        ax.annotate(
+            "",
+            xy=sim.elongations[mid + 1],
+            xytext=sim.elongations[mid],
+            arrowprops=dict(arrowstyle="->", color=_color(k + 2)),
+        )
+    ax.set_xlim(*lim[0])
+    ax.set_ylim(*lim[1])
+    ax.set_xlabel("$\\varepsilon_1$ (mm)")
+    ax.set_ylabel("$\\varepsilon_2$ (mm)")
+    ax.set_aspect("equal")
+    ax.set_title(title or "equilibria (solid stable, dashed unstable) and $v=0$ field")
+    if trajectories:
+        ax.legend(loc="upper left")
+    return fig
+
+
+def _plot_masked(ax, x, y, mask, style):
+    xs = np.where(mask, x, np.nan)
+    ys = np.where(mask, y, np.nan)
+    ax.plot(xs, ys, **style)
+
+
+def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, title: str = ""):
+    """Critical-rate figure: the two stage trajectories just below and above the
+    first critical rate, in the plane (N = 2) and as time responses."""
+    v_lo, v_hi = float(below.rates[0]), float(above.rates[0])
+    if chain.n == 2:
+        fig = plt.figure(figsize=(13, 5.6))
+        ax_plane = fig.add_subplot(1, 2, 1)
+        ax_time = fig.add_subplot(1, 2, 2)
+        plot_plane(chain, [(f"$v$ = {v_lo:.2f} mm/s", below), (f"$v$ = {v_hi:.2f} mm/s", above)], ax=ax_plane)
+    else:
+        fig, ax_time = plt.subplots(figsize=(7.5, 5))
+    plot_response(below, ax=ax_time, linestyle="-", label_suffix=f", {v_lo:.2f} mm/s")
+    for i in range(chain.n):
+        ax_time.plot(
+            above.times, above.elongations[:, i], color=_color(i), ls="-.", label=f"element {i + 1}, {v_hi:.2f} mm/s"
+        )
+    ax_time.legend(loc="upper left", fontsize=8)
+    rates = ", ".join(f"{r:.3f}" for r in result.critical_rates) or "none"
+    ax_time.set_title(f"{result.direction} from {result.initial_state}: critical rates {rates} mm/s")
+    if title:
+        fig.suptitle(title)
+    return fig

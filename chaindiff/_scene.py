@@ -1,0 +1,329 @@
+"""Scene files: YAML parsed once into a frozen, validated `Scene`.
+
+Units everywhere: mm, N, s (damping N s/mm, stiffness N/mm, rates mm/s).
+
+```yaml
+name: my chain                  # optional
+chain:
+  damping: 0.015                # a number, or one value per inner node
+  elements:
+    - {law: trilinear, eps_max: 2.0, f_max: 0.33, eps_min: 6.0, f_min: -0.35}
+    - {law: polynomial, coeffs: [0.0, 0.60, -0.158, -0.00185, 0.00174], series_spring: 0.8}
+    - {law: polynomial, fit: {points: [[0, 0], [1, 0.3], ...], degree: 5}}
+input:                          # optional
+  rate: 26.0                    # constant rate, or
+  schedule: [[0.0, 0.3, 24.0], [0.3, 0.6, -24.0]]   # (t_start, t_end, rate) rows
+  duration: 1.0                 # optional
+  initial: [0.0, 0.0]           # optional start configuration at rest (mm)
+solver: {name: dopri8, rtol: 1.0e-11, atol: 1.0e-13, max_steps: 16384}   # optional
+critical: {rates: [0.0, 1000.0]}                                          # optional
+```
+
+Every problem raises `SceneError` with the key path of the offending value.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ._chain import Chain, Element
+from ._errors import LawError, SceneError
+from ._fit import fit_polynomial
+from ._laws import AbstractLaw, Polynomial, Trilinear
+from ._schedule import Schedule
+from ._solver import SOLVERS, Solver
+
+_TOP = {"name", "description", "chain", "input", "solver", "critical"}
+_CHAIN = {"damping", "elements"}
+_COMMON = {"law", "series_spring", "series_damping"}
+_LAW_KEYS = {
+    "trilinear": ({"eps_max", "f_max", "eps_min", "f_min"}, {"k1"}),
+    "polynomial": (set(), {"coeffs", "fit", "span"}),
+}
+_FIT = {"points", "csv", "degree", "through_origin"}
+_INPUT = {"rate", "schedule", "duration", "initial"}
+_SOLVER = {"name", "rtol", "atol", "max_steps"}
+_CRITICAL = {"rates"}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene. The input is a constant `rate` or a `schedule` (or neither);
+    `duration` (s) is optional; `initial` is a start configuration at rest (mm)."""
+
+    chain: Chain
+    rate: float | None
+    schedule: Schedule | None
+    duration: float | None
+    initial: np.ndarray | None
+    solver: Solver
+    rates: tuple[float, float]
+    name: str
+    source: str
+    laws: tuple[AbstractLaw, ...]
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene file. Raises `SceneError` naming the key path."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise SceneError(str(path), f"cannot read scene file: {err.strerror or err}") from None
+    except UnicodeDecodeError:
+        raise SceneError(str(path), "cannot read scene file: not UTF-8 text") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or "syntax error"
+        raise SceneError(str(path), f"invalid YAML{where}: {problem}") from None
+    return parse_scene(data, source=str(path), base=path.parent)
+
+
+def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) -> Scene:
+    """Validate a scene given as plain Python data (as `yaml.safe_load` returns)."""
+    top = _mapping(data, "", "the scene must be a mapping with a 'chain' key")
+    _keys(top, "", required={"chain"}, allowed=_TOP)
+    name = top.get("name", Path(source).stem)
+    if not isinstance(name, str):
+        raise SceneError("name", "must be a string")
+    laws, elements, damping = _chain(top["chain"], base)
+    try:
+        chain = Chain(elements, damping)
+    except LawError as err:
+        raise SceneError("chain", str(err)) from None
+    rate, schedule, duration, initial = _input(top.get("input"), len(elements))
+    solver = _solver(top.get("solver"))
+    rates = _critical(top.get("critical"))
+    return Scene(chain, rate, schedule, duration, initial, solver, rates, name, source, tuple(laws))
+
+
+# -- pieces ------------------------------------------------------------------------
+
+
+def _chain(value, base):
+    chain = _mapping(value, "chain")
+    _keys(chain, "chain", required=_CHAIN, allowed=_CHAIN)
+    elems = chain["elements"]
+    if not isinstance(elems, list):
+        raise SceneError("chain.elements", "must be a list of elements")
+    if not elems:
+        raise SceneError("chain.elements", "the chain is empty: give at least one element")
+    laws, elements = [], []
+    for i, spec in enumerate(elems):
+        law, element = _element(spec, f"chain.elements[{i}]", base)
+        laws.append(law)
+        elements.append(element)
+    n = len(elems)
+    damping = chain["damping"]
+    if isinstance(damping, list):
+        if len(damping) != n - 1:
+            raise SceneError(
+                "chain.damping", f"a list needs one value per inner node: {n - 1} for {n} elements, got {len(damping)}"
+            )
+        damping = [_positive(d, f"chain.damping[{j}]") for j, d in enumerate(damping)]
+    else:
+        damping = _positive(damping, "chain.damping")
+    return laws, elements, damping
+
+
+def _element(spec, path, base):
+    spec = _mapping(spec, path)
+    if "law" not in spec:
+        raise SceneError(f"{path}.law", "missing (trilinear or polynomial)")
+    kind = spec["law"]
+    if kind not in _LAW_KEYS:
+        raise SceneError(f"{path}.law", f"must be 'trilinear' or 'polynomial', got {kind!r}")
+    required, optional = _LAW_KEYS[kind]
+    _keys(spec, path, required=required | {"law"}, allowed=required | optional | _COMMON)
+    try:
+        if kind == "trilinear":
+            vals = {k: _number(spec[k], f"{path}.{k}") for k in ("eps_max", "f_max", "eps_min", "f_min")}
+            if vals["eps_max"] <= 0:
+                raise SceneError(f"{path}.eps_max", "must be positive")
+            if vals["f_max"] <= 0:
+                raise SceneError(f"{path}.f_max", "must be positive")
+            if vals["eps_min"] <= vals["eps_max"]:
+                raise SceneError(f"{path}.eps_min", f"must be greater than eps_max ({vals['eps_max']:g})")
+            if vals["f_min"] >= vals["f_max"]:
+                raise SceneError(f"{path}.f_min", f"must be less than f_max ({vals['f_max']:g})")
+            k1 = _positive(spec["k1"], f"{path}.k1") if "k1" in spec else None
+            law = Trilinear(**vals, k1=k1)
+        else:
+            law = _polynomial(spec, path, base)
+    except LawError as err:
+        raise SceneError(path, str(err)) from None
+    spring = _positive(spec["series_spring"], f"{path}.series_spring") if "series_spring" in spec else None
+    damp = _positive(spec["series_damping"], f"{path}.series_damping") if "series_damping" in spec else None
+    if damp is not None and spring is None:
+        raise SceneError(f"{path}.series_damping", "needs series_spring")
+    return law, Element(law, spring, damp)
+
+
+def _polynomial(spec, path, base):
+    has_coeffs, has_fit = "coeffs" in spec, "fit" in spec
+    if has_coeffs == has_fit:
+        raise SceneError(path, "a polynomial law needs exactly one of 'coeffs' or 'fit'")
+    span = _positive(spec["span"], f"{path}.span") if "span" in spec else None
+    if has_coeffs:
+        coeffs = spec["coeffs"]
+        if not isinstance(coeffs, list) or len(coeffs) < 4:
+            raise SceneError(f"{path}.coeffs", "must be a list of at least 4 numbers (ascending, degree >= 3)")
+        coeffs = [_number(c, f"{path}.coeffs[{k}]") for k, c in enumerate(coeffs)]
+        law = Polynomial(coeffs, span)
+    else:
+        fit = _mapping(spec["fit"], f"{path}.fit")
+        _keys(fit, f"{path}.fit", required=set(), allowed=_FIT)
+        if ("points" in fit) == ("csv" in fit):
+            raise SceneError(f"{path}.fit", "needs exactly one of 'points' or 'csv'")
+        degree = fit.get("degree", 5)
+        if not isinstance(degree, int) or isinstance(degree, bool) or degree < 3:
+            raise SceneError(f"{path}.fit.degree", "must be an integer >= 3")
+        origin = fit.get("through_origin", True)
+        if not isinstance(origin, bool):
+            raise SceneError(f"{path}.fit.through_origin", "must be true or false")
+        if "points" in fit:
+            pts = fit["points"]
+            if not isinstance(pts, list) or not all(isinstance(p, list) and len(p) == 2 for p in pts):
+                raise SceneError(f"{path}.fit.points", "must be a list of [eps, force] pairs")
+            arr = np.array([[_number(v, f"{path}.fit.points[{j}]") for v in p] for j, p in enumerate(pts)])
+        else:
+            csv = Path(fit["csv"]) if isinstance(fit["csv"], str) else None
+            if csv is None:
+                raise SceneError(f"{path}.fit.csv", "must be a file name")
+            csv = csv if csv.is_absolute() or base is None else base / csv
+            try:
+                arr = np.loadtxt(csv, delimiter=",", ndmin=2, comments="#")
+            except (OSError, ValueError) as err:
+                raise SceneError(f"{path}.fit.csv", f"cannot read {csv}: {err}") from None
+            if arr.shape[1] != 2:
+                raise SceneError(f"{path}.fit.csv", "needs two columns: eps (mm), force (N)")
+        law = fit_polynomial(arr[:, 0], arr[:, 1], degree, origin)
+        if span is not None:
+            law = Polynomial(law.coeffs, span)
+    return law
+
+
+def _input(value, n):
+    if value is None:
+        return None, None, None, None
+    inp = _mapping(value, "input")
+    _keys(inp, "input", required=set(), allowed=_INPUT)
+    if "rate" in inp and "schedule" in inp:
+        raise SceneError("input", "give either 'rate' or 'schedule', not both")
+    duration = _positive(inp["duration"], "input.duration") if "duration" in inp else None
+    rate, schedule = None, None
+    if "rate" in inp:
+        rate = _number(inp["rate"], "input.rate")
+        if rate == 0:
+            raise SceneError("input.rate", "must be non-zero (positive extends, negative contracts)")
+    elif "schedule" in inp:
+        rows = inp["schedule"]
+        if not isinstance(rows, list) or not rows:
+            raise SceneError("input.schedule", "must be a non-empty list of [t_start, t_end, rate] rows")
+        parsed = []
+        for k, row in enumerate(rows):
+            p = f"input.schedule[{k}]"
+            if isinstance(row, dict):
+                _keys(row, p, required={"t_start", "t_end", "rate"}, allowed={"t_start", "t_end", "rate"})
+                row = [row["t_start"], row["t_end"], row["rate"]]
+            if not isinstance(row, list) or len(row) != 3:
+                raise SceneError(p, "must be [t_start, t_end, rate]")
+            parsed.append(tuple(_number(x, p) for x in row))
+        try:
+            schedule = Schedule.from_list(parsed)
+        except ValueError as err:
+            raise SceneError("input.schedule", str(err)) from None
+    initial = None
+    if "initial" in inp:
+        initial = _vector(inp["initial"], "input.initial", n)
+    return rate, schedule, duration, initial
+
+
+def _solver(value):
+    if value is None:
+        return Solver()
+    s = _mapping(value, "solver")
+    _keys(s, "solver", required=set(), allowed=_SOLVER)
+    kw = {}
+    if "name" in s:
+        if s["name"] not in SOLVERS:
+            raise SceneError("solver.name", f"must be one of {', '.join(SOLVERS)}, got {s['name']!r}")
+        kw["name"] = s["name"]
+    for k in ("rtol", "atol"):
+        if k in s:
+            kw[k] = _positive(s[k], f"solver.{k}")
+    if "max_steps" in s:
+        m = s["max_steps"]
+        if not isinstance(m, int) or isinstance(m, bool) or m <= 0:
+            raise SceneError("solver.max_steps", "must be a positive integer")
+        kw["max_steps"] = m
+    return Solver(**kw)
+
+
+def _critical(value):
+    if value is None:
+        return (0.0, 1000.0)
+    c = _mapping(value, "critical")
+    _keys(c, "critical", required=set(), allowed=_CRITICAL)
+    if "rates" not in c:
+        return (0.0, 1000.0)
+    r = c["rates"]
+    if not isinstance(r, list) or len(r) != 2:
+        raise SceneError("critical.rates", "must be [lo, hi] (|v| in mm/s)")
+    lo, hi = _number(r[0], "critical.rates[0]"), _number(r[1], "critical.rates[1]")
+    if not 0 <= lo < hi:
+        raise SceneError("critical.rates", "must satisfy 0 <= lo < hi")
+    return (lo, hi)
+
+
+# -- primitives ----------------------------------------------------------------------
+
+
+def _mapping(value, path, message="must be a mapping of keys to values"):
+    if not isinstance(value, dict):
+        raise SceneError(path, message)
+    for k in value:
+        if not isinstance(k, str):
+            raise SceneError(path, f"keys must be strings, got {k!r}")
+    return value
+
+
+def _keys(mapping, path, required, allowed):
+    prefix = f"{path}." if path else ""
+    for k in mapping:
+        if k not in allowed:
+            raise SceneError(f"{prefix}{k}", f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    for k in sorted(required):
+        if k not in mapping:
+            raise SceneError(f"{prefix}{k}", "missing")
+
+
+def _number(value, path):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(path, "must be a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise SceneError(path, "must be a finite number (not NaN or inf)")
+    return value
+
+
+def _positive(value, path):
+    value = _number(value, path)
+    if value <= 0:
+        raise SceneError(path, "must be positive")
+    return value
+
+
+def _vector(value, path, n):
+    if not isinstance(value, list) or len(value) != n:
+        raise SceneError(path, f"must be a list of {n} numbers (one per element)")
+    return np.array([_number(v, f"{path}[{k}]") for k, v in enumerate(value)])

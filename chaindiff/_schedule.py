@@ -1,0 +1,88 @@
+"""The input: the extension rate v(t) = dL/dt as a piecewise-constant schedule.
+
+Units: time in s, rate in mm/s (positive extends, negative contracts). Between and
+after segments the rate is 0 (the driven end holds still).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Segment:
+    t_start: float
+    t_end: float
+    rate: float
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Sorted, non-overlapping segments (t_start, t_end, rate) of constant rate."""
+
+    segments: tuple[Segment, ...]
+
+    def __post_init__(self):
+        if not self.segments:
+            raise ValueError("a schedule needs at least one segment")
+        last = -np.inf
+        for k, s in enumerate(self.segments):
+            if not all(np.isfinite([s.t_start, s.t_end, s.rate])):
+                raise ValueError(f"segment {k}: t_start, t_end and rate must be finite numbers")
+            if s.t_start < 0:
+                raise ValueError(f"segment {k}: t_start must be >= 0")
+            if s.t_end <= s.t_start:
+                raise ValueError(f"segment {k}: t_end must be greater than t_start")
+            if s.t_start < last:
+                raise ValueError(f"segment {k}: segments must be sorted and must not overlap")
+            last = s.t_end
+
+    @classmethod
+    def from_list(cls, rows: Sequence) -> Schedule:
+        """From `[(t_start, t_end, rate), ...]` or `[{"t_start":..., "t_end":..., "rate":...}]`."""
+        segs = []
+        for row in rows:
+            if isinstance(row, dict):
+                segs.append(Segment(float(row["t_start"]), float(row["t_end"]), float(row["rate"])))
+            else:
+                t0, t1, v = row
+                segs.append(Segment(float(t0), float(t1), float(v)))
+        return cls(tuple(segs))
+
+    @classmethod
+    def constant(cls, rate: float, duration: float) -> Schedule:
+        return cls((Segment(0.0, float(duration), float(rate)),))
+
+    @property
+    def end(self) -> float:
+        return self.segments[-1].t_end
+
+    def pieces(self, duration: float | None = None) -> list[Segment]:
+        """Contiguous pieces from t = 0 to `duration` (default: the last t_end),
+        with explicit zero-rate holds filling the gaps."""
+        t_final = self.end if duration is None else float(duration)
+        out, t = [], 0.0
+        for s in self.segments:
+            if s.t_start >= t_final:
+                break
+            if s.t_start > t:
+                out.append(Segment(t, s.t_start, 0.0))
+            out.append(Segment(s.t_start, min(s.t_end, t_final), s.rate))
+            t = min(s.t_end, t_final)
+        if t < t_final:
+            out.append(Segment(t, t_final, 0.0))
+        return out
+
+    def rate_at(self, t: np.ndarray) -> np.ndarray:
+        """v(t) in mm/s at times `t` (right-continuous at switches)."""
+        t = np.asarray(t, dtype=float)
+        v = np.zeros_like(t)
+        for s in self.segments:
+            v = np.where((t >= s.t_start) & (t < s.t_end), s.rate, v)
+        return v
+
+    def to_list(self) -> list[dict]:
+        return [{"t_start": s.t_start, "t_end": s.t_end, "rate": s.rate} for s in self.segments]

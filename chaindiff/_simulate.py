@@ -1,0 +1,243 @@
+"""Simulate a chain under a rate schedule, with every phase change located by an event.
+
+The schedule is integrated piece by piece (one constant rate per piece). Within a
+piece, one scalar event condition, the smallest normalised distance of any element
+to the boundary of the phase region it is in, stops the solve at each threshold
+crossing; the crossing element's phase is updated and the solve restarts from the
+event state. The condition is written to be positive inside the region and uses
+`direction=False` (down-crossings only), so a restart exactly on a threshold never
+re-triggers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from ._chain import Chain
+from ._errors import ChainDiffError, SolverError
+from ._laws import PHASE_LABELS, Extrema, phase_of
+from ._schedule import Schedule
+from ._solver import Solver, result_message
+from ._start import check_default_contraction_start, state_string
+
+MAX_TRANSITIONS = 10_000
+
+
+def region_distances(p: Float[Array, " n"], phase: Int[Array, " n"], extrema: Extrema) -> Float[Array, " n"]:
+    """Normalised distance of each element to the boundary of its current phase region
+    (positive inside it)."""
+    width = extrema.eps_min - extrema.eps_max
+    below = (extrema.eps_max - p) / width
+    above = (p - extrema.eps_min) / width
+    inside = jnp.minimum(p - extrema.eps_max, extrema.eps_min - p) / width
+    return jnp.where(phase == 0, below, jnp.where(phase == 2, above, inside))
+
+
+@eqx.filter_jit
+def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver):
+    extrema = chain.extrema()
+
+    def cond_fn(t, y, args, **kwargs):
+        return jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema))
+
+    ts = jnp.clip(grid, t0, t1)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(chain.vector_field),
+        solver.diffrax_solver(),
+        t0=t0,
+        t1=t1,
+        dt0=None,
+        y0=y0,
+        args=rate,
+        saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)]),
+        stepsize_controller=solver.controller(),
+        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
+        max_steps=solver.max_steps,
+        throw=False,
+    )
+    (ts_out, t_end), (ys_out, y_end) = sol.ts, sol.ys
+    t_end, y_end = t_end[0], y_end[0]
+    dist = region_distances(chain.phase_coordinates(y_end), phase, extrema)
+    event = sol.result == dfx.RESULTS.event_occurred
+    ok = event | (sol.result == dfx.RESULTS.successful)
+    return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, sol.result
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A phase change: `element` (1-based) went from phase `before` to `after` at
+    `time` (s), leaving the chain in `state`."""
+
+    time: float
+    element: int
+    before: str
+    after: str
+    state: str
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """A simulated time response. Arrays are numpy, time-major.
+
+    - `times` `(T,)` s; `rates` `(T,)` mm/s; `elongations`, `forces`,
+      `phase_coordinates` `(T, N)` in mm, N, mm (the last is the bistable part's
+      elongation, equal to `elongations` without series springs); `phases` `(T, N)`
+      phase codes 0, 1, 2 ("0", "s", "1").
+    - `transitions`: every threshold crossing, in time order.
+    - `states`: the sequence of states visited, starting with the initial one.
+    - `thresholds`: `(N, 2)` elongations (mm) of each whole element at its force
+      maximum and minimum, for marking plots.
+    """
+
+    times: np.ndarray
+    rates: np.ndarray
+    elongations: np.ndarray
+    forces: np.ndarray
+    phase_coordinates: np.ndarray
+    phases: np.ndarray
+    transitions: list[Transition]
+    states: list[str]
+    thresholds: np.ndarray
+
+    @property
+    def binary_states(self) -> list[str]:
+        """The visited states that have no element in "s", consecutive repeats merged."""
+        out: list[str] = []
+        for s in self.states:
+            if "s" not in s and (not out or out[-1] != s):
+                out.append(s)
+        return out
+
+
+def simulate(
+    chain: Chain,
+    schedule: Schedule,
+    initial: ArrayLike | None = None,
+    duration: float | None = None,
+    solver: Solver = Solver(),
+    samples: int = 2001,
+) -> Simulation:
+    """Integrate `chain` under `schedule` from `initial` (elongations in mm at rest)
+    until `duration` (s; default the schedule's end).
+
+    The default start follows MODEL.md: rest at e = 0 if the first non-zero rate
+    extends, rest in 1...1 at zero force if it contracts.
+
+    `samples` uniform output times, plus the state at every transition. Raises
+    `SolverError` if a solve fails.
+    """
+    if initial is None:
+        first = next((seg.rate for seg in schedule.segments if seg.rate != 0), 1.0)
+        if first < 0:
+            check_default_contraction_start(chain)
+            y = chain.rest_state(phase1=[True] * chain.n)
+        else:
+            y = chain.rest_state()
+    else:
+        initial = jnp.asarray(initial, dtype=float)
+        if initial.shape != (chain.n,):
+            raise ChainDiffError(f"initial configuration needs {chain.n} elongations")
+        y = chain.state_from_elongations(initial)
+    pieces = schedule.pieces(duration)
+    t_final = pieces[-1].t_end
+    grid = jnp.linspace(0.0, t_final, samples)
+    grid_np = np.asarray(grid)
+    extrema = jax.tree.map(np.asarray, _observables(chain, y[None])[3])
+    phase = np.asarray(phase_of(np.asarray(chain.phase_coordinates(y)), extrema))
+    states = [state_string(phase)]
+    transitions: list[Transition] = []
+    out_t, out_y = [np.array([0.0])], [np.asarray(y)[None]]
+    for piece in pieces:
+        t = piece.t_start
+        while True:
+            ts, ys, t_end, y_end, j, event, ok, result = _solve_piece(
+                chain,
+                y,
+                jnp.asarray(t),
+                jnp.asarray(piece.t_end),
+                jnp.asarray(piece.rate),
+                jnp.asarray(phase),
+                grid,
+                solver,
+            )
+            if not bool(ok):
+                raise SolverError(
+                    f"simulation failed at t = {t:.6g} s (rate {piece.rate:g} mm/s): {result_message(result)}"
+                )
+            ts, ys = np.asarray(ts), np.asarray(ys)
+            keep = (grid_np > t) & (grid_np < float(t_end))
+            out_t.append(ts[keep])
+            out_y.append(ys[keep])
+            out_t.append(np.array([float(t_end)]))
+            out_y.append(np.asarray(y_end)[None])
+            t, y = float(t_end), y_end
+            if not bool(event):
+                break
+            j = int(j)
+            before = phase[j]
+            phase = phase.copy()
+            phase[j] = _next_phase(before, float(chain.phase_coordinates(y)[j]), extrema, j)
+            states.append(state_string(phase))
+            transitions.append(Transition(t, j + 1, PHASE_LABELS[before], PHASE_LABELS[phase[j]], states[-1]))
+            if len(transitions) > MAX_TRANSITIONS:
+                raise SolverError(f"more than {MAX_TRANSITIONS} phase changes: an element is chattering on a threshold")
+    times = np.concatenate(out_t)
+    ys = np.concatenate(out_y)
+    return _assemble(chain, schedule, times, ys, transitions, states)
+
+
+def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:
+    """A duration (s) long enough for a constant `rate` to drive the chain through
+    every transition of its stage sequence: extending until the total length is 20 %
+    past the sum of the eps_min thresholds, contracting until it is back to 0."""
+    if initial is not None:
+        length0 = float(np.sum(initial))
+    elif rate < 0:
+        length0 = float(jnp.sum(chain.elongations(chain.rest_state(phase1=[True] * chain.n))))
+    else:
+        length0 = 0.0
+    if rate > 0:
+        _, eps_min = chain.elongation_thresholds()
+        target = 1.2 * float(jnp.sum(eps_min))
+        return max(target - length0, 0.1 * target) / rate
+    return max(length0, 1e-9) / abs(rate)
+
+
+def _next_phase(before: int, p: float, extrema: Extrema, j: int) -> int:
+    if before in (0, 2):
+        return 1
+    eps_max, eps_min = float(extrema.eps_max[j]), float(extrema.eps_min[j])
+    return 0 if abs(p - eps_max) < abs(p - eps_min) else 2
+
+
+@eqx.filter_jit
+def _observables(chain: Chain, ys):
+    return (
+        jax.vmap(chain.elongations)(ys),
+        jax.vmap(chain.forces)(ys),
+        jax.vmap(chain.phase_coordinates)(ys),
+        chain.extrema(),
+    )
+
+
+def _assemble(chain, schedule, times, ys, transitions, states) -> Simulation:
+    elong, forces, p, ext = (jax.tree.map(np.asarray, x) for x in _observables(chain, jnp.asarray(ys)))
+    spring = np.full(chain.n, np.inf)
+    for idx, k in ((chain.spring_index, chain.spring_stiffness), (chain.fold_index, chain.fold_stiffness)):
+        spring[list(idx)] = np.asarray(k)
+    thresholds = np.stack(
+        [
+            np.asarray(ext.eps_max) + np.asarray(ext.f_max) / spring,
+            np.asarray(ext.eps_min) + np.asarray(ext.f_min) / spring,
+        ],
+        axis=1,
+    )
+    phases = np.asarray(phase_of(p, ext))
+    return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds)

@@ -1,0 +1,69 @@
+"""Solver settings shared by every integration chaindiff does.
+
+Defaults are chosen for accuracy: with them, critical rates of the shipped examples
+come out to better than 1e-8 relative (see tests/test_critical.py and the README's
+accuracy table). Loosen them for speed with `Solver(rtol=..., atol=...)`.
+"""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import optimistix as optx
+
+SOLVERS = {
+    "tsit5": dfx.Tsit5,
+    "dopri5": dfx.Dopri5,
+    "dopri8": dfx.Dopri8,
+    "kvaerno5": dfx.Kvaerno5,
+}
+
+
+class Solver(eqx.Module):
+    """How to integrate the chain: a diffrax solver, tolerances and a step budget.
+
+    **Arguments:**
+    - `name`: one of `SOLVERS` ("dopri8" default; "kvaerno5" is implicit, for stiff
+      chains such as folding series springs).
+    - `rtol`, `atol`: PID step-size controller tolerances (atol in mm).
+    - `max_steps`: step budget of one solve; reaching it is reported as an error.
+    - `event_tol`: tolerance (s) of the Newton root find that locates threshold
+      crossings on the dense interpolant.
+    """
+
+    name: str = eqx.field(static=True, default="dopri8")
+    rtol: float = eqx.field(static=True, default=1e-11)
+    atol: float = eqx.field(static=True, default=1e-13)
+    max_steps: int = eqx.field(static=True, default=16384)
+    event_tol: float = eqx.field(static=True, default=1e-13)
+
+    def __check_init__(self):
+        if self.name not in SOLVERS:
+            raise ValueError(f"unknown solver {self.name!r}; choose one of {', '.join(SOLVERS)}")
+        if not (self.rtol > 0 and self.atol > 0):
+            raise ValueError("rtol and atol must be positive")
+        if not (isinstance(self.max_steps, int) and self.max_steps > 0):
+            raise ValueError("max_steps must be a positive integer")
+
+    def diffrax_solver(self) -> dfx.AbstractSolver:
+        if self.name == "kvaerno5":
+            root = optx.Newton(rtol=self.rtol, atol=self.atol)
+            return dfx.Kvaerno5(root_finder=root)
+        return SOLVERS[self.name]()
+
+    def controller(self) -> dfx.PIDController:
+        return dfx.PIDController(rtol=self.rtol, atol=self.atol)
+
+    def root_finder(self) -> optx.AbstractRootFinder:
+        return optx.Newton(rtol=self.event_tol, atol=self.event_tol)
+
+
+def result_message(result) -> str:
+    """A readable sentence for a diffrax result code."""
+    if result == dfx.RESULTS.max_steps_reached:
+        return "the solver reached max_steps before the end; raise solver.max_steps or loosen rtol/atol"
+    if result == dfx.RESULTS.singular:
+        return "the implicit solver met a singular Jacobian"
+    if result == dfx.RESULTS.breakdown:
+        return "the solver broke down (non-finite values): the chain may have left the laws' working range"
+    return str(result)
