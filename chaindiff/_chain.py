@@ -165,6 +165,7 @@ class Chain(eqx.Module):
         """dF_b/dp (N/mm) of each element's bistable part."""
         return self._gather("stiffness", p)
 
+    @eqx.filter_jit
     def extrema(self) -> Extrema:
         """Extrema of each element's bistable part, fields of shape `(N,)`."""
         parts = [jax.vmap(lambda law: law.extrema())(laws) for laws in self.laws]
@@ -178,6 +179,7 @@ class Chain(eqx.Module):
             fields.append(out)
         return Extrema(*fields)
 
+    @eqx.filter_jit
     def rest_phase1(self) -> Float[Array, " n"]:
         """Bistable-part elongation (mm) of each element at rest in phase 1 under zero
         force (NaN where the phase-1 branch has no zero)."""

@@ -63,15 +63,33 @@ def polynomial_with_extrema(
     """The quintic with F(0) = 0, slope `k_initial` at the origin and exactly these
     extrema: six linear conditions on six coefficients.
 
-    `k_initial` (N/mm) defaults to 2 f_max/eps_max, twice the tri-linear slope: a
-    curved beam is stiffest at the start and softens towards f_max. It must be large
-    enough that the phase-1 branch keeps rising (leading coefficient > 0 and no third
-    positive critical point); otherwise `LawError` says so.
+    A curved beam is stiffest at the start and softens towards f_max, so `k_initial`
+    (N/mm) defaults to the first of 2, 2.5, 3, 4, 6 times f_max/eps_max for which the
+    phase-1 branch keeps rising (leading coefficient > 0 and no third positive critical
+    point). A given `k_initial` that makes the branch turn over raises `LawError`.
     """
-    k_initial = 2.0 * f_max / eps_max if k_initial is None else float(k_initial)
+    k0 = f_max / eps_max
+    tries = [float(k_initial)] if k_initial is not None else [m * k0 for m in (2.0, 2.5, 3.0, 4.0, 6.0)]
+    for k in tries:
+        coeffs = _quintic(eps_max, f_max, eps_min, f_min, k)
+        critical = _P.polyroots(_P.polyder(coeffs))
+        extra = [
+            r.real
+            for r in critical
+            if abs(r.imag) < 1e-9 and r.real > 0 and min(abs(r.real - eps_max), abs(r.real - eps_min)) > 1e-6
+        ]
+        if coeffs[-1] > 0 and not extra:
+            return Polynomial(coeffs)
+    raise LawError(
+        f"polynomial_with_extrema: with k_initial = {tries[-1]:.6g} N/mm the quintic's phase-1 "
+        "branch turns over (leading coefficient <= 0 or a third critical point); raise k_initial"
+    )
+
+
+def _quintic(eps_max, f_max, eps_min, f_min, k_initial):
     powers = np.arange(6)
     rows = [
-        powers**1 * 0.0 + (powers == 0),  # F(0) = 0
+        (powers == 0).astype(float),  # F(0) = 0
         (powers == 1).astype(float),  # F'(0) = k_initial
         eps_max**powers,
         powers * eps_max ** np.maximum(powers - 1, 0),
@@ -79,17 +97,4 @@ def polynomial_with_extrema(
         powers * eps_min ** np.maximum(powers - 1, 0),
     ]
     rhs = np.array([0.0, k_initial, f_max, 0.0, f_min, 0.0])
-    coeffs = np.linalg.solve(np.stack(rows), rhs)
-    law = Polynomial(coeffs)
-    critical = _P.polyroots(_P.polyder(coeffs))
-    extra = [
-        r.real
-        for r in critical
-        if abs(r.imag) < 1e-9 and r.real > 0 and min(abs(r.real - eps_max), abs(r.real - eps_min)) > 1e-6
-    ]
-    if coeffs[-1] <= 0 or extra:
-        raise LawError(
-            f"polynomial_with_extrema: with k_initial = {k_initial:.6g} N/mm the quintic's phase-1 "
-            "branch turns over (leading coefficient <= 0 or a third critical point); raise k_initial"
-        )
-    return law
+    return np.linalg.solve(np.stack(rows), rhs)

@@ -132,7 +132,7 @@ def _check_trilinear(law: Trilinear) -> None:
     if any(isinstance(getattr(law, k), jax.core.Tracer) for k in fields):
         return  # traced: checked where the values were concrete
     values = {k: float(getattr(law, k)) for k in fields}
-    if not all(np.isfinite(list(values.values()))):
+    if not all(np.isfinite([values[k] for k in fields[:4]])):
         raise LawError("trilinear law: every parameter must be finite")
     if values["eps_max"] <= 0:
         raise LawError("trilinear law: eps_max must be positive")
@@ -142,7 +142,7 @@ def _check_trilinear(law: Trilinear) -> None:
         raise LawError("trilinear law: eps_min must be greater than eps_max")
     if values["f_min"] >= values["f_max"]:
         raise LawError("trilinear law: f_min must be less than f_max (no spinodal branch)")
-    if values["k1"] <= 0:
+    if not values["k1"] > 0 or not np.isfinite(values["k1"]):
         raise LawError("trilinear law: k1 must be positive")
 
 
@@ -181,6 +181,7 @@ class Polynomial(AbstractLaw):
         k = jnp.arange(2, self.coeffs.shape[-1], dtype=self.coeffs.dtype)
         return jnp.polyval((k * (k - 1) * self.coeffs[2:])[::-1], jnp.asarray(eps))
 
+    @eqx.filter_jit
     def extrema(self):
         # Bracket the first fall and the next rise of F' on a grid, then polish each
         # with Newton; optimistix's implicit adjoint makes them differentiable.
@@ -209,6 +210,7 @@ class Polynomial(AbstractLaw):
         )
         return sol.value
 
+    @eqx.filter_jit
     def rest_phase1(self):
         ext = self.extrema()
         # Start Newton past the flat minimum, where F' != 0: eps_min + sqrt(2|f_min|/F'').

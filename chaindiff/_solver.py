@@ -35,7 +35,7 @@ class Solver(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-11)
     atol: float = eqx.field(static=True, default=1e-13)
     max_steps: int = eqx.field(static=True, default=16384)
-    event_tol: float = eqx.field(static=True, default=1e-13)
+    event_tol: float = eqx.field(static=True, default=1e-12)
 
     def __check_init__(self):
         if self.name not in SOLVERS:
@@ -46,9 +46,8 @@ class Solver(eqx.Module):
             raise ValueError("max_steps must be a positive integer")
 
     def diffrax_solver(self) -> dfx.AbstractSolver:
-        if self.name == "kvaerno5":
-            root = optx.Newton(rtol=self.rtol, atol=self.atol)
-            return dfx.Kvaerno5(root_finder=root)
+        # Kvaerno5 keeps diffrax's default VeryChord, which takes the controller's
+        # tolerances and rejects (shrinks) a step whose Newton iteration diverges.
         return SOLVERS[self.name]()
 
     def controller(self) -> dfx.PIDController:
@@ -62,6 +61,11 @@ def result_message(result) -> str:
     """A readable sentence for a diffrax result code."""
     if result == dfx.RESULTS.max_steps_reached:
         return "the solver reached max_steps before the end; raise solver.max_steps or loosen rtol/atol"
+    if result == dfx.RESULTS.nonlinear_max_steps_reached:
+        return (
+            "a nonlinear solve did not converge (the event root find locating a threshold crossing, "
+            "or an implicit solver's Newton iteration); loosen solver.event_tol or rtol/atol"
+        )
     if result == dfx.RESULTS.singular:
         return "the implicit solver met a singular Jacobian"
     if result == dfx.RESULTS.breakdown:

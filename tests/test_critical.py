@@ -1,0 +1,147 @@
+"""Critical rates: the paper's Table 1, the tri-linear closed forms, a tight-tolerance
+reference for polynomial laws, and gradients against finite differences."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import PAPER_C, central_difference, paper_pair
+
+import chaindiff as cd
+
+
+def test_paper_table1_rows_1_and_2(trilinear_pair):
+    ext = cd.critical_rates(trilinear_pair, "extend")
+    con = cd.critical_rates(trilinear_pair, "contract")
+    # The pair is derived from these four numbers (README, "Reproducing Table 1").
+    assert ext.analytic["asymptotic"] == pytest.approx(26.17, abs=0.01)
+    assert ext.analytic["transcendental"] == pytest.approx(26.44, abs=0.01)
+    assert con.analytic["asymptotic"] == pytest.approx(-27.51, abs=0.01)
+    assert con.analytic["transcendental"] == pytest.approx(-27.79, abs=0.01)
+    # The integrated root reproduces the exact tri-linear closed form.
+    for result in (ext, con):
+        assert len(result.critical_rates) == 1
+        np.testing.assert_allclose(result.critical_rates[0], result.analytic["transcendental"], rtol=1e-8)
+    assert [iv.element for iv in ext.intervals] == [1, 2]
+    assert [iv.next_state for iv in ext.intervals] == ["10", "01"]
+    assert [iv.next_state for iv in con.intervals] == ["01", "10"]
+    assert ext.initial_state == "00" and con.initial_state == "11"
+    assert con.intervals[-1].rates == (con.critical_rates[0], -1000.0)
+
+
+def test_random_trilinear_pairs_match_the_transcendental_root():
+    """Random pairs, unequal eps_max included, in both directions: 1e-6 relative."""
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        f1 = rng.uniform(0.2, 0.5)
+        f2 = f1 * rng.uniform(1.1, 1.8)
+        g1 = -f1 * rng.uniform(0.6, 1.2)
+        g2 = g1 - abs(g1) * rng.uniform(0.1, 0.8)
+        em = rng.uniform(1.5, 3.0, 2)
+        chain = paper_pair(
+            (f1, f2), (g1, g2), tuple(em), tuple(em + rng.uniform(2.0, 5.0, 2)), rng.uniform(0.005, 0.03)
+        )
+        for direction in ("extend", "contract"):
+            result = cd.critical_rates(chain, direction, rates=(0.0, 5000.0))
+            assert result.analytic is not None
+            assert len(result.critical_rates) == 1
+            np.testing.assert_allclose(result.critical_rates[0], result.analytic["transcendental"], rtol=1e-6)
+
+
+def test_no_critical_rate_when_the_driven_element_is_weaker():
+    chain = paper_pair(f_max=(0.58, 0.33), f_min=(-0.61, -0.35))
+    result = cd.critical_rates(chain, "extend")
+    assert result.critical_rates == []
+    assert [iv.element for iv in result.intervals] == [2]
+    assert result.analytic is None
+
+
+# One tight solver shared by the tests that need a reference, so it compiles once.
+TIGHT = cd.Solver(rtol=1e-13, atol=1e-15)
+
+
+def test_polynomial_critical_rate_agrees_with_a_tight_reference(quintic_pair):
+    default = cd.critical_rates(quintic_pair, "extend")
+    v = default.critical_rates[0]
+    reference = cd.critical_rate(quintic_pair, (0.98 * v, 1.02 * v), 0, 1, +1, solver=TIGHT)
+    assert default.analytic is None
+    np.testing.assert_allclose(v, float(reference), rtol=1e-8)
+
+
+@pytest.mark.slow
+def test_polynomial_critical_rates_agree_with_a_tight_reference_both_directions(quintic_pair):
+    for direction in ("extend", "contract"):
+        default = cd.critical_rates(quintic_pair, direction)
+        reference = cd.critical_rates(quintic_pair, direction, solver=TIGHT)
+        np.testing.assert_allclose(default.critical_rates, reference.critical_rates, rtol=1e-8)
+
+
+def _leaves(chain):
+    params, static = eqx.partition(chain, eqx.is_inexact_array)
+    leaves, treedef = jax.tree.flatten(params)
+    return leaves, treedef, static
+
+
+def _check_gradient(chain, bracket, direction, rtol, solver=cd.Solver(), rel_step=1e-6):
+    f = lambda c: cd.critical_rate(c, bracket, 0, 1, direction, solver=solver)  # noqa: E731
+    grad = eqx.filter_grad(f)(chain)
+    leaves, treedef, static = _leaves(chain)
+    g_leaves = jax.tree.leaves(eqx.filter(grad, eqx.is_inexact_array))
+    # Components that are truly zero (e.g. eps_min in extension) are compared with an
+    # absolute tolerance of 1e-8 times the largest gradient component.
+    scale = max(float(np.max(np.abs(g))) for g in g_leaves if g.size)
+    for k, (leaf, g) in enumerate(zip(leaves, g_leaves)):
+        if leaf.size == 0:  # no series springs in this chain
+            continue
+
+        def at(x, k=k, leaf=leaf):
+            new = list(leaves)
+            new[k] = jnp.asarray(x).reshape(leaf.shape)
+            return float(f(eqx.combine(jax.tree.unflatten(treedef, new), static)))
+
+        fd = central_difference(at, np.asarray(leaf), rel=rel_step)
+        np.testing.assert_allclose(np.asarray(g), fd, rtol=rtol, atol=1e-8 * scale)
+
+
+def test_critical_rate_gradient_trilinear_extension(trilinear_pair):
+    # Every law parameter and the damping. The kink of the tri-linear law at the
+    # threshold makes the root noisy at ~1e-9 relative with default tolerances, so the
+    # finite differences use the tight solver and a step of 1e-4 (truncation ~1e-8).
+    _check_gradient(trilinear_pair, (24.0, 28.0), +1, rtol=1e-6, solver=TIGHT, rel_step=1e-4)
+
+
+def test_critical_rate_gradient_polynomial_contraction_from_moving_default_start(quintic_pair):
+    # The default contraction start (zero force in phase 1) moves with the coefficients.
+    v = cd.critical_rates(quintic_pair, "contract").critical_rates[0]
+    # Smooth laws: default tolerances, step 1e-6 relative; agreement to 1e-5.
+    _check_gradient(quintic_pair, (abs(v) * 0.97, abs(v) * 1.03), -1, rtol=1e-5)
+
+
+def test_critical_rate_is_exactly_the_stage_tie(trilinear_pair):
+    """At the root, both candidates reach their thresholds at the same instant."""
+    v = cd.critical_rates(trilinear_pair, "extend").critical_rates[0]
+    y0 = jnp.zeros(2)
+    m = float(cd.pair_margin(trilinear_pair, y0, v, 0, 1, +1, cd.Solver()))
+    assert abs(m) < 1e-9
+    assert float(cd.pair_margin(trilinear_pair, y0, v * 0.99, 0, 1, +1, cd.Solver())) > 0
+    assert float(cd.pair_margin(trilinear_pair, y0, v * 1.01, 0, 1, +1, cd.Solver())) < 0
+
+
+def test_contraction_needs_an_explicit_start_when_there_is_no_zero_force_rest():
+    chain = paper_pair(f_min=(0.05, -0.2))
+    with pytest.raises(cd.ChainDiffError, match="explicit start"):
+        cd.critical_rates(chain, "contract")
+    result = cd.critical_rates(chain, "contract", initial=[7.0, 7.0])
+    assert result.initial_state == "11"
+    assert result.analytic is None
+
+
+def test_two_element_linear_closed_form_is_the_papers_formula():
+    """For equal eps_max the general linear-pair form is the paper's Eq. (vc)."""
+    f1, f2, c = 0.33, 0.58, PAPER_C
+    out = cd.two_element_linear(f1 / 2.0, f2 / 2.0, 2.0, 2.0, c)
+    fbar, beta = (f1 + f2) / 2, f1 / f2
+    vt = out["transcendental"] * c / fbar
+    np.testing.assert_allclose(vt * (1 - np.exp(-4 / vt)), 2 * (1 - beta), rtol=1e-13)
+    np.testing.assert_allclose(out["asymptotic"] * c / fbar, 2 * (1 - beta), rtol=1e-13)
