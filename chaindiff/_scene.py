@@ -140,7 +140,7 @@ def _element(spec, path, base):
     if "law" not in spec:
         raise SceneError(f"{path}.law", "missing (trilinear or polynomial)")
     kind = spec["law"]
-    if kind not in _LAW_KEYS:
+    if not isinstance(kind, str) or kind not in _LAW_KEYS:
         raise SceneError(f"{path}.law", f"must be 'trilinear' or 'polynomial', got {kind!r}")
     required, optional = _LAW_KEYS[kind]
     _keys(spec, path, required=required | {"law"}, allowed=required | optional | _COMMON)
@@ -255,7 +255,7 @@ def _solver(value):
     _keys(s, "solver", required=set(), allowed=_SOLVER)
     kw = {}
     if "name" in s:
-        if s["name"] not in SOLVERS:
+        if not isinstance(s["name"], str) or s["name"] not in SOLVERS:
             raise SceneError("solver.name", f"must be one of {', '.join(SOLVERS)}, got {s['name']!r}")
         kw["name"] = s["name"]
     for k in ("rtol", "atol"):

@@ -195,8 +195,9 @@ def simulate(
 
 def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:
     """A duration (s) long enough for a constant `rate` to drive the chain through
-    every transition of its stage sequence: extending until the total length is 20 %
-    past the sum of the eps_min thresholds, contracting until it is back to 0."""
+    every transition of its stage sequence: extending until the total length is 1.5
+    times that of the zero-force rest in 1...1 (2 sum eps_min where that rest does not
+    exist), contracting until the length is back to 0."""
     if initial is not None:
         length0 = float(np.sum(initial))
     elif rate < 0:
@@ -204,8 +205,9 @@ def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None
     else:
         length0 = 0.0
     if rate > 0:
+        rest = np.asarray(chain.rest_phase1())
         _, eps_min = chain.elongation_thresholds()
-        target = 1.2 * float(jnp.sum(eps_min))
+        target = 1.5 * float(np.sum(rest)) if np.all(np.isfinite(rest)) else 2.0 * float(jnp.sum(eps_min))
         return max(target - length0, 0.1 * target) / rate
     return max(length0, 1e-9) / abs(rate)
 

@@ -41,7 +41,7 @@ def test_polynomial_extrema_gradient_matches_finite_differences():
 
     jac = np.asarray(jax.jacrev(fields)(jnp.asarray(coeffs)))
     for k in range(4):
-        fd = central_difference(lambda c: float(fields(jnp.asarray(c))[k]), coeffs)
+        fd = central_difference(lambda c, k=k: float(fields(jnp.asarray(c))[k]), coeffs)
         np.testing.assert_allclose(jac[k], fd, rtol=1e-6, atol=1e-9)
 
 

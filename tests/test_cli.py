@@ -1,0 +1,122 @@
+"""The command line: JSON documents on stdout, one-line errors with exit code 2 and
+nothing written, and the files each command promises."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from chaindiff._cli import main
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+PAPER = str(CONFIGS / "paper_two_element.yaml")
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_critical_json_reproduces_table1_extension(capsys, tmp_path):
+    code, out, err = run(capsys, "critical", PAPER, "--json", "--out", tmp_path)
+    assert code == 0
+    doc = json.loads(out)  # exactly one JSON document, nothing else on stdout
+    assert set(doc) >= {"direction", "initial_state", "critical_rates", "intervals", "analytic"}
+    assert doc["direction"] == "extend" and doc["initial_state"] == "00"
+    assert doc["critical_rates"][0] == pytest.approx(26.44, abs=0.01)
+    assert doc["analytic"]["asymptotic"] == pytest.approx(26.17, abs=0.01)
+    assert doc["intervals"] == [
+        {"rates": [0.0, doc["critical_rates"][0]], "element": 1, "next_state": "10"},
+        {"rates": [doc["critical_rates"][0], 1000.0], "element": 2, "next_state": "01"},
+    ]
+    assert Path(doc["files"]["figure"]).stat().st_size > 10_000
+    assert "critical rates of" in err  # progress goes to stderr
+
+
+def test_critical_contraction_rates_are_signed_and_ordered_by_magnitude(capsys):
+    code, out, _ = run(
+        capsys, "critical", PAPER, "--direction", "contract", "--json", "--no-figure", "--rates", "0:500"
+    )
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["critical_rates"][0] == pytest.approx(-27.79, abs=0.01)
+    assert doc["analytic"]["asymptotic"] == pytest.approx(-27.51, abs=0.01)
+    edges = [r for iv in doc["intervals"] for r in iv["rates"]]
+    assert edges == sorted(edges, key=abs) and edges[-1] == -500.0
+    assert "-0.0" not in out
+
+
+def test_simulate_writes_csv_and_figures(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", PAPER, "--json", "--out", tmp_path)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["binary_states"] == ["00", "10", "11", "01", "00"]
+    for name in ("timeseries", "response", "laws", "plane"):
+        assert Path(doc["files"][name]).exists()
+    rows = list(csv.reader(open(doc["files"]["timeseries"])))
+    assert rows[0] == ["t_s", "rate_mm_per_s", "e1_mm", "e2_mm", "force1_N", "force2_N", "state"]
+    assert len(rows) > 2000 and rows[1][-1] == "00"
+
+
+def test_simulate_constant_rate_override(capsys, tmp_path):
+    code, out, _ = run(capsys, "simulate", PAPER, "--rate", "29", "--json", "--out", tmp_path)
+    assert code == 0
+    assert json.loads(out)["binary_states"][:3] == ["00", "01", "11"]
+
+
+@pytest.mark.parametrize(
+    "scene_text,fragment",
+    [
+        ("chain: {damping: 0.015, elements: []}\n", "chain.elements: the chain is empty"),
+        (
+            "chain: {damping: -1, elements: [{law: trilinear, eps_max: 2, f_max: 0.3, eps_min: 6, f_min: -0.3}]}\n",
+            "chain.damping: must be positive",
+        ),
+        (
+            "chain:\n  damping: 0.015\n  elements:\n    - {law: trilinear, eps_max: 2, f_max: x, eps_min: 6, f_min: -0.3}\n",
+            "chain.elements[0].f_max: must be a number",
+        ),
+        ("chain: [\n", "invalid YAML"),
+    ],
+)
+def test_bad_scenes_exit_2_with_one_line_and_write_nothing(capsys, tmp_path, scene_text, fragment):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(scene_text)
+    out_dir = tmp_path / "out"
+    for command in ("simulate", "critical"):
+        code, out, err = run(
+            capsys,
+            command,
+            scene,
+            "--out",
+            out_dir,
+            "--rate" if command == "simulate" else "--json",
+            *(["10"] if command == "simulate" else []),
+        )
+        assert code == 2
+        assert out == ""
+        assert fragment in err and err.count("\n") == 1
+        assert not out_dir.exists()
+
+
+def test_missing_file_and_bad_arguments_exit_2(capsys, tmp_path):
+    assert run(capsys, "critical", tmp_path / "none.yaml")[0] == 2
+    assert run(capsys, "critical", PAPER, "--initial", "1,2,3")[0] == 2
+    assert run(capsys, "critical", PAPER, "--rates", "50:10")[0] == 2
+    code, _, err = run(capsys, "simulate", CONFIGS / "minimal.yaml", "--out", tmp_path / "o")
+    assert code == 2 and "no input" in err and not (tmp_path / "o").exists()
+
+
+def test_no_traceback_from_the_installed_command(tmp_path):
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(
+        "chain: {damping: .nan, elements: [{law: trilinear, eps_max: 2, f_max: 0.3, eps_min: 6, f_min: -0.3}]}\n"
+    )
+    proc = subprocess.run([sys.executable, "-m", "chaindiff", "critical", str(scene)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert proc.stderr.strip() == "chaindiff: error: chain.damping: must be a finite number (not NaN or inf)"
