@@ -6,21 +6,52 @@ float64 is not switched on here; entry points (the CLI, the tests) do it with
 """
 
 from ._analytic import two_element_closed_form, two_element_linear
+from ._atlas import Atlas, Cycle, atlas
 from ._chain import Chain, Element
 from ._critical import CriticalRates, Interval, critical_rate, critical_rates
-from ._equilibria import is_stable, plane_curves
+from ._equilibria import (
+    Branch,
+    Equilibrium,
+    branches,
+    equilibria,
+    hessian_eigenvalues,
+    is_stable,
+    k_eq,
+    plane_curves,
+    stable_states,
+)
 from ._errors import ChainDiffError, LawError, SceneError, SolverError
 from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
-from ._scene import Scene, load_scene, parse_scene
-from ._schedule import Schedule, Segment
+from ._plan import Plan, PlanError, Stage, plan_cycle
+from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
+from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, Transition, default_duration, simulate
-from ._solver import Solver
+from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
-from ._start import start_state, state_string
+from ._start import Handoff, start_state, state_string
 from ._sweep import Sweep, sweep
 
 __all__ = [
+    "ACCURACY",
+    "Atlas",
+    "Branch",
+    "Cycle",
+    "DEFAULT_MOTOR",
+    "Equilibrium",
+    "Handoff",
+    "Plan",
+    "PlanError",
+    "Stage",
+    "atlas",
+    "branches",
+    "equilibria",
+    "hessian_eigenvalues",
+    "k_eq",
+    "plan_cycle",
+    "scene_dict",
+    "stable_states",
+    "write_scene",
     "AbstractLaw",
     "Chain",
     "ChainDiffError",

@@ -1,7 +1,8 @@
 """The `chaindiff` command: a thin layer over the Python API.
 
 Exit codes: 0 success; 2 bad scene or bad arguments (one line on stderr, no
-traceback, nothing written); 1 a solve that failed (one line on stderr).
+traceback, nothing written); 1 a solve that failed (one line on stderr); 3 an order
+that `plan` cannot drive (the message names the first stage that fails and why).
 With `--json`, stdout carries exactly one JSON document; logs go to stderr.
 """
 
@@ -18,6 +19,7 @@ from pathlib import Path
 
 USAGE_ERROR = 2
 RUN_ERROR = 1
+NOT_ACHIEVABLE = 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -51,6 +53,43 @@ def _parser() -> argparse.ArgumentParser:
     crit.add_argument("--out", help="output directory for the figure (default results/<scene name>)")
     crit.add_argument("--no-figure", action="store_true", help="do not write the figure")
     crit.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    swp = sub.add_parser("sweep", help="classify a batch of rates: which element snaps first at each")
+    swp.add_argument("scene")
+    swp.add_argument("--rates", required=True, help="LO:HI:COUNT of |v| in mm/s")
+    swp.add_argument("--log", action="store_true", help="log-spaced rates (default linear)")
+    swp.add_argument("--direction", choices=["extend", "contract"], default="extend")
+    swp.add_argument("--initial", help="start configuration at rest: E1,...,EN in mm")
+    swp.add_argument("--out", help="output directory (default results/<scene name>)")
+    swp.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+    eq = sub.add_parser("equilibria", help="all equilibria at a total length, with their stability")
+    eq.add_argument("scene")
+    eq.add_argument("--length", type=float, required=True, help="total length L in mm")
+    eq.add_argument("--out", help="output directory (default results/<scene name>)")
+    eq.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+    plan = sub.add_parser(
+        "plan", help="a rate schedule that drives a cycle in a given snapping order, proved by replay"
+    )
+    plan.add_argument("scene")
+    plan.add_argument("--extend-order", required=True, help="elements in snapping order, e.g. 3,2,4,1")
+    plan.add_argument("--contract-order", help="elements in snapping order on the way back")
+    plan.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
+    plan.add_argument("--out", help="output directory (default results/<scene name>)")
+    plan.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+    atl = sub.add_parser(
+        "atlas", help="every extension and contraction order: which of the (N!)^2 cycles one motor can drive"
+    )
+    atl.add_argument("scene")
+    atl.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
+    atl.add_argument("--out", help="output directory (default results/<scene name>)")
+    atl.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+    for sp in (sim, crit, swp, plan, atl):
+        sp.add_argument(
+            "--accuracy", choices=["fast", "default", "precise"], help="solver preset (overrides the scene's solver)"
+        )
     return p
 
 
@@ -60,14 +99,27 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from ._errors import ChainDiffError, SceneError, SolverError
+    from ._plan import PlanError
     from ._scene import load_scene
 
     try:
         scene = load_scene(args.scene)
-        initial = _floats(args.initial, "--initial", scene.chain.n) if args.initial else scene.initial
-        if args.command == "simulate":
-            return _simulate(args, scene, initial)
-        return _critical(args, scene, initial)
+        if getattr(args, "accuracy", None):
+            import dataclasses
+
+            from ._solver import ACCURACY
+
+            scene = dataclasses.replace(scene, solver=ACCURACY[args.accuracy])
+        initial = _floats(args.initial, "--initial", scene.chain.n) if getattr(args, "initial", None) else scene.initial
+        command = {
+            "simulate": _simulate,
+            "critical": _critical,
+            "sweep": _sweep,
+            "equilibria": _equilibria,
+            "plan": _plan,
+            "atlas": _atlas,
+        }[args.command]
+        return command(args, scene, initial)
     except SceneError as err:
         _say(f"chaindiff: error: {err}")
         return USAGE_ERROR
@@ -77,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     except SolverError as err:
         _say(f"chaindiff: solver error: {err}")
         return RUN_ERROR
+    except PlanError as err:
+        _say(f"chaindiff: not achievable: {err}")
+        return NOT_ACHIEVABLE
     except ChainDiffError as err:
         _say(f"chaindiff: error: {err}")
         return USAGE_ERROR
@@ -272,3 +327,239 @@ def _stage_duration(scene, rate, initial) -> float:
     from ._simulate import default_duration
 
     return 0.75 * default_duration(scene.chain, rate, initial)
+
+
+# -- sweep ---------------------------------------------------------------------------
+
+
+def _sweep(args, scene, initial) -> int:
+    import numpy as np
+
+    from ._sweep import sweep
+
+    parts = args.rates.split(":")
+    if len(parts) != 3:
+        raise _UsageError("--rates must be LO:HI:COUNT")
+    lo, hi = _floats(f"{parts[0]},{parts[1]}", "--rates")
+    try:
+        count = int(parts[2])
+    except ValueError:
+        raise _UsageError("--rates: COUNT must be an integer") from None
+    if not (0 < lo < hi and count >= 1):
+        raise _UsageError("--rates must satisfy 0 < LO < HI and COUNT >= 1")
+    speeds = np.geomspace(lo, hi, count) if args.log else np.linspace(lo, hi, count)
+    t0 = time.perf_counter()
+    _say(f"sweep of {scene.name}: {count} rates, {args.direction} ...")
+    result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None)
+    _say(f"done in {time.perf_counter() - t0:.1f} s ({count / (time.perf_counter() - t0):.0f} rates/s)")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["rate_mm_per_s", "element", "next_state", "time_s", "ok", "result"])
+    for k in range(result.rates.size):
+        w.writerow(
+            [
+                f"{result.rates[k]:.12g}",
+                int(result.element[k]),
+                result.next_state[k],
+                f"{result.time[k]:.9g}",
+                bool(result.ok[k]),
+                result.result[k],
+            ]
+        )
+    _write_text(out / f"sweep_{args.direction}.csv", buf.getvalue())
+    doc = {
+        "direction": args.direction,
+        "initial_state": result.initial_state,
+        "rates": [float(r) for r in result.rates],
+        "element": [int(e) for e in result.element],
+        "next_state": result.next_state,
+        "time": [float(t) for t in result.time],
+        "ok": [bool(o) for o in result.ok],
+        "failed": int((~result.ok).sum()),
+        "files": {"csv": str(out / f"sweep_{args.direction}.csv")},
+    }
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        runs = []
+        for r, e in zip(result.rates, result.element):
+            if runs and runs[-1][2] == e:
+                runs[-1][1] = r
+            else:
+                runs.append([r, r, e])
+        print(f"{args.direction} from {result.initial_state}: {count} rates, {doc['failed']} failed")
+        for a, b, e in runs:
+            print(f"  |v| in [{abs(a):9.4f}, {abs(b):9.4f}] mm/s: " + (f"element {e}" if e else "solve failed"))
+        print(f"wrote {doc['files']['csv']}")
+    return 0
+
+
+# -- equilibria ------------------------------------------------------------------------
+
+
+def _equilibria(args, scene, initial) -> int:
+    from ._equilibria import MAX_ELEMENTS, branches, equilibria, stable_states
+    from ._plots import plot_equilibria, save
+
+    if not (args.length >= 0 and _finite(args.length)):
+        raise _UsageError("--length must be a finite number >= 0 (mm)")
+    if scene.chain.n > MAX_ELEMENTS:
+        raise _UsageError(f"equilibria enumerates 3^N branches: N <= {MAX_ELEMENTS}, this chain has {scene.chain.n}")
+    curves = branches(scene.chain)
+    eqs = equilibria(scene.chain, args.length, curves)
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = save(
+        plot_equilibria(curves, args.length, eqs, title=f"{scene.name}: equilibria at rest"), out / "equilibria.png"
+    )
+    doc = {
+        "length": args.length,
+        "equilibria": [
+            {
+                "state": q.state,
+                "force": q.force,
+                "elongations": [float(x) for x in q.elongations],
+                "stable": q.stable,
+                "hessian_min_eigenvalue": q.hessian_min,
+                "k_eq": q.k_eq,
+            }
+            for q in eqs
+        ],
+        "stable_states_any_length": stable_states(scene.chain, curves),
+        "files": {"figure": str(fig)},
+    }
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"equilibria of {scene.name} at L = {args.length:g} mm:")
+        for q in eqs:
+            print(
+                f"  {q.state}  f = {q.force:+.5f} N  {'stable  ' if q.stable else 'unstable'}  e = "
+                + ", ".join(f"{x:.4f}" for x in q.elongations)
+            )
+        print(f"stable states over all lengths: {len(doc['stable_states_any_length'])}")
+        print(f"wrote {fig}")
+    return 0
+
+
+# -- plan and atlas ------------------------------------------------------------------
+
+
+def _motor_range(args, scene):
+    if args.rates:
+        lo, hi = _floats(args.rates.replace(":", ","), "--rates")
+        if not 0 < lo < hi:
+            raise _UsageError("--rates must be LO:HI with 0 < LO < HI (|v| in mm/s)")
+        return (lo, hi)
+    return scene.motor
+
+
+def _order(text, flag, n):
+    values = _floats(text, flag)
+    order = [int(v) for v in values]
+    if order != values or sorted(order) != list(range(1, n + 1)):
+        raise _UsageError(f"{flag}: must be a permutation of 1..{n}, got {text}")
+    return order
+
+
+def _plan(args, scene, initial) -> int:
+    from ._plan import plan_cycle
+    from ._plots import plot_response, plot_transitions, save
+    from ._scene import scene_dict, write_scene
+
+    n = scene.chain.n
+    ext = _order(args.extend_order, "--extend-order", n)
+    con = _order(args.contract_order, "--contract-order", n) if args.contract_order else None
+    motor = _motor_range(args, scene)
+    t0 = time.perf_counter()
+    _say(
+        f"planning {','.join(map(str, ext))}"
+        + (f" / {','.join(map(str, con))}" if con else "")
+        + f" for {scene.name} ..."
+    )
+    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver)
+    _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "plan_" + "".join(map(str, ext)) + ("_" + "".join(map(str, con)) if con else "")
+    files = {
+        "response": str(
+            save(
+                plot_response(plan.replay, title=f"{scene.name}: plan {' -> '.join(plan.states)}"),
+                out / f"{tag}_response.png",
+            )
+        ),
+        "diagram": str(
+            save(
+                plot_transitions(
+                    n,
+                    {(s.state, s.next_state): tuple(sorted(map(abs, s.rates))) for s in plan.stages},
+                    [(s.state, s.next_state) for s in plan.stages],
+                ),
+                out / f"{tag}_diagram.png",
+            )
+        ),
+        "scene": str(
+            write_scene(
+                scene_dict(scene, schedule=plan.schedule),
+                out / f"{tag}.yaml",
+                header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}",
+            )
+        ),
+    }
+    doc = {**plan.to_dict(), "files": files}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"verified plan: {' -> '.join(plan.states)}")
+        for k, st in enumerate(plan.stages, 1):
+            lo, hi = sorted(abs(r) for r in st.rates)
+            print(
+                f"  stage {k}: element {st.element} {st.state} -> {st.next_state}: v = {st.rate:+8.3f} mm/s "
+                f"(wins for |v| in [{lo:.3f}, {hi:.3f}]), t = {st.t_start:.4f} .. {st.t_end:.4f} s"
+            )
+        for name, path in files.items():
+            print(f"wrote {path}  ({name})")
+    return 0
+
+
+def _atlas(args, scene, initial) -> int:
+    from ._atlas import atlas, edge_label
+    from ._plots import plot_transitions, save
+
+    motor = _motor_range(args, scene)
+    t0 = time.perf_counter()
+    _say(
+        f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
+    )
+    result = atlas(scene.chain, motor, scene.solver, progress=True)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    labels = {edge: edge_label(ivs) for edge, ivs in result.edges.items()}
+    highlight = []
+    first = next((c for c in result.cycles if c.verified), None)
+    if first is not None:
+        highlight = [(s.state, s.next_state) for s in first.plan.stages]
+    fig = save(
+        plot_transitions(scene.chain.n, {k: v for k, v in labels.items() if v}, highlight), out / "atlas_diagram.png"
+    )
+    doc = {**result.to_dict(), "files": {"diagram": str(fig)}}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(
+            f"{len(result.achievable)} of {result.cycles_total} cycles achievable within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s"
+        )
+        narrow = doc["narrowest_interval"]
+        if narrow:
+            print(
+                f"narrowest stage interval: {narrow['width']:.3f} mm/s (element {narrow['element']} from {narrow['state']}, "
+                f"cycle {narrow['extend']} / {narrow['contract']})"
+            )
+        bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
+        print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
+        print(f"wrote {fig}")
+    return 0

@@ -27,7 +27,15 @@ from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
 from ._solver import Solver
 from ._stage import CONTRACT, pair_margin
-from ._start import check_default_contraction_start, direction_code, next_state, start_state
+from ._start import (
+    Handoff,
+    check_default_contraction_start,
+    direction_code,
+    next_state,
+    stage_candidates,
+    start_phases,
+    start_state,
+)
 from ._sweep import sweep
 
 # Bisection runs on x = (|v| - lo)/(hi - lo) in [0, 1] and stops when the bracket is
@@ -98,6 +106,8 @@ def critical_rate(
     NaN if the bisection did not converge.
     """
     lo, hi = (jnp.asarray(x, dtype=float) for x in bracket)
+    # The candidates are traced indices, so every pair shares one compilation.
+    a, b = jnp.asarray(a, dtype=int), jnp.asarray(b, dtype=int)
     return _critical_rate_jit(chain, initial, lo, hi, a, b, direction, solver)
 
 
@@ -125,6 +135,7 @@ class CriticalRates:
     intervals: list[Interval]
     analytic: dict[str, float] | None
     rate_range: tuple[float, float]
+    unreachable: list[int] = field(default_factory=list)
     swept: int = field(default=0)
 
     def to_dict(self) -> dict:
@@ -136,6 +147,7 @@ class CriticalRates:
                 {"rates": list(iv.rates), "element": iv.element, "next_state": iv.next_state} for iv in self.intervals
             ],
             "analytic": self.analytic,
+            "unreachable": self.unreachable,
         }
 
 
@@ -163,6 +175,7 @@ def critical_rates(
     is refined to a root of the pair margin and verified by classifying the rates
     1e-6 relative below and above it (a bracket hiding a third winner is re-swept).
     Below the lowest swept rate the winner is taken as the one found there.
+    Candidates that win nowhere in the range are listed in `unreachable`.
     """
     d = direction_code(direction)
     lo, hi = float(rates[0]), float(rates[1])
@@ -170,7 +183,7 @@ def critical_rates(
         raise ChainDiffError(f"rate range must satisfy 0 <= lo < hi, got {lo}:{hi}")
     if initial is None and d == CONTRACT:
         check_default_contraction_start(chain)
-    init = None if initial is None else jnp.asarray(initial, dtype=float)
+    init = _as_start(initial)
     speeds = sweep_speeds(chain, lo, hi, count)
     base = sweep(chain, speeds, d, init, solver)
     _raise_failed(base)
@@ -185,6 +198,8 @@ def critical_rates(
         for k in range(len(winners))
     ]
     analytic = two_element_closed_form(chain, d) if initial is None else None
+    cands = np.flatnonzero(stage_candidates(start_phases(chain, d, init), d)) + 1
+    unreachable = [int(i) for i in cands if i not in winners]
     return CriticalRates(
         direction="extend" if d > 0 else "contract",
         initial_state=base.initial_state,
@@ -192,16 +207,26 @@ def critical_rates(
         intervals=intervals,
         analytic=analytic,
         rate_range=(lo, hi),
+        unreachable=unreachable,
         swept=len(speeds),
     )
+
+
+def _as_start(initial):
+    if initial is None or isinstance(initial, Handoff):
+        return initial
+    return jnp.asarray(initial, dtype=float)
 
 
 def _raise_failed(result) -> None:
     if not result.ok.all():
         bad = np.flatnonzero(~result.ok)
+        why = result.result[bad[0]]
+        if why == "successful":
+            why = "no candidate reached its threshold within the stage horizon"
         raise SolverError(
             f"stage solve failed at {bad.size} of {result.ok.size} swept rates "
-            f"(first at |v| = {abs(result.rates[bad[0]]):.6g} mm/s: {result.result[bad[0]]}); "
+            f"(first at |v| = {abs(result.rates[bad[0]]):.6g} mm/s: {why}); "
             "raise solver.max_steps or check that some element can reach its threshold"
         )
 

@@ -173,3 +173,104 @@ def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, ti
     if title:
         fig.suptitle(title)
     return fig
+
+
+def plot_equilibria(curves, length: float | None = None, points=(), title: str = ""):
+    """Force against total length along every equilibrium branch (solid stable,
+    dashed unstable), coloured by how many elements are in "s"; the equilibria at
+    `length` marked."""
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    styles = {0: dict(color="k", lw=1.5), 1: dict(color=_color(0), lw=1.2), 2: dict(color="0.6", lw=0.8)}
+    for br in curves:
+        style = styles[min(br.state.count("s"), 2)]
+        _plot_masked(ax, br.length, br.force, br.stable, style)
+        _plot_masked(ax, br.length, br.force, ~br.stable, dict(style, ls="--"))
+    if length is not None:
+        ax.axvline(length, color="0.5", lw=0.8)
+        for eq in points:
+            ax.plot(length, eq.force, "o" if eq.stable else "s", color="k" if eq.stable else "w", mec="k", ms=6)
+            ax.annotate(eq.state, (length, eq.force), xytext=(5, 2), textcoords="offset points", fontsize=8)
+    ax.plot([], [], color="k", label="binary states")
+    ax.plot([], [], color=_color(0), label='one element in "s"')
+    ax.plot([], [], color="0.6", label='two or more in "s"')
+    ax.plot([], [], color="k", ls="--", label="unstable")
+    ax.set_xlabel("total length $L$ (mm)")
+    ax.set_ylabel("chain force $f$ (N)")
+    ax.set_title(title or "equilibrium branches at rest (solid stable, dashed unstable)")
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
+    """The transition diagram (paper Fig. 1d-f, 6a): binary states as nodes in columns
+    by their number of ones, one-flip transitions as arrows labelled with their rate
+    intervals (|v|, mm/s; extension above, contraction below), the stages of a plan
+    (`highlight`, a list of (state, next_state)) drawn bold."""
+    from itertools import combinations
+
+    cols = {}
+    for k in range(n + 1):
+        states = ["".join("1" if i in ones else "0" for i in range(n)) for ones in combinations(range(n), k)]
+        cols[k] = sorted(states, reverse=True)
+    pos = {}
+    height = max(len(v) for v in cols.values())
+    for k, states in cols.items():
+        for j, s in enumerate(states):
+            pos[s] = (2.2 * k, (j - (len(states) - 1) / 2) * (height / max(len(states), 1)) * 0.9)
+    fig, ax = plt.subplots(figsize=(3 + 2.4 * n, 1.5 + 0.75 * height))
+    for s, (x, y) in pos.items():
+        ax.text(
+            x,
+            y,
+            s,
+            ha="center",
+            va="center",
+            fontsize=10,
+            family="monospace",
+            bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="0.3"),
+            zorder=3,
+        )
+    bold = set(map(tuple, highlight))
+    for a in pos:
+        for i in range(n):
+            if a[i] != "0":
+                continue
+            b = a[:i] + "1" + a[i + 1 :]
+            for src, dst, sign in ((a, b, 1), (b, a, -1)):
+                (x0, y0), (x1, y1) = pos[src], pos[dst]
+                on = (src, dst) in bold
+                seen = (src, dst) in edges
+                color = ("C3" if on else ("C0" if sign > 0 else "C1")) if seen else "0.85"
+                ax.annotate(
+                    "",
+                    xy=(x1, y1),
+                    xytext=(x0, y0),
+                    arrowprops=dict(
+                        arrowstyle="-|>",
+                        color=color,
+                        lw=2.2 if on else 0.8,
+                        shrinkA=14,
+                        shrinkB=14,
+                        connectionstyle=f"arc3,rad={0.12 * sign}",
+                    ),
+                    zorder=2,
+                )
+                label = edges.get((src, dst))
+                if label:
+                    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2 + 0.12 * sign
+                    ax.text(
+                        xm,
+                        ym,
+                        f"{label[0]:.3g}-{label[1]:.3g}",
+                        fontsize=6.5,
+                        color=color,
+                        ha="center",
+                        va="bottom" if sign > 0 else "top",
+                        zorder=4,
+                    )
+    ax.set_xlim(-1, 2.2 * n + 1)
+    ys = [y for _, y in pos.values()]
+    ax.set_ylim(min(ys) - 1, max(ys) + 1)
+    ax.axis("off")
+    ax.set_title(title or "transitions and their rate intervals |v| (mm/s): blue extension, orange contraction")
+    return fig

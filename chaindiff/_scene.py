@@ -17,6 +17,7 @@ input:                          # optional
   initial: [0.0, 0.0]           # optional start configuration at rest (mm)
 solver: {name: dopri8, rtol: 1.0e-11, atol: 1.0e-13, max_steps: 16384}   # optional
 critical: {rates: [0.0, 1000.0]}                                          # optional
+motor: {rates: [1.0, 100.0]}      # optional: the rates plans may use (|v|, mm/s)
 ```
 
 Every problem raises `SceneError` with the key path of the offending value.
@@ -36,10 +37,10 @@ from ._chain import Chain, Element
 from ._errors import LawError, SceneError
 from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
-from ._schedule import Schedule
+from ._schedule import DEFAULT_MOTOR, Schedule
 from ._solver import SOLVERS, Solver
 
-_TOP = {"name", "description", "chain", "input", "solver", "critical"}
+_TOP = {"name", "description", "chain", "input", "solver", "critical", "motor"}
 _CHAIN = {"damping", "elements"}
 _COMMON = {"law", "series_spring", "series_damping"}
 _LAW_KEYS = {
@@ -64,6 +65,7 @@ class Scene:
     initial: np.ndarray | None
     solver: Solver
     rates: tuple[float, float]
+    motor: tuple[float, float]
     name: str
     source: str
     laws: tuple[AbstractLaw, ...]
@@ -103,7 +105,8 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     rate, schedule, duration, initial = _input(top.get("input"), len(elements))
     solver = _solver(top.get("solver"))
     rates = _critical(top.get("critical"))
-    return Scene(chain, rate, schedule, duration, initial, solver, rates, name, source, tuple(laws))
+    motor = _motor(top.get("motor"))
+    return Scene(chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws))
 
 
 # -- pieces ------------------------------------------------------------------------
@@ -285,6 +288,20 @@ def _critical(value):
     return (lo, hi)
 
 
+def _motor(value):
+    if value is None:
+        return DEFAULT_MOTOR
+    m = _mapping(value, "motor")
+    _keys(m, "motor", required={"rates"}, allowed={"rates"})
+    r = m["rates"]
+    if not isinstance(r, list) or len(r) != 2:
+        raise SceneError("motor.rates", "must be [lo, hi] (|v| in mm/s)")
+    lo, hi = _number(r[0], "motor.rates[0]"), _number(r[1], "motor.rates[1]")
+    if not 0 < lo < hi:
+        raise SceneError("motor.rates", "must satisfy 0 < lo < hi")
+    return (lo, hi)
+
+
 # -- primitives ----------------------------------------------------------------------
 
 
@@ -327,3 +344,68 @@ def _vector(value, path, n):
     if not isinstance(value, list) or len(value) != n:
         raise SceneError(path, f"must be a list of {n} numbers (one per element)")
     return np.array([_number(v, f"{path}[{k}]") for k, v in enumerate(value)])
+
+
+def scene_dict(scene: Scene, chain: Chain | None = None, schedule: Schedule | None = None) -> dict:
+    """A scene as plain data that `parse_scene` accepts: `scene` with its chain (or
+    `chain`, e.g. a designed one) and its input (or `schedule`)."""
+    chain = scene.chain if chain is None else chain
+    springs = dict(zip(chain.spring_index, np.asarray(chain.spring_stiffness)))
+    springs.update(zip(chain.fold_index, np.asarray(chain.fold_stiffness)))
+    fold_damping = dict(zip(chain.fold_index, np.asarray(chain.fold_damping)))
+    elements = []
+    for i in range(chain.n):
+        law = chain.law(i)
+        if isinstance(law, Trilinear):
+            spec = {
+                "law": "trilinear",
+                **{k: float(getattr(law, k)) for k in ("eps_max", "f_max", "eps_min", "f_min", "k1")},
+            }
+        else:
+            coeffs = np.asarray(law.coeffs)
+            last = max(3, int(np.max(np.flatnonzero(coeffs))) if np.any(coeffs) else 3)
+            spec = {"law": "polynomial", "coeffs": [float(c) for c in coeffs[: last + 1]]}
+        if i in springs:
+            spec["series_spring"] = float(springs[i])
+        if i in fold_damping:
+            spec["series_damping"] = float(fold_damping[i])
+        elements.append(spec)
+    damping = np.asarray(chain.damping)
+    out = {
+        "name": scene.name,
+        "chain": {
+            "damping": float(damping[0])
+            if damping.size and np.all(damping == damping[0])
+            else [float(c) for c in damping],
+            "elements": elements,
+        },
+    }
+    inp = {}
+    if schedule is not None:
+        inp["schedule"] = [[s.t_start, s.t_end, s.rate] for s in schedule.segments]
+    elif scene.schedule is not None:
+        inp["schedule"] = [[s.t_start, s.t_end, s.rate] for s in scene.schedule.segments]
+    elif scene.rate is not None:
+        inp["rate"] = scene.rate
+    if scene.duration is not None and schedule is None:
+        inp["duration"] = scene.duration
+    if inp:
+        out["input"] = inp
+    solver = scene.solver
+    if solver != Solver():
+        out["solver"] = {"name": solver.name, "rtol": solver.rtol, "atol": solver.atol, "max_steps": solver.max_steps}
+    out["critical"] = {"rates": list(scene.rates)}
+    out["motor"] = {"rates": list(scene.motor)}
+    return out
+
+
+def write_scene(data: dict, path: str | Path, header: str = "") -> Path:
+    """Write scene data as YAML atomically (temporary file, then rename)."""
+    path = Path(path)
+    text = (header if header.endswith("\n") or not header else header + "\n") + yaml.safe_dump(
+        data, sort_keys=False, default_flow_style=None
+    )
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path

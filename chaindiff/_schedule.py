@@ -11,6 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The range of |v| (mm/s) a motor is assumed to drive when a scene does not say.
+DEFAULT_MOTOR = (1.0, 100.0)
+
 
 @dataclass(frozen=True)
 class Segment:

@@ -6,7 +6,8 @@ to the boundary of the phase region it is in, stops the solve at each threshold
 crossing; the crossing element's phase is updated and the solve restarts from the
 event state. The condition is written to be positive inside the region and uses
 `direction=False` (down-crossings only), so a restart exactly on a threshold never
-re-triggers.
+re-triggers, while an element that turns straight back across it does (`EDGE` in
+`_stage`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from ._errors import ChainDiffError, SolverError
 from ._laws import PHASE_LABELS, Extrema, phase_of
 from ._schedule import Schedule
 from ._solver import Solver, result_message
+from ._stage import edge_offset
 from ._start import check_default_contraction_start, state_string
 
 MAX_TRANSITIONS = 10_000
@@ -43,9 +45,10 @@ def region_distances(p: Float[Array, " n"], phase: Int[Array, " n"], extrema: Ex
 @eqx.filter_jit
 def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver):
     extrema = chain.extrema()
+    offset = edge_offset(region_distances(chain.phase_coordinates(y0), phase, extrema))
 
     def cond_fn(t, y, args, **kwargs):
-        return jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema))
+        return jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset)
 
     ts = jnp.clip(grid, t0, t1)
     sol = dfx.diffeqsolve(
@@ -64,7 +67,7 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver):
     )
     (ts_out, t_end), (ys_out, y_end) = sol.ts, sol.ys
     t_end, y_end = t_end[0], y_end[0]
-    dist = region_distances(chain.phase_coordinates(y_end), phase, extrema)
+    dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
     event = sol.result == dfx.RESULTS.event_occurred
     ok = event | (sol.result == dfx.RESULTS.successful)
     return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, sol.result

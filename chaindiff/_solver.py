@@ -71,3 +71,12 @@ def result_message(result) -> str:
     if result == dfx.RESULTS.breakdown:
         return "the solver broke down (non-finite values): the chain may have left the laws' working range"
     return str(result)
+
+
+# Accuracy presets of the command line (`--accuracy`), chosen from the measured
+# work-precision diagram (benchmarks/work_precision.py; README "Accuracy and cost").
+ACCURACY = {
+    "fast": Solver(name="tsit5", rtol=1e-7, atol=1e-9),
+    "default": Solver(),
+    "precise": Solver(name="dopri8", rtol=1e-13, atol=1e-15),
+}

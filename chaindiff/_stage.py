@@ -27,10 +27,18 @@ from ._solver import Solver
 
 EXTEND, CONTRACT = 1, -1
 
+# A stage can start with an element exactly on its threshold: at a dynamic handoff the
+# element that just snapped sits on the boundary of its new phase. The event only
+# fires on a down-crossing from a positive value, so distances that start below EDGE
+# are lifted to EDGE: such an element triggers as soon as it moves back across, and
+# one moving away never does. Starts at rest are far from every threshold and are
+# not shifted.
+EDGE = 1e-9
 
-def candidates(chain: Chain, y0: Float[Array, " state"], direction: int) -> Bool[Array, " n"]:
-    """Elements that can snap in this stage: phase 0 when extending, 1 when contracting."""
-    return chain.phases(y0) == (0 if direction == EXTEND else 2)
+
+def edge_offset(d0: Float[Array, " n"]) -> Float[Array, " n"]:
+    """Offsets that lift initial distances below EDGE up to EDGE (0 elsewhere)."""
+    return jnp.maximum(0.0, EDGE - d0)
 
 
 def distances(p: Float[Array, " n"], extrema: Extrema, direction: int) -> Float[Array, " n"]:
@@ -81,9 +89,10 @@ def first_crossing(
     """Integrate at constant `rate` (mm/s, sign must match `direction`) from `y0` until
     the first element in `mask` reaches its threshold."""
     extrema = chain.extrema()
+    offset = edge_offset(distances(chain.phase_coordinates(y0), extrema, direction))
 
     def stage_distances(y):
-        d = distances(chain.phase_coordinates(y), extrema, direction)
+        d = distances(chain.phase_coordinates(y), extrema, direction) + offset
         return jnp.where(mask, d, jnp.inf)
 
     def cond_fn(t, y, args, **kwargs):
@@ -115,8 +124,8 @@ def pair_margin(
     chain: Chain,
     y0: Float[Array, " state"],
     rate: Float[Array, ""],
-    a: int,
-    b: int,
+    a: Int[Array, ""] | int,
+    b: Int[Array, ""] | int,
     direction: int,
     solver: Solver,
 ) -> Float[Array, ""]:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._chain import Chain
 from ._errors import ChainDiffError
@@ -36,13 +37,36 @@ def state_string(phases: ArrayLike) -> str:
     return "".join(PHASE_LABELS[int(p)] for p in np.asarray(phases))
 
 
-def start_state(chain: Chain, direction: int, initial: ArrayLike | None = None) -> Float[Array, " state"]:
+class Handoff(eqx.Module):
+    """A stage start given as a full ODE state `y` (shape `(chain.state_size,)`), not
+    necessarily at rest: the state a previous stage left (the dynamic handoff).
+
+    `phases` (codes 0, 1, 2 per element) is the state the previous stage reached. It
+    is given rather than recomputed because at a handoff the element that just
+    snapped sits exactly on its threshold, where recomputing its phase would be a
+    coin toss of rounding.
+    """
+
+    y: Float[Array, " state"]
+    phases: Int[Array, " n"]  # an array, not static: a new handoff must not recompile
+
+    def __init__(self, y, phases):
+        self.y = jnp.asarray(y)
+        self.phases = jnp.asarray(phases, dtype=int)
+
+
+def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None) -> Float[Array, " state"]:
     """ODE state at the start of a stage.
 
-    `initial` (shape `(N,)`, mm) is an explicit start configuration at rest; `None`
-    gives the default start of `direction`. Traceable in the chain's parameters, so
-    the default contraction start moves with the laws when they are differentiated.
+    `initial` is an explicit start configuration at rest (shape `(N,)`, mm), or a
+    `Handoff` state; `None` gives the default start of `direction`. Traceable in the
+    chain's parameters, so the default contraction start moves with the laws when
+    they are differentiated.
     """
+    if isinstance(initial, Handoff):
+        if initial.y.shape != (chain.state_size,):
+            raise ChainDiffError(f"handoff state needs {chain.state_size} entries, got {initial.y.shape}")
+        return initial.y
     if initial is not None:
         initial = jnp.asarray(initial, dtype=float)
         if initial.shape != (chain.n,):
@@ -53,6 +77,18 @@ def start_state(chain: Chain, direction: int, initial: ArrayLike | None = None) 
     if direction == EXTEND:
         return chain.rest_state()
     return chain.rest_state(phase1=[True] * chain.n)
+
+
+def start_phases(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None) -> np.ndarray:
+    """Phase codes of each element at the start of a stage (numpy, concrete)."""
+    if isinstance(initial, Handoff):
+        return np.asarray(initial.phases)
+    return np.asarray(chain.phases(start_state(chain, direction, initial)))
+
+
+def stage_candidates(phases: np.ndarray, direction: int) -> np.ndarray:
+    """Elements that can snap: phase 0 when extending, phase 1 when contracting."""
+    return np.asarray(phases) == (0 if direction == EXTEND else 2)
 
 
 def check_default_contraction_start(chain: Chain) -> None:

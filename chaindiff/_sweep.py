@@ -6,6 +6,8 @@ Three layers: `sweep` validates and converts; `_sweep_batch` is jitted and vmaps
 
 from __future__ import annotations
 
+import sys
+import time
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -17,15 +19,14 @@ from jaxtyping import Array, ArrayLike, Float
 from ._chain import Chain
 from ._errors import ChainDiffError
 from ._solver import Solver
-from ._stage import Crossing, candidates, first_crossing
-from ._start import direction_code, next_state, start_state, state_string
+from ._stage import Crossing, first_crossing
+from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
 
 
 @eqx.filter_jit
 def _sweep_batch(
-    chain: Chain, y0: Float[Array, " state"], speeds: Float[Array, " m"], direction: int, solver: Solver
+    chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction: int, solver: Solver
 ) -> Crossing:
-    mask = candidates(chain, y0, direction)
     return jax.vmap(lambda s: first_crossing(chain, y0, direction * s, mask, direction, solver))(speeds)
 
 
@@ -53,10 +54,21 @@ def sweep(
     chain: Chain,
     rates: ArrayLike,
     direction: str | int = "extend",
-    initial: ArrayLike | None = None,
+    initial: ArrayLike | Handoff | None = None,
     solver: Solver = Solver(),
+    chunk: int = 2048,
+    progress: bool | None = None,
 ) -> Sweep:
     """Which element wins the stage at each of `rates` (|v| in mm/s, shape `(m,)`).
+
+    **Arguments:**
+    - `direction`: "extend" or "contract"; the sign of `rates` is ignored.
+    - `initial`: start configuration at rest (mm, `(N,)`), a `Handoff` state, or
+      `None` for the direction's default start.
+    - `chunk`: rates per compiled call. The rates are sorted before chunking, so each
+      lock-step vmapped batch holds rates of similar cost, and memory stays bounded;
+      the last chunk is padded to the same shape, so one compilation serves all.
+    - `progress`: a progress bar on stderr (default: when there is more than one chunk).
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
     """
@@ -64,30 +76,76 @@ def sweep(
     speeds = np.abs(np.asarray(rates, dtype=float)).ravel()
     if speeds.size == 0 or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ChainDiffError("sweep rates must be finite and non-zero")
+    if chunk < 1:
+        raise ChainDiffError("chunk must be a positive number of rates")
     y0 = start_state(chain, d, initial)
-    mask = np.asarray(candidates(chain, y0, d))
+    phases = start_phases(chain, d, initial)
+    mask = stage_candidates(phases, d)
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
-    crossing = _sweep_batch(chain, y0, jnp.asarray(speeds), d, solver)
-    ok = np.asarray(crossing.ok)
-    winner = np.asarray(crossing.winner)
-    state0 = state_string(chain.phases(y0))
-    messages = [_result_text(r) for r in np.asarray(crossing.result._value)]
+    order = np.argsort(speeds)
+    size = min(chunk, speeds.size)
+    n_chunks = -(-speeds.size // size)
+    show = n_chunks > 1 if progress is None else progress
+    winner = np.empty(speeds.size, int)
+    time_ = np.empty(speeds.size)
+    ok = np.empty(speeds.size, bool)
+    code = np.empty(speeds.size, int)
+    bar = _Progress(n_chunks, speeds.size) if show else None
+    for k in range(n_chunks):
+        idx = order[k * size : (k + 1) * size]
+        batch = np.full(size, speeds[idx[-1]])
+        batch[: idx.size] = speeds[idx]
+        crossing = _sweep_batch(chain, y0, jnp.asarray(mask), jnp.asarray(batch), d, solver)
+        m = idx.size
+        winner[idx] = np.asarray(crossing.winner)[:m]
+        time_[idx] = np.asarray(crossing.time)[:m]
+        ok[idx] = np.asarray(crossing.ok)[:m]
+        code[idx] = np.asarray(crossing.result._value)[:m]
+        if bar is not None:
+            bar.update(k + 1)
+    if bar is not None:
+        bar.close()
+    state0 = state_string(phases)
     return Sweep(
         initial_state=state0,
         rates=d * speeds,
         element=np.where(ok, winner + 1, 0),
         next_state=[next_state(state0, int(w), d) if good else "" for w, good in zip(winner, ok)],
-        time=np.asarray(crossing.time),
+        time=time_,
         ok=ok,
-        result=messages,
+        result=[_result_text(c) for c in code],
     )
 
 
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, total: int, rates: int):
+        self.total, self.rates, self.t0 = total, rates, time.perf_counter()
+
+    def update(self, done: int) -> None:
+        width = 30
+        fill = int(width * done / self.total)
+        elapsed = time.perf_counter() - self.t0
+        sys.stderr.write(
+            f"\rsweep {'#' * fill}{'.' * (width - fill)} {done}/{self.total} chunks ({self.rates} rates) {elapsed:6.1f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
 def _result_text(code: int) -> str:
+    return _RESULT_NAMES.get(int(code), str(code))
+
+
+def _result_names() -> dict[int, str]:
     import diffrax as dfx
 
-    for name, item in dfx.RESULTS._name_to_item.items():
-        if int(item._value) == int(code):
-            return name
-    return str(code)
+    return {int(item._value): name for name, item in dfx.RESULTS._name_to_item.items()}
+
+
+_RESULT_NAMES = _result_names()

@@ -1,0 +1,197 @@
+"""The transition atlas: every extension order and every contraction order of a chain,
+which complete cycles one motor can drive, and with which rate intervals.
+
+Plans share prefixes: the handoff after "3, 2" is the same whatever comes next, so the
+orders are explored as a tree, one winning-interval computation per node (one sweep
+plus a bisection per change of winner). Each complete cycle found this way is then
+replayed (`simulate` under its schedule alone) and counted only if the replay visits
+its states: the count is exact because every counted cycle was proved by replay.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+import time
+from dataclasses import dataclass, field
+from math import factorial
+
+from ._chain import Chain
+from ._plan import Plan, PlanError, Stage, StageRunner, verify
+from ._schedule import DEFAULT_MOTOR
+from ._solver import Solver
+from ._stage import CONTRACT, EXTEND
+from ._start import Handoff
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One complete cycle: its orders, whether it replays, and why not if not."""
+
+    extend: tuple[int, ...]
+    contract: tuple[int, ...]
+    verified: bool
+    reason: str = ""
+    plan: Plan | None = None
+
+
+@dataclass(frozen=True)
+class Atlas:
+    """All (N!)^2 cycles of a chain within a motor range."""
+
+    n: int
+    motor: tuple[float, float]
+    cycles: list[Cycle]
+    edges: dict[tuple[str, str], list[tuple[float, float]]] = field(default_factory=dict)
+
+    @property
+    def cycles_total(self) -> int:
+        return factorial(self.n) ** 2
+
+    @property
+    def achievable(self) -> list[Cycle]:
+        return [c for c in self.cycles if c.verified]
+
+    @property
+    def narrowest(self) -> tuple[Cycle, Stage] | None:
+        """The achievable cycle stage with the narrowest winning interval."""
+        best = None
+        for c in self.achievable:
+            s = c.plan.narrowest
+            if best is None or abs(s.rates[1] - s.rates[0]) < abs(best[1].rates[1] - best[1].rates[0]):
+                best = (c, s)
+        return best
+
+    def extension_orders(self) -> dict[tuple[int, ...], bool]:
+        """Whether each extension order is part of some achievable cycle."""
+        out: dict[tuple[int, ...], bool] = {}
+        for c in self.cycles:
+            out[c.extend] = out.get(c.extend, False) or c.verified
+        return out
+
+    def to_dict(self) -> dict:
+        narrow = self.narrowest
+        return {
+            "n": self.n,
+            "motor": list(self.motor),
+            "cycles_total": self.cycles_total,
+            "cycles_achievable": len(self.achievable),
+            "narrowest_interval": None
+            if narrow is None
+            else {
+                "rates": list(narrow[1].rates),
+                "width": abs(narrow[1].rates[1] - narrow[1].rates[0]),
+                "element": narrow[1].element,
+                "state": narrow[1].state,
+                "extend": list(narrow[0].extend),
+                "contract": list(narrow[0].contract),
+            },
+            "extension_orders": [{"order": list(k), "achievable": v} for k, v in self.extension_orders().items()],
+            "cycles": [
+                {
+                    "extend": list(c.extend),
+                    "contract": list(c.contract),
+                    "verified": c.verified,
+                    **(
+                        {
+                            "stages": [
+                                {"element": s.element, "rates": list(s.rates), "rate": s.rate} for s in c.plan.stages
+                            ]
+                        }
+                        if c.plan
+                        else {"reason": c.reason}
+                    ),
+                }
+                for c in self.cycles
+            ],
+        }
+
+
+def atlas(
+    chain: Chain,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+    progress: bool = False,
+) -> Atlas:
+    """Explore every extension and contraction order of `chain` within `motor` (|v|
+    range, mm/s) and replay every cycle found. Progress on stderr if `progress`."""
+    runner = StageRunner(chain, motor, solver)
+    n = chain.n
+    start = Handoff(chain.rest_state(), [0] * n)
+    extensions = _explore(runner, start, 0.0, EXTEND, tuple(range(1, n + 1)))
+    cycles: list[Cycle] = []
+    edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    t0 = time.perf_counter()
+    done, total = 0, factorial(n) ** 2
+    contract_orders = list(itertools.permutations(range(1, n + 1)))
+    for ext_order, ext_result in extensions.items():
+        if isinstance(ext_result, str):
+            cycles += [Cycle(ext_order, c, False, ext_result) for c in contract_orders]
+            done += len(contract_orders)
+            _report(progress, done, total, t0)
+            continue
+        ext_stages, handoff = ext_result
+        contractions = _explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
+        for con_order, con_result in contractions.items():
+            if isinstance(con_result, str):
+                cycles.append(Cycle(ext_order, con_order, False, con_result))
+            else:
+                stages = ext_stages + con_result[0]
+                try:
+                    plan = verify(chain, stages, solver)
+                except PlanError as err:
+                    cycles.append(Cycle(ext_order, con_order, False, str(err)))
+                else:
+                    cycles.append(Cycle(ext_order, con_order, True, plan=plan))
+                    for s in stages:
+                        edges.setdefault((s.state, s.next_state), []).append(s.rates)
+            done += 1
+            _report(progress, done, total, t0)
+    if progress:
+        sys.stderr.write("\n")
+    cycles.sort(key=lambda c: (c.extend, c.contract))
+    return Atlas(n, runner.motor, cycles, edges)
+
+
+def _explore(runner: StageRunner, start: Handoff, t0: float, direction: int, remaining: tuple[int, ...]):
+    """Every order of `remaining` from `start`: order -> (stages, end handoff), or
+    order -> reason (str) naming the first stage that fails."""
+    out: dict[tuple[int, ...], object] = {}
+
+    def walk(start, t, left, prefix, stages):
+        if not left:
+            out[prefix] = (stages, start)
+            return
+        options = runner.options(start, direction)
+        for element in left:
+            rest = tuple(e for e in left if e != element)
+            interval, reason = options[element]
+            if interval is None:
+                why = f"stage {len(stages) + 1 if direction == EXTEND else runner.chain.n + len(stages) + 1} ({'extend' if direction > 0 else 'contract'}, element {element}): {reason}"
+                for tail in itertools.permutations(rest):
+                    out[prefix + (element,) + tail] = why
+                continue
+            try:
+                nxt, stage = runner.run(start, t, element, direction, interval)
+            except PlanError as err:
+                for tail in itertools.permutations(rest):
+                    out[prefix + (element,) + tail] = str(err)
+                continue
+            walk(nxt, stage.t_end, rest, prefix + (element,), stages + [stage])
+
+    walk(start, t0, remaining, (), [])
+    return out
+
+
+def _report(progress: bool, done: int, total: int, t0: float) -> None:
+    if progress:
+        sys.stderr.write(f"\ratlas: {done}/{total} cycles  {time.perf_counter() - t0:6.1f} s")
+        sys.stderr.flush()
+
+
+def edge_label(intervals: list[tuple[float, float]]) -> tuple[float, float] | None:
+    """The rates (|v|) that select a transition from every handoff seen: the
+    intersection of its intervals, or `None` if they share none."""
+    lo = max(min(abs(a), abs(b)) for a, b in intervals)
+    hi = min(max(abs(a), abs(b)) for a, b in intervals)
+    return (lo, hi) if hi > lo else None

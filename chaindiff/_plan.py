@@ -1,0 +1,249 @@
+"""Cycle plans: one motor, a piecewise-constant rate schedule that makes the elements
+snap in a requested order (MODEL.md section 5), proved by replay.
+
+A plan starts at rest at e = 0 at t = 0. Stage k starts from the state stage k-1
+actually left (the dynamic handoff, still moving) and holds one rate, chosen at the
+geometric middle of the interval in which the requested element wins from that
+state (within the motor's range). The stage ends, and the rate switches, when that
+element has entered its new phase. The proof: `simulate` under the schedule alone
+must visit the requested binary states in order; a plan that does not replay is not
+returned.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import diffrax as dfx
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from ._chain import Chain
+from ._critical import critical_rates
+from ._errors import ChainDiffError
+from ._schedule import DEFAULT_MOTOR, Schedule, Segment
+from ._simulate import Simulation, simulate
+from ._solver import Solver, result_message
+from ._stage import CONTRACT, EXTEND, horizon
+from ._start import Handoff, next_state, stage_candidates, state_string
+
+
+class PlanError(ChainDiffError):
+    """An order that cannot be driven: names the first stage that fails and why."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a plan: `element` (1-based) snaps in `direction` (+1/-1) from
+    `state` to `next_state`; `rates` is its winning interval (signed, by increasing
+    |v|, clipped to the motor range), `rate` the rate held, `t_start`/`t_end` in s."""
+
+    element: int
+    direction: int
+    state: str
+    next_state: str
+    rates: tuple[float, float]
+    rate: float
+    t_start: float
+    t_end: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A verified plan: the schedule, the binary states it visits, its stages, and
+    the replay that proves it."""
+
+    schedule: Schedule
+    states: list[str]
+    stages: list[Stage]
+    replay: Simulation
+    verified: bool = True
+
+    @property
+    def narrowest(self) -> Stage:
+        """The stage whose winning interval is narrowest (in |v|)."""
+        return min(self.stages, key=lambda s: abs(s.rates[1] - s.rates[0]))
+
+    def to_dict(self) -> dict:
+        return {
+            "schedule": self.schedule.to_list(),
+            "states": self.states,
+            "stages": [
+                {
+                    "element": s.element,
+                    "direction": "extend" if s.direction > 0 else "contract",
+                    "rates": list(s.rates),
+                    "rate": s.rate,
+                }
+                for s in self.stages
+            ],
+            "verified": self.verified,
+        }
+
+
+@eqx.filter_jit
+def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver):
+    """Integrate at `rate` from `y0` until `element` (traced index) has entered its new
+    phase: crossed eps_min going up, or eps_max going down."""
+    ext = chain.extrema()
+    width = ext.eps_min[element] - ext.eps_max[element]
+
+    def cond_fn(t, y, args, **kwargs):
+        p = chain.phase_coordinates(y)[element]
+        if direction == EXTEND:
+            return (ext.eps_min[element] - p) / width
+        return (p - ext.eps_max[element]) / width
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(chain.vector_field),
+        solver.diffrax_solver(),
+        t0=0.0,
+        t1=horizon(chain, y0, jnp.abs(rate), ext),
+        dt0=None,
+        y0=y0,
+        args=rate,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=solver.controller(),
+        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
+        max_steps=solver.max_steps,
+        throw=False,
+    )
+    return sol.ts[0], sol.ys[0], sol.result == dfx.RESULTS.event_occurred, sol.result
+
+
+def choose_rate(interval: tuple[float, float]) -> float:
+    """The speed well inside [a, b]: their geometric mean (equal relative margin)."""
+    a, b = interval
+    return float(np.sqrt(a * b))
+
+
+def _widest(intervals, element: int, motor) -> tuple[float, float] | None:
+    """The widest (in log |v|) interval within `motor` in which `element` wins."""
+    best = None
+    for iv in intervals:
+        if iv.element != element:
+            continue
+        a, b = sorted(abs(r) for r in iv.rates)
+        a, b = max(a, motor[0]), min(b, motor[1])
+        if b > a and (best is None or b / a > best[1] / best[0]):
+            best = (a, b)
+    return best
+
+
+class StageRunner:
+    """Runs stages from handoffs: the shared step of `plan_cycle` and the atlas."""
+
+    def __init__(self, chain: Chain, motor=DEFAULT_MOTOR, solver: Solver = Solver()):
+        lo, hi = float(motor[0]), float(motor[1])
+        if not 0 < lo < hi:
+            raise ChainDiffError(f"motor range must satisfy 0 < lo < hi, got {lo}:{hi}")
+        self.chain, self.motor, self.solver = chain, (lo, hi), solver
+
+    def options(self, start: Handoff, direction: int) -> dict[int, tuple[tuple[float, float] | None, str]]:
+        """For each element (1-based): its winning interval of speeds from `start`
+        within the motor range and an empty reason, or `None` and why not. One
+        critical-rate search serves every candidate."""
+        phases = np.asarray(start.phases)
+        state = state_string(phases)
+        mask = stage_candidates(phases, direction)
+        want = "0" if direction == EXTEND else "1"
+        out = {
+            j + 1: (None, f"element {j + 1} is in phase {state[j]} in state {state}, not {want}")
+            for j in range(phases.size)
+            if not mask[j]
+        }
+        if mask.sum() == 1:
+            out[int(np.flatnonzero(mask)[0]) + 1] = (self.motor, "")
+            return out
+        result = critical_rates(self.chain, direction, start, rates=self.motor, solver=self.solver, count=24)
+        winners = ", ".join(
+            f"element {iv.element} for |v| in [{abs(iv.rates[0]):.4g}, {abs(iv.rates[1]):.4g}]"
+            for iv in result.intervals
+        )
+        for j in np.flatnonzero(mask):
+            interval = _widest(result.intervals, j + 1, self.motor)
+            reason = (
+                ""
+                if interval
+                else (
+                    f"element {j + 1} never snaps first from {state} for |v| in "
+                    f"[{self.motor[0]:g}, {self.motor[1]:g}] mm/s ({winners})"
+                )
+            )
+            out[j + 1] = (interval, reason)
+        return out
+
+    def run(self, start: Handoff, t0: float, element: int, direction: int, interval) -> tuple[Handoff, Stage]:
+        """Hold the rate chosen in `interval` until `element` has entered its new phase."""
+        rate = direction * choose_rate(interval)
+        t, y, ok, result = _run_stage(
+            self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, self.solver
+        )
+        state = state_string(start.phases)
+        if not bool(ok):
+            raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {result_message(result)}")
+        phases = [int(x) for x in np.asarray(start.phases)]
+        phases[element - 1] = 2 if direction == EXTEND else 0
+        actual = np.asarray(self.chain.phases(y))
+        others = [j for j in range(len(phases)) if j != element - 1 and actual[j] != phases[j]]
+        if others:
+            moved = ", ".join(f"element {j + 1} ({state[j]} -> {state_string([actual[j]])})" for j in others)
+            raise PlanError(f"while element {element} snapped from {state} at {rate:g} mm/s, {moved} changed phase too")
+        signed = (direction * interval[0], direction * interval[1])
+        stage = Stage(
+            element, direction, state, next_state(state, element - 1, direction), signed, rate, t0, t0 + float(t)
+        )
+        return Handoff(y, phases), stage
+
+
+def plan_cycle(
+    chain: Chain,
+    extend_order: Sequence[int],
+    contract_order: Sequence[int] | None = None,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+) -> Plan:
+    """A verified schedule that snaps the elements in `extend_order` (1-based, e.g.
+    (3, 2, 4, 1): element 3 first) from rest at e = 0, then in `contract_order`.
+
+    Raises `PlanError` naming the first stage that cannot be selected and why, or
+    if the schedule does not replay.
+    """
+    n = chain.n
+    orders = [(list(extend_order), EXTEND)] + ([(list(contract_order), CONTRACT)] if contract_order is not None else [])
+    for order, d in orders:
+        if sorted(order) != list(range(1, n + 1)):
+            raise ChainDiffError(
+                f"{'extend' if d > 0 else 'contract'} order must be a permutation of 1..{n}, got {order}"
+            )
+    runner = StageRunner(chain, motor, solver)
+    start = Handoff(chain.rest_state(), (0,) * n)
+    t, stages = 0.0, []
+    for order, d in orders:
+        for element in order:
+            interval, reason = runner.options(start, d)[element]
+            if interval is None:
+                k = len(stages) + 1
+                raise PlanError(f"stage {k} ({'extend' if d > 0 else 'contract'}, element {element}): {reason}")
+            start, stage = runner.run(start, t, element, d, interval)
+            stages.append(stage)
+            t = stage.t_end
+    return verify(chain, stages, solver)
+
+
+def verify(chain: Chain, stages: list[Stage], solver: Solver) -> Plan:
+    """Replay the schedule of `stages` alone and check the binary states visited."""
+    schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages))
+    wanted = [stages[0].state] + [s.next_state for s in stages]
+    # Hold (v = 0) for a while after the last switch, so that the last snap, which
+    # the schedule ends on, completes in the replay too.
+    settle = 20 * chain.relaxation_time()
+    replay = simulate(chain, schedule, initial=np.zeros(chain.n), duration=schedule.end + settle, solver=solver)
+    if replay.binary_states != wanted:
+        raise PlanError(
+            f"the schedule does not replay: it visits {' -> '.join(replay.binary_states)} "
+            f"instead of {' -> '.join(wanted)}"
+        )
+    return Plan(schedule, wanted, stages, replay)
