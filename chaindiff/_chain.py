@@ -146,24 +146,31 @@ class Chain(eqx.Module):
                 return jax.tree.map(lambda x, k=k: x[k], laws)
         raise IndexError(i)
 
-    def _gather(self, method: str, p: Float[Array, " n"]) -> Float[Array, " n"]:
+    def _gather(self, method: str, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
+        if branch is not None:
+            method = f"branch_{method}"
+            call = lambda law, x, b: getattr(law, method)(x, b)  # noqa: E731
+        else:
+            call = lambda law, x, b: getattr(law, method)(x)  # noqa: E731
+            branch = p  # unused placeholder with the right shape
         if len(self.laws) == 1:
-            return jax.vmap(lambda law, x: getattr(law, method)(x))(self.laws[0], p)
+            return jax.vmap(call)(self.laws[0], p, branch)
         out = jnp.zeros_like(p)
         for laws, idx in zip(self.laws, self.law_index):
             idx = np.asarray(idx)
-            out = out.at[idx].set(jax.vmap(lambda law, x: getattr(law, method)(x))(laws, p[idx]))
+            out = out.at[idx].set(jax.vmap(call)(laws, p[idx], branch[idx]))
         return out
 
     # -- per-element quantities -------------------------------------------------------
 
-    def bistable_force(self, p: Float[Array, " n"]) -> Float[Array, " n"]:
-        """Force (N) of each element's bistable part at its elongation `p` (mm)."""
-        return self._gather("force", p)
+    def bistable_force(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
+        """Force (N) of each element's bistable part at its elongation `p` (mm); with
+        `branch` (see `stage_vector_field`), on the given branches."""
+        return self._gather("force", p, branch)
 
-    def bistable_stiffness(self, p: Float[Array, " n"]) -> Float[Array, " n"]:
+    def bistable_stiffness(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """dF_b/dp (N/mm) of each element's bistable part."""
-        return self._gather("stiffness", p)
+        return self._gather("stiffness", p, branch)
 
     @eqx.filter_jit
     def extrema(self) -> Extrema:
@@ -274,10 +281,26 @@ class Chain(eqx.Module):
         dx_N/dt = rate; de_i/dt = dx_i/dt - dx_{i-1}/dt.
         """
         del t
+        return self._field(y, rate, None)
+
+    def stage_vector_field(self, t, y: Float[Array, " state"], args) -> Float[Array, " state"]:
+        """The vector field of a stage up to its first crossing, `args = (rate, branch)`.
+
+        `branch[i]` is -1 for the element's own law, or the phase (0 or 2) whose branch
+        it stays on: a candidate cannot leave its branch before the stage's first
+        crossing, so using that branch's smooth extension changes nothing before the
+        event, and removes the kink of a tri-linear law from the step that contains it
+        (the event is then located, and differentiated, on a smooth solution).
+        """
+        del t
+        rate, branch = args
+        return self._field(y, rate, branch)
+
+    def _field(self, y, rate, branch):
         n = self.n
         q = y[:n]
         p = self.phase_coordinates(y)
-        f_b = self.bistable_force(p)
+        f_b = self.bistable_force(p, branch)
         f = f_b
         if self.fold_index:
             idx = np.asarray(self.fold_index)
@@ -289,7 +312,7 @@ class Chain(eqx.Module):
         de = jnp.diff(node_rate)
         if self.spring_index:
             idx = np.asarray(self.spring_index)
-            k_b = self.bistable_stiffness(q)[idx]
+            k_b = self.bistable_stiffness(q, branch)[idx]
             de = de.at[idx].divide(1.0 + k_b / self.spring_stiffness)
         if self.fold_index:
             idx = np.asarray(self.fold_index)

@@ -70,6 +70,16 @@ class AbstractLaw(eqx.Module):
     def spinodal_stiffness(self) -> float:
         """max |dF/deps| on the spinodal branch, in N/mm (concrete, for validation)."""
 
+    def branch_force(self, eps: ArrayLike, branch: Int[Array, ""]) -> Float[Array, "..."]:
+        """F on the smooth extension of branch `branch` (0 or 2; -1: the law itself).
+        A smooth law is its own extension on every branch."""
+        del branch
+        return self.force(eps)
+
+    def branch_stiffness(self, eps: ArrayLike, branch: Int[Array, ""]) -> Float[Array, "..."]:
+        del branch
+        return self.stiffness(eps)
+
     def phase(self, eps: ArrayLike) -> Int[Array, "..."]:
         """Phase code of `eps` (0, 1, 2 for "0", "s", "1")."""
         return phase_of(eps, self.extrema())
@@ -116,6 +126,16 @@ class Trilinear(AbstractLaw):
             self.k0 + 0 * eps,
             jnp.where(eps <= self.eps_min, slope_s + 0 * eps, self.k1 + 0 * eps),
         )
+
+    def branch_force(self, eps, branch):
+        eps = jnp.asarray(eps)
+        phase0 = self.k0 * eps
+        phase1 = self.f_min + self.k1 * (eps - self.eps_min)
+        return jnp.where(branch == 0, phase0, jnp.where(branch == 2, phase1, self.force(eps)))
+
+    def branch_stiffness(self, eps, branch):
+        eps = jnp.asarray(eps)
+        return jnp.where(branch == 0, self.k0 + 0 * eps, jnp.where(branch == 2, self.k1 + 0 * eps, self.stiffness(eps)))
 
     def extrema(self):
         return Extrema(self.eps_max, self.f_max, self.eps_min, self.f_min)

@@ -23,7 +23,8 @@ class Solver(eqx.Module):
     """How to integrate the chain: a diffrax solver, tolerances and a step budget.
 
     **Arguments:**
-    - `name`: one of `SOLVERS` ("dopri8" default; "kvaerno5" is implicit, for stiff
+    - `name`: one of `SOLVERS` ("tsit5" default: the cheapest at equal accuracy in
+      benchmarks/work_precision.py; "kvaerno5" is implicit, for stiff
       chains such as folding series springs).
     - `rtol`, `atol`: PID step-size controller tolerances (atol in mm).
     - `max_steps`: step budget of one solve; reaching it is reported as an error.
@@ -31,7 +32,7 @@ class Solver(eqx.Module):
       crossings on the dense interpolant.
     """
 
-    name: str = eqx.field(static=True, default="dopri8")
+    name: str = eqx.field(static=True, default="tsit5")
     rtol: float = eqx.field(static=True, default=1e-11)
     atol: float = eqx.field(static=True, default=1e-13)
     max_steps: int = eqx.field(static=True, default=16384)

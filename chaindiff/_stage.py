@@ -99,14 +99,15 @@ def first_crossing(
         return jnp.min(stage_distances(y))
 
     t1 = horizon(chain, y0, jnp.abs(rate), extrema)
+    branch = jnp.where(mask, 0 if direction == EXTEND else 2, -1)
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(chain.vector_field),
+        dfx.ODETerm(chain.stage_vector_field),
         solver.diffrax_solver(),
         t0=0.0,
         t1=t1,
         dt0=None,
         y0=y0,
-        args=rate,
+        args=(rate, branch),
         saveat=dfx.SaveAt(t1=True),
         stepsize_controller=solver.controller(),
         event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),

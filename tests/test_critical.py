@@ -145,3 +145,56 @@ def test_two_element_linear_closed_form_is_the_papers_formula():
     vt = out["transcendental"] * c / fbar
     np.testing.assert_allclose(vt * (1 - np.exp(-4 / vt)), 2 * (1 - beta), rtol=1e-13)
     np.testing.assert_allclose(out["asymptotic"] * c / fbar, 2 * (1 - beta), rtol=1e-13)
+
+
+def _chain(f_max, laws="trilinear"):
+    return cd.Chain([cd.Trilinear(2.0, f, 6.0, -f) for f in f_max], PAPER_C)
+
+
+@pytest.mark.parametrize("f_max", [(0.30, 0.33, 0.42), (0.30, 0.33, 0.42, 0.62)])
+def test_n_element_critical_rates_agree_with_a_tight_reference(f_max):
+    chain = _chain(f_max)
+    result = cd.critical_rates(chain, "extend", rates=(0.0, 300.0))
+    n = len(f_max)
+    assert [iv.element for iv in result.intervals] == list(range(1, n + 1))  # every element wins somewhere
+    assert result.unreachable == []
+    for k, v in enumerate(result.critical_rates):
+        ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), k, k + 1, +1, solver=TIGHT)
+        np.testing.assert_allclose(v, float(ref), rtol=1e-8)
+
+
+def test_candidates_that_never_win_are_reported_unreachable():
+    # Element 2 is much stronger than element 3: the driven-end element takes over
+    # straight from element 1 and element 2 never snaps first from 000.
+    chain = _chain((0.30, 0.60, 0.62))
+    result = cd.critical_rates(chain, "extend", rates=(0.0, 300.0))
+    assert result.unreachable == [2]
+    assert [iv.element for iv in result.intervals] == [1, 3]
+
+
+def test_critical_rate_gradient_three_elements():
+    chain = _chain((0.30, 0.33, 0.42))
+    v = cd.critical_rates(chain, "extend", rates=(0.0, 300.0)).critical_rates[1]
+    f = lambda c: cd.critical_rate(c, (0.97 * v, 1.03 * v), 1, 2, +1, solver=TIGHT)  # noqa: E731
+    grad = eqx.filter_grad(f)(chain)
+    law = grad.laws[0]
+    # Between elements 2 and 3 the result depends on their thresholds (and on element 1
+    # through the dynamics), not on eps_min or f_min, which no stage reaches.
+    fd_fmax = central_difference(
+        lambda x: float(f(eqx.tree_at(lambda c: c.laws[0].f_max, chain, jnp.asarray(x)))),
+        np.asarray(chain.laws[0].f_max),
+        rel=1e-4,
+    )
+    fd_c = central_difference(
+        lambda x: float(f(eqx.tree_at(lambda c: c.damping, chain, jnp.asarray(x)))), np.asarray(chain.damping), rel=1e-4
+    )
+    fd_emax = central_difference(
+        lambda x: float(f(eqx.tree_at(lambda c: c.laws[0].eps_max, chain, jnp.asarray(x)))),
+        np.asarray(chain.laws[0].eps_max),
+        rel=1e-4,
+    )
+    scale = float(np.max(np.abs(np.asarray(law.f_max))))
+    np.testing.assert_allclose(np.asarray(law.f_max), fd_fmax, rtol=1e-6, atol=1e-8 * scale)
+    np.testing.assert_allclose(np.asarray(law.eps_max), fd_emax, rtol=1e-6, atol=1e-8 * scale)
+    np.testing.assert_allclose(np.asarray(grad.damping), fd_c, rtol=1e-6, atol=1e-8 * scale)
+    np.testing.assert_allclose(np.asarray(law.f_min), 0.0, atol=1e-8 * scale)

@@ -1,0 +1,71 @@
+"""Cycle plans and the atlas: every plan is proved by replay; unreachable orders say
+which stage fails and why; the atlas counts only replayed cycles."""
+
+from math import factorial
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chaindiff as cd
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+@pytest.fixture(scope="module")
+def three():
+    return cd.load_scene(CONFIGS / "three_element.yaml").chain
+
+
+def test_plan_replays_the_requested_states(three):
+    plan = cd.plan_cycle(three, (3, 1, 2), (2, 3, 1))
+    assert plan.states == ["000", "001", "101", "111", "101", "100", "000"]
+    assert plan.replay.binary_states == plan.states  # the proof
+    assert [s.element for s in plan.stages] == [3, 1, 2, 2, 3, 1]
+    for stage in plan.stages:
+        lo, hi = sorted(abs(r) for r in stage.rates)
+        assert lo < abs(stage.rate) < hi  # well inside: the geometric middle
+        np.testing.assert_allclose(abs(stage.rate), np.sqrt(lo * hi))
+        assert np.sign(stage.rate) == stage.direction
+    seg = plan.schedule.segments
+    assert seg[0].t_start == 0.0
+    assert all(a.t_end == b.t_start for a, b in zip(seg, seg[1:]))  # switched as each stage ends
+
+
+def test_each_stage_starts_from_the_dynamic_handoff(three):
+    """Stage 2's interval differs from the interval computed from rest in state 001:
+    the chain is still moving when the rate switches."""
+    plan = cd.plan_cycle(three, (3, 1, 2))
+    stage2 = plan.stages[1]
+    t = stage2.t_start
+    k = np.searchsorted(plan.replay.times, t)
+    moving = np.abs(np.diff(plan.replay.elongations[k - 2 : k], axis=0)).max()
+    assert moving > 1e-6
+
+
+def test_unreachable_order_names_the_stage_and_why():
+    pair = cd.load_scene(CONFIGS / "paper_two_element.yaml").chain
+    with pytest.raises(
+        cd.PlanError, match=r"stage 1 \(extend, element 2\): element 2 never snaps first from 00 for \|v\| in \[1, 20\]"
+    ):
+        cd.plan_cycle(pair, (2, 1), motor=(1.0, 20.0))
+    with pytest.raises(cd.ChainDiffError, match="permutation"):
+        cd.plan_cycle(pair, (1, 1))
+
+
+def test_atlas_of_three_elements(three):
+    result = cd.atlas(three)
+    assert result.cycles_total == factorial(3) ** 2 == len(result.cycles)
+    for cycle in result.achievable:
+        assert cycle.plan.replay.binary_states == cycle.plan.states  # counted only if replayed
+    assert len(result.achievable) == 36
+    doc = result.to_dict()
+    assert doc["cycles_achievable"] == 36 and doc["narrowest_interval"]["width"] > 1.0
+
+
+def test_atlas_with_a_narrow_motor_counts_fewer_cycles(three):
+    result = cd.atlas(three, motor=(1.0, 8.0))
+    doc = result.to_dict()
+    assert 0 < doc["cycles_achievable"] < 36
+    failed = [c for c in result.cycles if not c.verified]
+    assert all("never snaps first" in c.reason or "replay" in c.reason or "changed phase" in c.reason for c in failed)

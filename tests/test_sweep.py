@@ -1,0 +1,40 @@
+"""Batched sweeps equal a Python loop of single solves; failures are masked."""
+
+import jax.numpy as jnp
+import numpy as np
+
+import chaindiff as cd
+from chaindiff._stage import first_crossing
+
+
+def test_sweep_equals_a_loop_of_single_solves(trilinear_pair):
+    rates = np.array([30.0, 5.0, 26.0, 27.0, 80.0, 12.0, 26.5])  # unsorted on purpose
+    result = cd.sweep(trilinear_pair, rates, "extend", chunk=3)  # three chunks, one padded
+    mask = jnp.array([True, True])
+    solver = cd.Solver()
+    for k, v in enumerate(rates):
+        single = first_crossing(trilinear_pair, jnp.zeros(2), jnp.asarray(v), mask, +1, solver)
+        assert result.element[k] == int(single.winner) + 1
+        # Under vmap the event's Newton iterations stop for the batch, not per member:
+        # crossing times agree to the event tolerance scale, classification exactly.
+        np.testing.assert_allclose(result.time[k], float(single.time), rtol=0, atol=1e-10)
+    v_c = cd.critical_rates(trilinear_pair).critical_rates[0]
+    np.testing.assert_array_equal(result.element, np.where(rates < v_c, 1, 2))
+    assert result.next_state == ["01" if v > v_c else "10" for v in rates]
+    assert result.ok.all() and set(result.result) == {"event_occurred"}
+
+
+def test_contraction_sweep_from_an_explicit_start(trilinear_pair):
+    start = [8.1, 8.1]
+    result = cd.sweep(trilinear_pair, [-5.0, -100.0], "contract", initial=start)
+    assert result.initial_state == "11"
+    np.testing.assert_array_equal(result.rates, [-5.0, -100.0])
+    np.testing.assert_array_equal(result.element, [1, 2])
+
+
+def test_failed_members_are_masked_not_classified(trilinear_pair):
+    result = cd.sweep(trilinear_pair, [0.05, 50.0], "extend", solver=cd.Solver(max_steps=100))
+    assert list(result.ok) == [False, True]  # the slow rate needs more than 100 steps
+    assert result.element[0] == 0 and result.next_state[0] == ""
+    assert result.result[0] == "max_steps_reached"
+    assert result.element[1] == 2
