@@ -30,7 +30,7 @@ from ._simulate import Simulation, Transition, default_duration, simulate
 from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
-from ._sweep import Sweep, sweep
+from ._sweep import Sweep, default_chunk, sweep
 
 __all__ = [
     "ACCURACY",
@@ -74,6 +74,7 @@ __all__ = [
     "Trilinear",
     "critical_rate",
     "critical_rates",
+    "default_chunk",
     "default_duration",
     "fit_polynomial",
     "is_stable",

@@ -503,7 +503,7 @@ def _plan(args, scene, initial) -> int:
         ),
         "scene": str(
             write_scene(
-                scene_dict(scene, schedule=plan.schedule),
+                scene_dict(scene, schedule=plan.schedule, duration=float(plan.replay.times[-1])),
                 out / f"{tag}.yaml",
                 header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}",
             )

@@ -346,9 +346,11 @@ def _vector(value, path, n):
     return np.array([_number(v, f"{path}[{k}]") for k, v in enumerate(value)])
 
 
-def scene_dict(scene: Scene, chain: Chain | None = None, schedule: Schedule | None = None) -> dict:
+def scene_dict(
+    scene: Scene, chain: Chain | None = None, schedule: Schedule | None = None, duration: float | None = None
+) -> dict:
     """A scene as plain data that `parse_scene` accepts: `scene` with its chain (or
-    `chain`, e.g. a designed one) and its input (or `schedule`)."""
+    `chain`, e.g. a designed one) and its input (or `schedule` and `duration`)."""
     chain = scene.chain if chain is None else chain
     springs = dict(zip(chain.spring_index, np.asarray(chain.spring_stiffness)))
     springs.update(zip(chain.fold_index, np.asarray(chain.fold_stiffness)))
@@ -387,7 +389,9 @@ def scene_dict(scene: Scene, chain: Chain | None = None, schedule: Schedule | No
         inp["schedule"] = [[s.t_start, s.t_end, s.rate] for s in scene.schedule.segments]
     elif scene.rate is not None:
         inp["rate"] = scene.rate
-    if scene.duration is not None and schedule is None:
+    if duration is not None:
+        inp["duration"] = float(duration)
+    elif scene.duration is not None and schedule is None:
         inp["duration"] = scene.duration
     if inp:
         out["input"] = inp

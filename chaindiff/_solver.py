@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import diffrax as dfx
 import equinox as eqx
+import numpy as np
 import optimistix as optx
+from jaxtyping import Float
 
 SOLVERS = {
     "tsit5": dfx.Tsit5,
@@ -17,6 +19,10 @@ SOLVERS = {
     "dopri8": dfx.Dopri8,
     "kvaerno5": dfx.Kvaerno5,
 }
+
+
+def _scalar(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
 
 
 class Solver(eqx.Module):
@@ -32,16 +38,18 @@ class Solver(eqx.Module):
       crossings on the dense interpolant.
     """
 
+    # Tolerances are (numpy) arrays, so a new tolerance does not recompile; the
+    # solver's name and step budget fix the compiled program and are static.
     name: str = eqx.field(static=True, default="tsit5")
-    rtol: float = eqx.field(static=True, default=1e-11)
-    atol: float = eqx.field(static=True, default=1e-13)
+    rtol: Float[np.ndarray, ""] = eqx.field(default=1e-11, converter=_scalar)
+    atol: Float[np.ndarray, ""] = eqx.field(default=1e-13, converter=_scalar)
     max_steps: int = eqx.field(static=True, default=16384)
-    event_tol: float = eqx.field(static=True, default=1e-12)
+    event_tol: Float[np.ndarray, ""] = eqx.field(default=1e-12, converter=_scalar)
 
     def __check_init__(self):
         if self.name not in SOLVERS:
             raise ValueError(f"unknown solver {self.name!r}; choose one of {', '.join(SOLVERS)}")
-        if not (self.rtol > 0 and self.atol > 0):
+        if isinstance(self.rtol, np.ndarray) and not (self.rtol > 0 and self.atol > 0):
             raise ValueError("rtol and atol must be positive")
         if not (isinstance(self.max_steps, int) and self.max_steps > 0):
             raise ValueError("max_steps must be a positive integer")
@@ -52,7 +60,11 @@ class Solver(eqx.Module):
         return SOLVERS[self.name]()
 
     def controller(self) -> dfx.PIDController:
-        return dfx.PIDController(rtol=self.rtol, atol=self.atol)
+        # A PI controller: at low rates the explicit step is held at its stability
+        # limit, where the default integral-only controller keeps rejecting steps;
+        # pcoeff = 0.4, icoeff = 0.3 measured 18 % faster on a 16-element sweep with
+        # the same error (benchmarks/sweep_throughput.py).
+        return dfx.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=0.4, icoeff=0.3)
 
     def root_finder(self) -> optx.AbstractRootFinder:
         return optx.Newton(rtol=self.event_tol, atol=self.event_tol)

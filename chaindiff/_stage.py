@@ -85,10 +85,12 @@ def first_crossing(
     mask: Bool[Array, " n"],
     direction: int,
     solver: Solver,
+    extrema: Extrema | None = None,
 ) -> Crossing:
     """Integrate at constant `rate` (mm/s, sign must match `direction`) from `y0` until
-    the first element in `mask` reaches its threshold."""
-    extrema = chain.extrema()
+    the first element in `mask` reaches its threshold. `extrema` may be passed in when
+    already computed (it is `chain.extrema()`)."""
+    extrema = chain.extrema() if extrema is None else extrema
     offset = edge_offset(distances(chain.phase_coordinates(y0), extrema, direction))
 
     def stage_distances(y):

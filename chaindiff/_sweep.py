@@ -23,6 +23,31 @@ from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
 
 
+def _sweep_devices(chain: Chain, y0, mask, speeds: np.ndarray, direction: int, solver: Solver) -> Crossing:
+    """`_sweep_batch` with the batch split evenly over every device: each share is
+    placed on its device and dispatched asynchronously, so the devices run their own
+    vmapped solves (their own while loops) in parallel, with no synchronisation per
+    step. (A `shard_map` or `pmap` of the solve does not trace: optimistix's closure
+    conversion inside diffrax's event root find rejects its argument types there.)"""
+    devices = jax.devices()
+    d = len(devices)
+    outs = []
+    for k, dev in enumerate(devices):
+        # Interleaved shares: the chunk is sorted by rate, so each device gets rates
+        # of every speed and the same amount of work.
+        args = jax.device_put((chain, y0, mask, jnp.asarray(speeds[k::d])), dev)
+        outs.append(_sweep_batch(*args, direction, solver))
+
+    def interleave(*xs):
+        xs = [np.asarray(x) for x in xs]
+        out = np.empty((sum(x.shape[0] for x in xs),) + xs[0].shape[1:], xs[0].dtype)
+        for k, x in enumerate(xs):
+            out[k::d] = x
+        return out
+
+    return jax.tree.map(interleave, *outs)
+
+
 @eqx.filter_jit
 def _sweep_batch(
     chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction: int, solver: Solver
@@ -56,7 +81,7 @@ def sweep(
     direction: str | int = "extend",
     initial: ArrayLike | Handoff | None = None,
     solver: Solver = Solver(),
-    chunk: int = 2048,
+    chunk: int | None = None,
     progress: bool | None = None,
 ) -> Sweep:
     """Which element wins the stage at each of `rates` (|v| in mm/s, shape `(m,)`).
@@ -65,9 +90,10 @@ def sweep(
     - `direction`: "extend" or "contract"; the sign of `rates` is ignored.
     - `initial`: start configuration at rest (mm, `(N,)`), a `Handoff` state, or
       `None` for the direction's default start.
-    - `chunk`: rates per compiled call. The rates are sorted before chunking, so each
-      lock-step vmapped batch holds rates of similar cost, and memory stays bounded;
-      the last chunk is padded to the same shape, so one compilation serves all.
+    - `chunk`: rates per compiled call (default `default_chunk(N)`). The rates are
+      sorted before chunking, so each lock-step vmapped batch holds rates of similar
+      cost, and memory stays bounded; the last chunk is padded to the same shape, so
+      one compilation serves all.
     - `progress`: a progress bar on stderr (default: when there is more than one chunk).
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
@@ -76,6 +102,7 @@ def sweep(
     speeds = np.abs(np.asarray(rates, dtype=float)).ravel()
     if speeds.size == 0 or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ChainDiffError("sweep rates must be finite and non-zero")
+    chunk = default_chunk(chain.state_size) if chunk is None else chunk
     if chunk < 1:
         raise ChainDiffError("chunk must be a positive number of rates")
     y0 = start_state(chain, d, initial)
@@ -84,7 +111,9 @@ def sweep(
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
     order = np.argsort(speeds)
+    devices = len(jax.devices())
     size = min(chunk, speeds.size)
+    size = -(-size // devices) * devices  # a multiple of the device count
     n_chunks = -(-speeds.size // size)
     show = n_chunks > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
@@ -96,7 +125,10 @@ def sweep(
         idx = order[k * size : (k + 1) * size]
         batch = np.full(size, speeds[idx[-1]])
         batch[: idx.size] = speeds[idx]
-        crossing = _sweep_batch(chain, y0, jnp.asarray(mask), jnp.asarray(batch), d, solver)
+        if devices == 1:
+            crossing = _sweep_batch(chain, y0, jnp.asarray(mask), jnp.asarray(batch), d, solver)
+        else:
+            crossing = _sweep_devices(chain, y0, jnp.asarray(mask), batch, d, solver)
         m = idx.size
         winner[idx] = np.asarray(crossing.winner)[:m]
         time_[idx] = np.asarray(crossing.time)[:m]
@@ -116,6 +148,14 @@ def sweep(
         ok=ok,
         result=[_result_text(c) for c in code],
     )
+
+
+def default_chunk(state_size: int) -> int:
+    """Rates per vmapped batch: about 1024 state entries, 64 to 512 rates. Measured on
+    2 CPU cores (benchmarks/sweep_throughput.py): larger batches run slower per rate
+    (N = 16: 560 rates/s at 4096 per batch, 2000-3500 at 64-256; the slowest rate of a
+    batch sets its step count), much smaller ones pay per-call overhead."""
+    return int(np.clip(1024 // max(state_size, 1), 64, 512))
 
 
 class _Progress:

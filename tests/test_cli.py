@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from chaindiff._cli import main
@@ -120,3 +121,74 @@ def test_no_traceback_from_the_installed_command(tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert proc.stderr.strip() == "chaindiff: error: chain.damping: must be a finite number (not NaN or inf)"
+
+
+THREE = str(CONFIGS / "three_element.yaml")
+
+
+def test_sweep_json(capsys, tmp_path):
+    code, out, _ = run(capsys, "sweep", PAPER, "--rates", "20:30:11", "--json", "--out", tmp_path)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["rates"] == pytest.approx(list(np.linspace(20, 30, 11)))
+    assert doc["element"] == [1] * 7 + [2] * 4  # the critical rate is 26.44
+    assert doc["next_state"][0] == "10" and doc["next_state"][-1] == "01"
+    assert doc["failed"] == 0 and Path(doc["files"]["csv"]).exists()
+
+
+def test_sweep_contraction_log(capsys, tmp_path):
+    code, out, _ = run(
+        capsys, "sweep", PAPER, "--rates", "1:100:5", "--log", "--direction", "contract", "--json", "--out", tmp_path
+    )
+    doc = json.loads(out)
+    assert code == 0 and doc["rates"][0] == pytest.approx(-1.0) and doc["initial_state"] == "11"
+
+
+def test_equilibria_json(capsys, tmp_path):
+    code, out, _ = run(capsys, "equilibria", PAPER, "--length", "8", "--json", "--out", tmp_path)
+    assert code == 0
+    doc = json.loads(out)
+    states = {q["state"]: q for q in doc["equilibria"]}
+    assert {"10", "01", "ss"} <= set(states)
+    assert states["10"]["stable"] and not states["ss"]["stable"]
+    assert sum(states["10"]["elongations"]) == pytest.approx(8.0)
+    # K_eq < 0 for one element in "s" iff the other is stiffer than the spinodal slope:
+    # s0, s1 stable (k_2 = 0.290 > 0.169 N/mm), 0s, 1s unstable (k_1 = 0.165 < 0.298).
+    assert doc["stable_states_any_length"] == ["00", "01", "10", "11", "s0", "s1"]
+    assert Path(doc["files"]["figure"]).exists()
+
+
+def test_plan_json_and_replayable_scene(capsys, tmp_path):
+    code, out, _ = run(
+        capsys, "plan", THREE, "--extend-order", "3,1,2", "--contract-order", "1,2,3", "--json", "--out", tmp_path
+    )
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["verified"] is True
+    assert doc["states"] == ["000", "001", "101", "111", "011", "001", "000"]
+    assert [s["element"] for s in doc["stages"]] == [3, 1, 2, 1, 2, 3]
+    for s in doc["stages"]:
+        lo, hi = sorted(abs(r) for r in s["rates"])
+        assert lo < abs(s["rate"]) < hi
+    # The written scene replays the plan with `simulate`.
+    code, out, _ = run(capsys, "simulate", doc["files"]["scene"], "--json", "--out", tmp_path / "replay")
+    assert code == 0 and json.loads(out)["binary_states"] == doc["states"]
+
+
+def test_unreachable_plan_exits_3_naming_the_stage(capsys, tmp_path):
+    code, out, err = run(capsys, "plan", PAPER, "--extend-order", "2,1", "--rates", "1:20", "--out", tmp_path)
+    assert code == 3 and out == ""
+    assert "stage 1 (extend, element 2): element 2 never snaps first from 00" in err
+    assert err.count("\n") == 2  # the planning line and the reason
+    assert run(capsys, "plan", PAPER, "--extend-order", "1,1")[0] == 2
+
+
+def test_atlas_json(capsys, tmp_path):
+    code, out, err = run(capsys, "atlas", THREE, "--json", "--out", tmp_path)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["cycles_total"] == 36 and doc["cycles_achievable"] == 36
+    assert doc["narrowest_interval"]["width"] > 1.0
+    assert len(doc["cycles"]) == 36 and all(c["verified"] for c in doc["cycles"])
+    assert Path(doc["files"]["diagram"]).exists()
+    assert "atlas:" in err  # progress on stderr

@@ -1,0 +1,131 @@
+"""Sweep throughput: rates classified per second by `chaindiff.sweep` against a Python
+loop of scipy solve_ivp (DOP853, RK45) with a terminal event, in the same run.
+
+Chains: quintic laws (`polynomial_with_extrema`) with N = 2, 4, 16 elements of graded
+strength; extension stages from rest; rates log-spaced over the default motor range
+1-100 mm/s. scipy runs at rtol = 1e-8, atol = 1e-10. Accuracy is the largest
+relative error of the crossing time against a tight chaindiff reference (rtol 1e-12)
+on a common subset of rates; chaindiff's tolerance is tightened from 1e-7 until its
+error is no worse than DOP853's, so the ratios are quoted at equal accuracy. scipy is timed on a subset of rates (its
+per-rate cost does not depend on the batch); chaindiff's compile time is reported apart.
+chaindiff uses one XLA host device per CPU core (set here through XLA_FLAGS; pass
+--one-device to measure a single device); scipy's loop uses one core.
+
+    python benchmarks/sweep_throughput.py [--quick] [--one-device]
+
+Writes benchmarks/out/sweep_throughput.csv.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from pathlib import Path
+
+if __name__ == "__main__" and "--one-device" not in sys.argv:
+    # Both cores: one XLA host device per core, each running its share of the batch.
+    os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _baseline import NumpyChain  # noqa: E402
+
+import chaindiff as cd  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "out"
+RTOL, ATOL = 1e-8, 1e-10
+
+
+def graded_chain(n: int) -> cd.Chain:
+    """n quintic elements, f_max rising from 0.30 N with growing gaps (MODEL.md's
+    quasi-steady design rule), |f_min| = f_max, eps_max = 2 mm, eps_min = 6 mm."""
+    f = 0.30 + 0.02 * np.arange(n) + 0.004 * np.arange(n) ** 2
+    return cd.Chain([cd.polynomial_with_extrema(2.0, fi, 6.0, -fi) for fi in f], 0.015)
+
+
+def time_sweep(chain, rates, solver, chunk):
+    t0 = time.perf_counter()
+    cd.sweep(chain, rates[:chunk], solver=solver, chunk=chunk, progress=False)  # compile + one chunk
+    first = time.perf_counter() - t0
+    best, result = np.inf, None
+    for _ in range(2):
+        t0 = time.perf_counter()
+        result = cd.sweep(chain, rates, solver=solver, chunk=chunk, progress=False)
+        best = min(best, time.perf_counter() - t0)
+    one_chunk = best * min(chunk, rates.size) / rates.size
+    return result, best, max(first - one_chunk, 0.0)
+
+
+def main(quick: bool = False):
+    OUT.mkdir(parents=True, exist_ok=True)
+    sizes = (1000,) if quick else (1000, 10000)
+    elements = (2, 4) if quick else (2, 4, 16)
+    subset = 40 if quick else 120
+    tight = cd.Solver(name="tsit5", rtol=1e-12, atol=1e-14)
+    rows = []
+    for n in elements:
+        chain = graded_chain(n)
+        base = NumpyChain(chain)
+        probe = np.geomspace(1.0, 100.0, subset)
+        reference = cd.sweep(chain, probe, solver=tight, progress=False)
+        t_sp = {}
+        err_sp = {}
+        for method in ("DOP853", "RK45"):
+            t0 = time.perf_counter()
+            times = np.array([base.first_crossing(v, method, RTOL, ATOL)[1] for v in probe])
+            t_sp[method] = (time.perf_counter() - t0) / probe.size
+            err_sp[method] = float(np.nanmax(np.abs(times / reference.time - 1)))
+        for rtol in (1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10, 3e-11):
+            solver = cd.Solver(name="tsit5", rtol=rtol, atol=rtol * 1e-2)
+            check = cd.sweep(chain, probe, solver=solver, progress=False)
+            err_cd = float(np.max(np.abs(check.time / reference.time - 1)))
+            if err_cd <= err_sp["DOP853"]:
+                break
+        for m in sizes:
+            rates = np.geomspace(1.0, 100.0, m)
+            result, run_s, compile_s = time_sweep(chain, rates, solver, chunk=min(cd.default_chunk(n), m))
+            assert result.ok.all()
+            row = dict(
+                n=n,
+                rates=m,
+                chaindiff_rtol=solver.rtol,
+                chaindiff_s=run_s,
+                chaindiff_rates_per_s=m / run_s,
+                compile_s=compile_s,
+                chaindiff_err=err_cd,
+                dop853_rates_per_s=1 / t_sp["DOP853"],
+                dop853_err=err_sp["DOP853"],
+                rk45_rates_per_s=1 / t_sp["RK45"],
+                rk45_err=err_sp["RK45"],
+                speedup_vs_dop853=t_sp["DOP853"] * m / run_s,
+                speedup_vs_rk45=t_sp["RK45"] * m / run_s,
+            )
+            rows.append(row)
+            print(
+                f"N={n:2d} rates={m:5d}: chaindiff {m / run_s:9.0f} rates/s (rtol {solver.rtol:.0e}, err {err_cd:.1e}, compile {compile_s:.1f} s) | "
+                f"DOP853 {1 / t_sp['DOP853']:6.0f}/s (err {err_sp['DOP853']:.1e}) x{row['speedup_vs_dop853']:.0f} | "
+                f"RK45 {1 / t_sp['RK45']:6.0f}/s (err {err_sp['RK45']:.1e}) x{row['speedup_vs_rk45']:.0f}",
+                flush=True,
+            )
+    with open(OUT / "sweep_throughput.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(
+        f"wrote {OUT / 'sweep_throughput.csv'} ({os.cpu_count()} CPUs, {jax.devices()[0].platform}, {len(jax.devices())} device(s))"
+    )
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="N = 2, 4 and 1000 rates only")
+    parser.add_argument("--one-device", action="store_true", help="do not split sweeps over one XLA device per core")
+    main(parser.parse_args().quick)
