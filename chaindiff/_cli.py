@@ -84,6 +84,7 @@ def _parser() -> argparse.ArgumentParser:
     atl.add_argument("scene")
     atl.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
     atl.add_argument("--out", help="output directory (default results/<scene name>)")
+    atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
     atl.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
     for sp in (sim, crit, swp, plan, atl):
@@ -530,6 +531,13 @@ def _atlas(args, scene, initial) -> int:
     from ._plots import plot_transitions, save
 
     motor = _motor_range(args, scene)
+    wanted = None
+    if args.highlight:
+        parts = args.highlight.split(":")
+        if len(parts) != 2:
+            raise _UsageError("--highlight must be EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
+        n = scene.chain.n
+        wanted = (tuple(_order(parts[0], "--highlight", n)), tuple(_order(parts[1], "--highlight", n)))
     t0 = time.perf_counter()
     _say(
         f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
@@ -540,9 +548,13 @@ def _atlas(args, scene, initial) -> int:
     out.mkdir(parents=True, exist_ok=True)
     labels = {edge: edge_label(ivs) for edge, ivs in result.edges.items()}
     highlight = []
-    first = next((c for c in result.cycles if c.verified), None)
-    if first is not None:
-        highlight = [(s.state, s.next_state) for s in first.plan.stages]
+    chosen = next(
+        (c for c in result.cycles if c.verified and (wanted is None or (c.extend, c.contract) == wanted)), None
+    )
+    if wanted is not None and chosen is None:
+        _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable")
+    if chosen is not None:
+        highlight = [(s.state, s.next_state) for s in chosen.plan.stages]
     fig = save(
         plot_transitions(scene.chain.n, {k: v for k, v in labels.items() if v}, highlight), out / "atlas_diagram.png"
     )

@@ -217,7 +217,7 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
     for k, states in cols.items():
         for j, s in enumerate(states):
             pos[s] = (2.2 * k, (j - (len(states) - 1) / 2) * (height / max(len(states), 1)) * 0.9)
-    fig, ax = plt.subplots(figsize=(3 + 2.4 * n, 1.5 + 0.75 * height))
+    fig, ax = plt.subplots(figsize=(3 + 2.8 * n, 1.5 + 1.0 * height))
     for s, (x, y) in pos.items():
         ax.text(
             x,
@@ -251,13 +251,13 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
                         lw=2.2 if on else 0.8,
                         shrinkA=14,
                         shrinkB=14,
-                        connectionstyle=f"arc3,rad={0.12 * sign}",
+                        connectionstyle=f"arc3,rad={0.22 * sign}",
                     ),
                     zorder=2,
                 )
                 label = edges.get((src, dst))
                 if label:
-                    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2 + 0.12 * sign
+                    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2 + 0.2 * sign
                     ax.text(
                         xm,
                         ym,

@@ -88,8 +88,12 @@ def result_message(result) -> str:
 
 # Accuracy presets of the command line (`--accuracy`), chosen from the measured
 # work-precision diagram (benchmarks/work_precision.py; README "Accuracy and cost").
+# Measured on the paper's pairs (2 CPU cores): "fast" gives critical rates to ~3e-8
+# and sweep crossing times to ~1e-6 at ~1.2 ms per critical-rate bisection and
+# 12-16 ms per 1000 rates; "default" gives ~1e-11 at ~3 ms; "precise" is the reference
+# setting of the tests (~1e-13, about twice the default's cost).
 ACCURACY = {
-    "fast": Solver(name="tsit5", rtol=1e-7, atol=1e-9),
+    "fast": Solver(name="tsit5", rtol=1e-6, atol=1e-8),
     "default": Solver(),
-    "precise": Solver(name="dopri8", rtol=1e-13, atol=1e-15),
+    "precise": Solver(name="tsit5", rtol=1e-13, atol=1e-15),
 }
