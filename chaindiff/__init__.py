@@ -9,6 +9,7 @@ from ._analytic import two_element_closed_form, two_element_linear
 from ._atlas import Atlas, Cycle, atlas
 from ._chain import Chain, Element
 from ._critical import CriticalRates, Interval, critical_rate, critical_rates
+from ._design import Designer, DesignError, DesignResult, design
 from ._equilibria import (
     Branch,
     Equilibrium,
@@ -31,8 +32,17 @@ from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
 from ._sweep import Sweep, default_chunk, sweep
+from ._targets import Constraints, DesignSpec, Robust, Target
 
 __all__ = [
+    "Constraints",
+    "DesignError",
+    "DesignResult",
+    "DesignSpec",
+    "Designer",
+    "Robust",
+    "Target",
+    "design",
     "ACCURACY",
     "Atlas",
     "Branch",

@@ -87,7 +87,14 @@ def _parser() -> argparse.ArgumentParser:
     atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
     atl.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    for sp in (sim, crit, swp, plan, atl):
+    des = sub.add_parser("design", help="tune the polynomial laws until the scene's design targets hold")
+    des.add_argument("scene")
+    des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
+    des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    des.add_argument("--steps", type=int, help="override design.steps")
+    des.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+
+    for sp in (sim, crit, swp, plan, atl, des):
         sp.add_argument(
             "--accuracy", choices=["fast", "default", "precise"], help="solver preset (overrides the scene's solver)"
         )
@@ -99,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from ._design import DesignError
     from ._errors import ChainDiffError, SceneError, SolverError
     from ._plan import PlanError
     from ._scene import load_scene
@@ -119,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             "equilibria": _equilibria,
             "plan": _plan,
             "atlas": _atlas,
+            "design": _design,
         }[args.command]
         return command(args, scene, initial)
     except SceneError as err:
@@ -133,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     except PlanError as err:
         _say(f"chaindiff: not achievable: {err}")
         return NOT_ACHIEVABLE
+    except DesignError as err:
+        _say(f"chaindiff: design error: {err}")
+        return RUN_ERROR
     except ChainDiffError as err:
         _say(f"chaindiff: error: {err}")
         return USAGE_ERROR
@@ -575,3 +587,112 @@ def _atlas(args, scene, initial) -> int:
         print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
         print(f"wrote {fig}")
     return 0
+
+
+# -- design --------------------------------------------------------------------------
+
+
+def _design(args, scene, initial) -> int:
+    import dataclasses
+
+    from ._design import Designer
+    from ._plots import plot_design_laws, plot_loss, save
+    from ._scene import scene_dict, write_scene
+
+    if scene.design is None:
+        raise _UsageError(f"{scene.source}: the scene has no design section")
+    spec = scene.design
+    if args.steps is not None:
+        if args.steps < 1:
+            raise _UsageError("--steps must be a positive integer")
+        spec = dataclasses.replace(spec, steps=args.steps)
+    out = Path(args.out)
+    if out.suffix not in (".yaml", ".yml"):
+        raise _UsageError("--out must name a .yaml file (the designed scene)")
+    stem = out.with_suffix("")
+    checkpoint = Path(f"{stem}.checkpoint.json")
+    if args.resume and not checkpoint.exists():
+        raise _UsageError(f"--resume: no checkpoint at {checkpoint}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _say(
+        f"designing {scene.name}: {len(spec.targets)} targets, tuning elements {list(spec.tune)}, up to {spec.steps} steps ..."
+    )
+    designer = Designer(scene.chain, spec, scene.solver, log=_say)
+    t0 = time.perf_counter()
+    try:
+        result = designer.run(checkpoint, resume=args.resume)
+    except KeyboardInterrupt:
+        return 130
+    seconds = time.perf_counter() - t0
+    last = result.history[-1] if result.history else {}
+    files = {
+        "scene": str(
+            write_scene(
+                scene_dict(dataclasses.replace(scene, design=None), chain=result.chain),
+                out,
+                header=f"# {scene.name}, designed by chaindiff ({result.stop_reason})",
+            )
+        ),
+        "laws": str(
+            save(
+                plot_design_laws(
+                    result.initial_chain, result.chain, title=f"{scene.name}: force laws before and after"
+                ),
+                Path(f"{stem}.laws.png"),
+            )
+        ),
+        "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
+        "checkpoint": str(checkpoint),
+    }
+    margins = _target_margins(designer, result)
+    doc = {
+        "scene": scene.name,
+        "steps": result.steps,
+        "stop_reason": result.stop_reason,
+        "met_in_loss": result.met,
+        "verified": result.verification["met"],
+        "seconds": seconds,
+        "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(result.verification["targets"], margins)],
+        "before": result.before,
+        "after": result.verification,
+        "final_loss": last.get("loss"),
+        "files": files,
+    }
+    report = Path(f"{stem}.report.json")
+    _write_text(report, json.dumps(doc, indent=1))
+    doc["files"]["report"] = str(report)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
+        print("independent verification (fresh sweeps):")
+        for t in doc["targets"]:
+            print(
+                f"  {'met    ' if t['met'] else 'NOT met'}  {t['target']}  (won at {100 * t['fraction_won']:.0f} % of 41 rates, margin {t['margin']:+.2e})"
+            )
+        for b, a in zip(result.before["stages"], result.verification["stages"]):
+            print(
+                f"  {a['direction']} from {a['initial_state']}: critical rates {_fmt(b['critical_rates'])} -> {_fmt(a['critical_rates'])} mm/s"
+            )
+        for name, path in doc["files"].items():
+            print(f"wrote {path}  ({name})")
+    return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _fmt(rates):
+    return "[" + ", ".join(f"{r:.4f}" for r in rates) + "]"
+
+
+def _target_margins(designer, result):
+    import jax.numpy as jnp
+
+    chain = designer.problem.chain_of(jnp.asarray(result.u))
+    margins = designer.problem.margins(chain)
+    out = []
+    for g, m in zip(designer.problem.groups, margins):
+        m = [float(x) for x in m]
+        k = designer.spec.samples
+        out += [min(m[i * k : (i + 1) * k]) for i in range(len(g.targets))]
+    order = [t for g in designer.problem.groups for t in g.targets]
+    by_target = dict(zip(order, out))
+    return [by_target[i] for i in range(len(designer.spec.targets))]

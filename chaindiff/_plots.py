@@ -274,3 +274,50 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
     ax.axis("off")
     ax.set_title(title or "transitions and their rate intervals |v| (mm/s): blue extension, orange contraction")
     return fig
+
+
+def plot_design_laws(before: Chain, after: Chain, title: str = ""):
+    """Force laws before (dashed) and after (solid) a design, with their extrema."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    rest = np.asarray(before.rest_phase1())
+    ext = jax.tree.map(np.asarray, before.extrema())
+    top = float(np.nanmax(np.where(np.isfinite(rest), rest, 1.3 * ext.eps_min))) * 1.15
+    p = np.linspace(0, top, 500)
+    for chain, ls, tag in ((before, "--", "before"), (after, "-", "after")):
+        e = jax.tree.map(np.asarray, chain.extrema())
+        for i in range(chain.n):
+            ax.plot(
+                p,
+                np.asarray(chain.law(i).force(p)),
+                color=_color(i),
+                ls=ls,
+                lw=1.0 if ls == "--" else 1.6,
+                label=f"element {i + 1}, {tag}",
+            )
+            ax.plot(
+                [e.eps_max[i], e.eps_min[i]], [e.f_max[i], e.f_min[i]], "o" if ls == "-" else "x", color=_color(i), ms=5
+            )
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_xlabel("elongation $\\varepsilon$ (mm)")
+    ax.set_ylabel("force $F$ (N)")
+    ax.set_title(title or "force laws before (dashed) and after (solid) design")
+    ax.legend(fontsize=8, ncol=2)
+    return fig
+
+
+def plot_loss(history: list[dict]):
+    """The design loss and its terms against the step (log scale)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    steps = [h["step"] for h in history]
+    ax.semilogy(steps, [max(h["loss"], 1e-16) for h in history], "k", lw=2, label="loss")
+    names = sorted({k for h in history for k in h["terms"]})
+    for k, name in enumerate(names):
+        vals = [max(h["terms"].get(name, 0.0), 1e-16) for h in history]
+        if max(vals) > 1e-12:
+            ax.semilogy(steps, vals, lw=1, color=_color(k), label=name)
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_ylim(bottom=1e-8)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("design loss history")
+    return fig

@@ -39,8 +39,9 @@ from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
 from ._schedule import DEFAULT_MOTOR, Schedule
 from ._solver import SOLVERS, Solver
+from ._targets import DesignSpec, parse_design
 
-_TOP = {"name", "description", "chain", "input", "solver", "critical", "motor"}
+_TOP = {"name", "description", "chain", "input", "solver", "critical", "motor", "design"}
 _CHAIN = {"damping", "elements"}
 _COMMON = {"law", "series_spring", "series_damping"}
 _LAW_KEYS = {
@@ -69,6 +70,7 @@ class Scene:
     name: str
     source: str
     laws: tuple[AbstractLaw, ...]
+    design: DesignSpec | None = None
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -106,7 +108,11 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     solver = _solver(top.get("solver"))
     rates = _critical(top.get("critical"))
     motor = _motor(top.get("motor"))
-    return Scene(chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws))
+    spec = None
+    if "design" in top:
+        poly = [i + 1 for i, law in enumerate(laws) if isinstance(law, Polynomial)]
+        spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping)
+    return Scene(chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws), spec)
 
 
 # -- pieces ------------------------------------------------------------------------

@@ -1,0 +1,297 @@
+"""Gradient-based element design: optax steps on the tuned polynomial coefficients
+until every target is met with margin, with checkpoints, resume, and an independent
+verification of the result.
+
+Each step: brackets for the critical-rate terms are found outside the traced loss
+(from the previous step's roots, or a small sweep), then one jitted evaluation of
+loss and gradient through the diffrax solves, then an optax update. A checkpoint
+(parameters, optimiser state, history, brackets) is written atomically every
+`checkpoint_every` steps and on Ctrl-C; `resume` continues from it and reproduces
+the uninterrupted run exactly (the computation is deterministic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ._chain import Chain
+from ._critical import critical_rates
+from ._errors import ChainDiffError
+from ._objective import Problem
+from ._solver import Solver
+from ._sweep import sweep
+from ._targets import DesignSpec, Target
+
+CHECKPOINT_VERSION = 1
+
+
+class DesignError(ChainDiffError):
+    """A design that cannot run (bad targets) or left the bistable region."""
+
+
+@dataclass
+class DesignResult:
+    """Outcome of a design run."""
+
+    chain: Chain
+    initial_chain: Chain
+    steps: int
+    stop_reason: str
+    met: bool
+    history: list[dict]
+    verification: dict
+    before: dict
+    u: np.ndarray = field(repr=False, default=None)
+
+
+def _optimizer(spec: DesignSpec):
+    if spec.optimizer == "sgd":
+        return optax.sgd(spec.learning_rate)
+    if spec.optimizer == "adabelief":
+        return optax.adabelief(spec.learning_rate)
+    return optax.adam(spec.learning_rate)
+
+
+class Designer:
+    """Runs the optimisation of one `Problem`."""
+
+    def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver(), log=None):
+        try:
+            self.problem = Problem(chain, spec, solver)
+        except ValueError as err:
+            raise DesignError(str(err)) from None
+        self.spec, self.solver = spec, solver
+        self.opt = _optimizer(spec)
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self._step = eqx.filter_jit(self._value_and_grad)
+        self.roots: dict[int, float] = {}
+
+    # -- one step ---------------------------------------------------------------------
+
+    def _value_and_grad(self, u, brackets):
+        (value, (terms, margins, roots)), grad = jax.value_and_grad(self.problem.loss, has_aux=True)(u, brackets)
+        return value, terms, margins, roots, grad
+
+    def brackets(self, u) -> list:
+        """Brackets for the critical-rate terms at `u`: around the last root if the
+        pair still trades places there, else from a sweep over both intervals."""
+        chain = self.problem.chain_of(jnp.asarray(u))
+        out = []
+        for k, pair in enumerate(self.problem.pairs):
+            g = self.problem.groups[pair.group]
+            init = None if g.initial is None else np.asarray(g.initial)
+            targets = [self.spec.targets[t] for t in g.targets]
+            lo_all = min(t.rates[0] for t in targets)
+            hi_all = max(t.rates[1] for t in targets)
+            found = None
+            if k in self.roots:
+                r = self.roots[k]
+                lo, hi = r * 0.97, r * 1.03
+                w = sweep(chain, [lo, hi], g.direction, init, self.solver, progress=False).element
+                if list(w) == [pair.a + 1, pair.b + 1]:
+                    found = (lo, hi)
+            if found is None:
+                speeds = np.geomspace(0.5 * lo_all, 2.0 * hi_all, 33)
+                w = sweep(chain, speeds, g.direction, init, self.solver, progress=False).element
+                for j in range(len(speeds) - 1):
+                    if w[j] == pair.a + 1 and w[j + 1] == pair.b + 1:
+                        found = (speeds[j], speeds[j + 1])
+                        break
+            if found is not None:
+                # strongly typed float64, as every step must hit the same compilation
+                out.append((pair, tuple(jnp.asarray(np.float64(x)) for x in found)))
+        return out
+
+    def met(self, margins) -> bool:
+        return all(bool(jnp.all(m >= self.spec.margin)) for m in margins)
+
+    # -- the loop ---------------------------------------------------------------------
+
+    def run(
+        self,
+        checkpoint: str | Path | None = None,
+        resume: bool = False,
+        progress_every: int = 1,
+        steps: int | None = None,
+    ) -> DesignResult:
+        """Optimise from the starting laws (or from `checkpoint` if `resume`) for up to
+        `steps` steps (default `spec.steps`)."""
+        spec = self.spec if steps is None else dataclasses.replace(self.spec, steps=steps)
+        self.roots = {}
+        u = jnp.zeros_like(jnp.asarray(self.problem.theta0))
+        state = self.opt.init(u)
+        history: list[dict] = []
+        start = 0
+        if resume:
+            if checkpoint is None or not Path(checkpoint).exists():
+                raise DesignError(f"nothing to resume: no checkpoint at {checkpoint}")
+            u, state, history, start, self.roots = self._load(checkpoint, u, state)
+            self.log(f"resumed from {checkpoint} at step {start}")
+        before = self.evaluate(self.problem.chain0)
+        reason, met = f"step limit ({spec.steps}) reached", False
+        t0 = time.perf_counter()
+        step = start
+        done = len(history)
+        roots_before = dict(self.roots)
+        try:
+            while step < spec.steps:
+                # What a checkpoint of "the start of this step" holds: an interrupt
+                # anywhere inside the step saves exactly this, so a resume repeats it.
+                done, roots_before = len(history), dict(self.roots)
+                brackets = self.brackets(u)
+                value, terms, margins, roots, grad = self._step(u, brackets)
+                if not bool(jnp.isfinite(value)) or not all(
+                    bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad)
+                ):
+                    raise DesignError(
+                        f"step {step}: the loss or its gradient is not finite (a tuned law left the bistable "
+                        "region, or a solve failed); the last checkpoint holds the last good design"
+                    )
+                self.roots = {self.problem.pairs.index(p): float(r) for (p, _), r in zip(brackets, roots)}
+                worst = min(float(jnp.min(m)) for m in margins) if margins else float("nan")
+                met = self.met(margins) and all(float(terms[k]) == 0.0 for k in terms if k.startswith("critical"))
+                history.append(
+                    {
+                        "step": step,
+                        "loss": float(value),
+                        "worst_margin": worst,
+                        "met": met,
+                        "terms": {k: float(v) for k, v in terms.items()},
+                    }
+                )
+                n_met = self._targets_met(margins)
+                if step % progress_every == 0 or met:
+                    self.log(
+                        f"step {step:4d}  loss {float(value):.4e}  worst margin {worst:+.2e}  "
+                        f"targets met {n_met}/{len(spec.targets)}  ({time.perf_counter() - t0:.0f} s)"
+                    )
+                if met:
+                    reason = f"every target met with margin {spec.margin:g} at step {step}"
+                    break
+                updates, state = self.opt.update(grad, state, u)
+                u = optax.apply_updates(u, updates)
+                step += 1
+                if checkpoint is not None and step % spec.checkpoint_every == 0:
+                    self._save(checkpoint, u, state, history, step)
+        except KeyboardInterrupt:
+            if checkpoint is not None:
+                self.roots = roots_before
+                self._save(checkpoint, u, state, history[:done], step)
+                self.log(f"interrupted at step {step}: checkpoint saved to {checkpoint}; continue with --resume")
+            raise
+        if checkpoint is not None:
+            self._save(checkpoint, u, state, history, step)
+        self.log(f"stopped: {reason}")
+        chain = self.problem.chain_of(u)
+        verification = self.evaluate(chain)
+        return DesignResult(chain, self.problem.chain0, step, reason, met, history, verification, before, np.asarray(u))
+
+    def _targets_met(self, margins) -> int:
+        count, k = 0, 0
+        for g, m in zip(self.problem.groups, margins):
+            m = np.asarray(m).reshape(len(g.targets), -1)
+            count += int(np.sum(np.all(m > 0, axis=1)))
+            k += 1
+        return count
+
+    # -- independent verification -------------------------------------------------------
+
+    def evaluate(self, chain: Chain, samples: int = 41) -> dict:
+        """Check every target with a fresh sweep (not the loss) and list each stage's
+        critical rates over the motor range."""
+        out = {"targets": [], "stages": []}
+        seen = set()
+        for t in self.spec.targets:
+            init = None if t.initial is None else np.asarray(t.initial)
+            speeds = np.geomspace(t.rates[0], t.rates[1], samples)
+            res = sweep(chain, speeds, t.direction, init, self.solver, progress=False)
+            wins = res.element == t.element
+            out["targets"].append(
+                {
+                    "target": t.describe(),
+                    "met": bool(wins.all() and res.ok.all()),
+                    "fraction_won": float(wins.mean()),
+                    "element": t.element,
+                    "direction": "extend" if t.direction > 0 else "contract",
+                    "rates": list(t.rates),
+                }
+            )
+            if t.stage_key in seen:
+                continue
+            seen.add(t.stage_key)
+            lo, hi = self.spec.motor
+            lo = min(lo, min(x.rates[0] for x in self.spec.targets if x.stage_key == t.stage_key))
+            hi = max(hi, max(x.rates[1] for x in self.spec.targets if x.stage_key == t.stage_key))
+            cr = critical_rates(chain, t.direction, init, rates=(0.5 * lo, 1.5 * hi), solver=self.solver)
+            out["stages"].append(
+                {
+                    "direction": cr.direction,
+                    "initial_state": cr.initial_state,
+                    "critical_rates": cr.critical_rates,
+                    "intervals": [{"rates": list(iv.rates), "element": iv.element} for iv in cr.intervals],
+                }
+            )
+        ext = jax.tree.map(np.asarray, chain.extrema())
+        out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
+        out["met"] = all(t["met"] for t in out["targets"])
+        return out
+
+    # -- checkpoints ----------------------------------------------------------------------
+
+    def _save(self, path, u, state, history, step) -> None:
+        path = Path(path)
+        leaves = [np.asarray(x) for x in jax.tree.leaves(state)]
+        tmp = path.with_name(f".{path.name}.tmp.npz")
+        np.savez(tmp, *leaves, u=np.asarray(u))
+        meta = {
+            "version": CHECKPOINT_VERSION,
+            "step": step,
+            "history": history,
+            "roots": self.roots,
+            "spec": repr(self.spec),
+            "theta0": np.asarray(self.problem.theta0).tolist(),
+        }
+        meta_tmp = path.with_name(f".{path.name}.tmp.json")
+        meta_tmp.write_text(json.dumps(meta))
+        os.replace(tmp, path.with_suffix(".npz"))
+        os.replace(meta_tmp, path)
+
+    def _load(self, path, u, state):
+        path = Path(path)
+        meta = json.loads(path.read_text())
+        if meta.get("version") != CHECKPOINT_VERSION:
+            raise DesignError(f"{path}: checkpoint version {meta.get('version')} is not {CHECKPOINT_VERSION}")
+        if meta["spec"] != repr(self.spec) or not np.allclose(meta["theta0"], np.asarray(self.problem.theta0)):
+            raise DesignError(f"{path}: the checkpoint belongs to another scene or design section")
+        data = np.load(path.with_suffix(".npz"))
+        leaves = [data[f"arr_{k}"] for k in range(len(jax.tree.leaves(state)))]
+        state = jax.tree.unflatten(jax.tree.structure(state), [jnp.asarray(x) for x in leaves])
+        roots = {int(k): v for k, v in meta["roots"].items()}
+        return jnp.asarray(data["u"]), state, meta["history"], meta["step"], roots
+
+
+def design(
+    chain: Chain, spec: DesignSpec, solver: Solver = Solver(), checkpoint=None, resume=False, log=None
+) -> DesignResult:
+    """Tune the polynomial coefficients of `spec.tune` until every target holds.
+
+    Returns a `DesignResult` with the designed chain, the loss history, the reason
+    the run stopped, and an independent verification (fresh sweeps and critical-rate
+    searches) before and after.
+    """
+    return Designer(chain, spec, solver, log).run(checkpoint, resume)
+
+
+__all__ = ["DesignError", "DesignResult", "Designer", "Target", "design"]

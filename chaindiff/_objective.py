@@ -1,0 +1,233 @@
+"""The design loss: how far a chain is from its targets, differentiable in the tuned
+polynomial coefficients through the diffrax solves.
+
+Parameters: u, the relative change of each tuned coefficient (a_1 ... a_d of each
+tuned element; a_0 stays), theta = theta_0 + scale * u with scale = |theta_0| (or a
+floor), so Adam sees well-scaled variables.
+
+Terms (each a sum of squared hinges, zero when satisfied):
+
+- target margins: at sample rates covering each target interval, the stage is solved
+  to its first crossing and m = min over rivals of d_rival - d_target (normalised
+  distances to threshold) must reach the margin `delta`; m > 0 iff the target wins.
+- critical rates "where they help": between two targets of one stage whose intervals
+  leave a gap [h, l], the critical rate of the pair (differentiable, implicit
+  function theorem) is pulled into the middle half of the gap.
+- constraints: bistability (positive stiffness on phase 0 and phase 1 over the
+  working range), ordered variability, extrema drift, printable bounds, intermediate
+  (in)stability by the K_eq criterion of each law's tri-linear approximation, and a
+  small L2 regulariser on u.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._chain import Chain
+from ._critical import _critical_speed
+from ._laws import Polynomial
+from ._solver import Solver
+from ._stage import first_crossing
+from ._start import stage_candidates, start_phases, start_state
+from ._targets import DesignSpec, sample_rates
+
+GRID = 48  # points per branch for the stiffness constraints
+MARGIN_SCALE = 0.01  # a margin shortfall of 1 % of a spinodal width costs 1
+RATE_SCALE = 0.01  # a critical rate 1 % off the middle of its gap costs 1
+
+
+@dataclass(frozen=True)
+class Group:
+    """Targets sharing one stage (direction and start)."""
+
+    direction: int
+    initial: tuple[float, ...] | None
+    targets: tuple[int, ...]  # indices into spec.targets
+    mask: tuple[bool, ...]  # the stage's candidates
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A critical rate to place: between `a` and `b` (0-based) of group `group`, in
+    the gap (h, l) between their target intervals."""
+
+    group: int
+    a: int
+    b: int
+    gap: tuple[float, float]
+
+
+class Problem:
+    """A design problem: the starting chain, the spec, and the loss built from them."""
+
+    def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver):
+        self.chain0, self.spec, self.solver = chain, spec, solver
+        poly = [k for k, laws in enumerate(chain.laws) if isinstance(laws, Polynomial)]
+        if len(poly) != 1:
+            raise ValueError("design tunes polynomial elements: the chain has none")
+        self.stack = poly[0]
+        index = chain.law_index[self.stack]
+        self.tuned = tuple(i - 1 for i in spec.tune)
+        self.rows = np.asarray([index.index(i) for i in self.tuned])
+        coeffs = np.asarray(chain.laws[self.stack].coeffs)
+        self.theta0 = coeffs[self.rows, 1:]
+        # Scale of each coefficient: its own size, or for a zero (padded) coefficient
+        # the size of the one below divided by eps_min, so that every term of F
+        # changes by a comparable force for a unit change of u.
+        eps_min = np.asarray(chain.extrema().eps_min)[list(self.tuned)][:, None]
+        scale = np.abs(self.theta0).copy()
+        for k in range(1, scale.shape[1]):
+            scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / eps_min[:, 0])
+        self.scale = np.maximum(scale, 1e-12)
+        ext0 = jax.tree.map(np.asarray, chain.extrema())
+        self.extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
+        self.groups, self.pairs = self._stages()
+        self.delta = spec.margin
+        widen = spec.robust.motor if spec.robust else 0.0
+        self.rates = [
+            np.concatenate([sample_rates(spec.targets[t], spec.samples, widen) for t in g.targets]) for g in self.groups
+        ]
+        self.owner = [
+            np.concatenate([[spec.targets[t].element - 1] * spec.samples for t in g.targets]) for g in self.groups
+        ]
+
+    # -- structure ------------------------------------------------------------------
+
+    def _stages(self):
+        keyed: dict = {}
+        for k, t in enumerate(self.spec.targets):
+            keyed.setdefault(t.stage_key, []).append(k)
+        groups, pairs = [], []
+        for (direction, initial), ids in keyed.items():
+            init = None if initial is None else np.asarray(initial)
+            phases = start_phases(self.chain0, direction, init)
+            mask = stage_candidates(phases, direction)
+            for k in ids:
+                if not mask[self.spec.targets[k].element - 1]:
+                    t = self.spec.targets[k]
+                    raise ValueError(f"target {t.describe()}: element {t.element} cannot snap from that start")
+            groups.append(Group(direction, initial, tuple(ids), tuple(bool(x) for x in mask)))
+            order = sorted(ids, key=lambda k: self.spec.targets[k].rates[0])
+            for k1, k2 in zip(order, order[1:]):
+                t1, t2 = self.spec.targets[k1], self.spec.targets[k2]
+                if t1.element != t2.element and t1.rates[1] < t2.rates[0]:
+                    pairs.append(Pair(len(groups) - 1, t1.element - 1, t2.element - 1, (t1.rates[1], t2.rates[0])))
+        return groups, pairs
+
+    def chain_of(self, u: Float[Array, "t d"]) -> Chain:
+        theta = self.theta0 + self.scale * u
+        laws = self.chain0.laws[self.stack]
+        coeffs = laws.coeffs.at[self.rows, 1:].set(theta)
+        return eqx.tree_at(lambda c: c.laws[self.stack].coeffs, self.chain0, coeffs)
+
+    def start(self, chain: Chain, group: Group):
+        init = None if group.initial is None else jnp.asarray(group.initial)
+        return start_state(chain, group.direction, init)
+
+    # -- loss -----------------------------------------------------------------------
+
+    def margins(self, chain: Chain) -> list[Float[Array, " m"]]:
+        """Target margins at every sample rate, per group."""
+        out = []
+        extrema = chain.extrema()
+        for g, rates, owner in zip(self.groups, self.rates, self.owner):
+            y0 = self.start(chain, g)
+            mask = jnp.asarray(g.mask)
+
+            def one(speed, j, y0=y0, mask=mask, g=g):
+                c = first_crossing(chain, y0, g.direction * speed, mask, g.direction, self.solver, extrema)
+                d = c.distances
+                rival = jnp.min(jnp.where(jnp.arange(chain.n) == j, jnp.inf, d))
+                return jnp.where(c.ok, rival - d[j], -1.0)
+
+            out.append(jax.vmap(one)(jnp.asarray(rates), jnp.asarray(owner)))
+        return out
+
+    def critical(self, chain: Chain, brackets) -> list[Float[Array, ""]]:
+        """Critical rates (|v|) of the active pairs, differentiable."""
+        out = []
+        for pair, (lo, hi) in brackets:
+            g = self.groups[pair.group]
+            init = None if g.initial is None else jnp.asarray(g.initial)
+            out.append(
+                _critical_speed(chain, init, lo, hi, jnp.asarray(pair.a), jnp.asarray(pair.b), g.direction, self.solver)
+            )
+        return out
+
+    def constraint_terms(self, chain: Chain, u) -> dict[str, Float[Array, ""]]:
+        c = self.spec.constraints
+        ext = chain.extrema()
+        terms = {"regularization": c.regularization * jnp.sum(u**2)}
+        tuned = jnp.asarray(self.tuned)
+        if c.bistable:
+            laws = chain.laws[self.stack]
+            pen = 0.0
+            for r, i in zip(self.rows, self.tuned):
+                law = jax.tree.map(lambda x, r=r: x[r], laws)
+                x0 = jnp.linspace(0.0, 0.9, GRID) * ext.eps_max[i]
+                x1 = ext.eps_min[i] * jnp.linspace(1.1, c.working_range, GRID)
+                k = jnp.concatenate([law.stiffness(x0), law.stiffness(x1)])
+                pen = pen + jnp.sum(jax.nn.relu(c.stiffness_floor - k) ** 2) / c.stiffness_floor**2
+                # keep both extrema well defined: F'' < 0 at eps_max, > 0 at eps_min
+                pen = pen + jax.nn.relu(law.curvature(ext.eps_max[i]) + 1e-3) ** 2 * 1e4
+                pen = pen + jax.nn.relu(1e-3 - law.curvature(ext.eps_min[i])) ** 2 * 1e4
+            terms["bistable"] = pen
+        if c.ordered and chain.n > 1:
+            gap = 0.005 * jnp.mean(ext.f_max)
+            terms["ordered"] = (
+                jnp.sum(jax.nn.relu(ext.f_max[:-1] - ext.f_max[1:] + gap) ** 2)
+                + jnp.sum(jax.nn.relu(ext.f_min[1:] - ext.f_min[:-1] + gap) ** 2)
+            ) / gap**2
+        if c.extrema_tolerance is not None:
+            now = jnp.stack([ext.eps_max, ext.f_max, ext.eps_min, ext.f_min])[:, tuned]
+            drift = jnp.abs(now / self.extrema0 - 1)
+            tol = 0.9 * c.extrema_tolerance  # a little inside, so that the verified drift is within
+            terms["extrema"] = 100.0 * jnp.sum(jax.nn.relu(drift - tol) ** 2) / tol**2
+        if c.f_max_bounds is not None:
+            lo, hi = c.f_max_bounds
+            terms["f_max_bounds"] = (
+                jnp.sum(jax.nn.relu(ext.f_max[tuned] - hi) ** 2 + jax.nn.relu(lo - ext.f_max[tuned]) ** 2) * 1e2
+            )
+        if c.eps_min_max is not None:
+            terms["eps_min_bound"] = jnp.sum(jax.nn.relu(ext.eps_min[tuned] - c.eps_min_max) ** 2) * 1e2
+        if c.intermediates is not None:
+            terms["intermediates"] = self._intermediates(ext, c.intermediates)
+        return terms
+
+    def _intermediates(self, ext, kind: str):
+        """K_eq criterion on the tri-linear approximation: element j in "s" (slope
+        k_s,j) with the others on phase 0 or 1 (slope f_max/eps_max): stable iff
+        sum_{i != j} 1/k_i < 1/|k_s,j|."""
+        k = ext.f_max / ext.eps_max
+        ks = jnp.abs((ext.f_min - ext.f_max) / (ext.eps_min - ext.eps_max))
+        others = jnp.sum(1.0 / k) - 1.0 / k
+        x = others * ks  # < 1: stable intermediate
+        if kind == "stable":
+            return 10.0 * jnp.sum(jax.nn.relu(x - 0.9) ** 2)
+        return 10.0 * jnp.sum(jax.nn.relu(1.1 - x) ** 2)
+
+    def loss_terms(self, u, brackets):
+        chain = self.chain_of(u)
+        terms = {}
+        margins = self.margins(chain)
+        if margins:
+            m = jnp.concatenate(margins)
+            terms["targets"] = jnp.mean(jax.nn.relu(self.delta - m) ** 2) / MARGIN_SCALE**2
+        roots = self.critical(chain, brackets)
+        for (pair, _), v in zip(brackets, roots):
+            lower, upper = pair.gap
+            center, quarter = 0.5 * (lower + upper), 0.25 * (upper - lower)
+            key = f"critical_{pair.group}_{pair.a + 1}_{pair.b + 1}"
+            terms[key] = jax.nn.relu(jnp.abs(v - center) - quarter) ** 2 / (RATE_SCALE * center) ** 2
+        terms.update(self.constraint_terms(chain, u))
+        return terms, margins, roots
+
+    def loss(self, u, brackets):
+        terms, margins, roots = self.loss_terms(u, brackets)
+        return sum(terms.values()), (terms, margins, roots)

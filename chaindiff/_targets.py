@@ -1,0 +1,246 @@
+"""What a design asks for: rate intervals in which given elements must win given
+stages, constraints the laws must keep, and how they are parsed from a scene's
+`design` section.
+
+Units: rates |v| in mm/s, forces N, elongations mm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._errors import SceneError
+
+
+@dataclass(frozen=True)
+class Target:
+    """`element` (1-based) must win the stage of `direction` (+1/-1) from `initial`
+    (elongations at rest, or `None` for the default start) for every |v| in `rates`."""
+
+    direction: int
+    element: int
+    rates: tuple[float, float]
+    initial: tuple[float, ...] | None = None
+
+    @property
+    def stage_key(self):
+        return (self.direction, self.initial)
+
+    def describe(self) -> str:
+        where = "" if self.initial is None else f" from {list(self.initial)}"
+        return f"{'extend' if self.direction > 0 else 'contract'}{where}: element {self.element} on [{self.rates[0]:g}, {self.rates[1]:g}] mm/s"
+
+
+@dataclass(frozen=True)
+class Constraints:
+    """Constraints every design step keeps (each can be switched off).
+
+    - `bistable`: positive stiffness on phase 0 (0 .. eps_max) and on phase 1 up to
+      `working_range` times eps_min, negative curvature at eps_max and positive at
+      eps_min (penalised with a floor `stiffness_floor`, N/mm).
+    - `ordered`: f_max,i < f_max,i+1 and f_min,i > f_min,i+1 (MODEL.md Eq. 1).
+    - `intermediates`: "stable" or "unstable" (K_eq criterion, see `_objective`), or None.
+    - `extrema_tolerance`: relative drift allowed for eps_max, f_max, eps_min, f_min
+      of each tuned element from the starting laws, or None.
+    - `f_max_bounds`, `eps_min_max`: printable bounds (N, mm), or None.
+    - `regularization`: weight of the squared relative change of the coefficients.
+    """
+
+    bistable: bool = True
+    ordered: bool = True
+    intermediates: str | None = None
+    extrema_tolerance: float | None = None
+    f_max_bounds: tuple[float, float] | None = None
+    eps_min_max: float | None = None
+    regularization: float = 1e-4
+    working_range: float = 1.4
+    stiffness_floor: float = 0.02
+
+
+@dataclass(frozen=True)
+class Robust:
+    """Fabrication and motor error the targets must survive: relative error on each
+    f_max and f_min (uniform in +-), motor error (mm/s, widens every target interval),
+    `samples` perturbed chains per step, `mc` chains for the Monte-Carlo check."""
+
+    f_max: float = 0.05
+    f_min: float = 0.05
+    motor: float = 1.0
+    samples: int = 8
+    mc: int = 200
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """A scene's `design` section, validated."""
+
+    tune: tuple[int, ...]
+    targets: tuple[Target, ...]
+    cycles: bool = False
+    motor: tuple[float, float] = (5.0, 60.0)
+    min_interval: float = 0.0
+    steps: int = 400
+    learning_rate: float = 0.01
+    optimizer: str = "adam"
+    margin: float = 1e-3
+    samples: int = 5
+    checkpoint_every: int = 10
+    constraints: Constraints = field(default_factory=Constraints)
+    robust: Robust | None = None
+
+
+# -- parsing -------------------------------------------------------------------------
+
+_DESIGN_KEYS = {
+    "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
+    "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust",
+}  # fmt: skip
+_TARGET_KEYS = {"direction", "element", "rates", "initial"}
+_CONSTRAINT_KEYS = {
+    "bistable", "ordered", "intermediates", "extrema_tolerance", "bounds", "regularization", "working_range",
+}  # fmt: skip
+_ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
+
+
+def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float], number, keys, mapping) -> DesignSpec:
+    """Validate a `design` section. `polynomial` lists the 1-based indices of the
+    polynomial elements; `number`, `keys`, `mapping` are the scene parser's primitives."""
+    d = mapping(value, "design")
+    keys(d, "design", required=set(), allowed=_DESIGN_KEYS)
+    tune = d.get("tune", polynomial)
+    if not isinstance(tune, list) or not tune or not all(isinstance(i, int) and not isinstance(i, bool) for i in tune):
+        raise SceneError("design.tune", "must be a non-empty list of element numbers (1-based)")
+    for i in tune:
+        if not 1 <= i <= n:
+            raise SceneError("design.tune", f"element {i} does not exist (1..{n})")
+        if i not in polynomial:
+            raise SceneError("design.tune", f"element {i} is not polynomial; only polynomial coefficients are tuned")
+    if not tune:
+        raise SceneError("design.tune", "no polynomial element to tune")
+    targets = []
+    for k, t in enumerate(d.get("targets", []) or []):
+        p = f"design.targets[{k}]"
+        t = mapping(t, p)
+        keys(t, p, required={"direction", "element", "rates"}, allowed=_TARGET_KEYS)
+        if t["direction"] not in ("extend", "contract"):
+            raise SceneError(f"{p}.direction", "must be 'extend' or 'contract'")
+        el = t["element"]
+        if not isinstance(el, int) or isinstance(el, bool) or not 1 <= el <= n:
+            raise SceneError(f"{p}.element", f"must be an element number 1..{n}")
+        r = t["rates"]
+        if not isinstance(r, list) or len(r) != 2:
+            raise SceneError(f"{p}.rates", "must be [lo, hi] (|v| in mm/s)")
+        lo, hi = number(r[0], f"{p}.rates[0]"), number(r[1], f"{p}.rates[1]")
+        if not 0 < lo < hi:
+            raise SceneError(f"{p}.rates", "must satisfy 0 < lo < hi")
+        init = None
+        if "initial" in t:
+            v = t["initial"]
+            if not isinstance(v, list) or len(v) != n:
+                raise SceneError(f"{p}.initial", f"must be a list of {n} numbers")
+            init = tuple(number(x, f"{p}.initial[{j}]") for j, x in enumerate(v))
+        targets.append(Target(1 if t["direction"] == "extend" else -1, el, (lo, hi), init))
+    cycles = d.get("cycles", None)
+    if cycles not in (None, "all"):
+        raise SceneError("design.cycles", "must be 'all' (every (N!)^2 cycle achievable)")
+    if not targets and cycles is None:
+        raise SceneError("design", "needs targets, or cycles: all")
+    if "motor" in d:
+        m = mapping(d["motor"], "design.motor")
+        keys(m, "design.motor", required={"rates"}, allowed={"rates"})
+        r = m["rates"]
+        if not isinstance(r, list) or len(r) != 2:
+            raise SceneError("design.motor.rates", "must be [lo, hi]")
+        motor = (number(r[0], "design.motor.rates[0]"), number(r[1], "design.motor.rates[1]"))
+        if not 0 < motor[0] < motor[1]:
+            raise SceneError("design.motor.rates", "must satisfy 0 < lo < hi")
+    kw = {}
+    for name in ("min_interval", "learning_rate", "margin"):
+        if name in d:
+            x = number(d[name], f"design.{name}")
+            if x < 0 or (name != "min_interval" and x == 0):
+                raise SceneError(f"design.{name}", "must be positive")
+            kw[name] = x
+    for name in ("steps", "samples", "checkpoint_every"):
+        if name in d:
+            x = d[name]
+            if not isinstance(x, int) or isinstance(x, bool) or x < 1:
+                raise SceneError(f"design.{name}", "must be a positive integer")
+            kw[name] = x
+    if "optimizer" in d:
+        opt = d["optimizer"]
+        if opt not in ("adam", "sgd", "adabelief"):
+            raise SceneError("design.optimizer", "must be adam, sgd or adabelief")
+        kw["optimizer"] = opt
+    constraints = _constraints(d.get("constraints"), d.get("intermediates"), number, keys, mapping)
+    robust = _robust(d["robust"], number, keys, mapping) if "robust" in d else None
+    return DesignSpec(tuple(tune), tuple(targets), cycles == "all", motor, constraints=constraints, robust=robust, **kw)
+
+
+def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
+    c = {} if value is None else mapping(value, "design.constraints")
+    keys(c, "design.constraints", required=set(), allowed=_CONSTRAINT_KEYS)
+    kw = {}
+    for name in ("bistable", "ordered"):
+        if name in c:
+            if not isinstance(c[name], bool):
+                raise SceneError(f"design.constraints.{name}", "must be true or false")
+            kw[name] = c[name]
+    inter = c.get("intermediates", intermediates)
+    if inter not in (None, "stable", "unstable"):
+        raise SceneError("design.constraints.intermediates", "must be 'stable' or 'unstable'")
+    kw["intermediates"] = inter
+    if "extrema_tolerance" in c:
+        x = number(c["extrema_tolerance"], "design.constraints.extrema_tolerance")
+        if not x > 0:
+            raise SceneError("design.constraints.extrema_tolerance", "must be positive")
+        kw["extrema_tolerance"] = x
+    for name in ("regularization", "working_range"):
+        if name in c:
+            x = number(c[name], f"design.constraints.{name}")
+            if x < 0:
+                raise SceneError(f"design.constraints.{name}", "must be >= 0")
+            kw[name] = x
+    if "bounds" in c:
+        b = mapping(c["bounds"], "design.constraints.bounds")
+        keys(b, "design.constraints.bounds", required=set(), allowed={"f_max", "eps_min"})
+        if "f_max" in b:
+            r = b["f_max"]
+            if not isinstance(r, list) or len(r) != 2:
+                raise SceneError("design.constraints.bounds.f_max", "must be [lo, hi] in N")
+            kw["f_max_bounds"] = (
+                number(r[0], "design.constraints.bounds.f_max[0]"),
+                number(r[1], "design.constraints.bounds.f_max[1]"),
+            )
+        if "eps_min" in b:
+            kw["eps_min_max"] = number(b["eps_min"], "design.constraints.bounds.eps_min")
+    return Constraints(**kw)
+
+
+def _robust(value, number, keys, mapping) -> Robust:
+    r = mapping(value, "design.robust")
+    keys(r, "design.robust", required=set(), allowed=_ROBUST_KEYS)
+    kw = {}
+    for name in ("f_max", "f_min", "motor"):
+        if name in r:
+            x = number(r[name], f"design.robust.{name}")
+            if x < 0:
+                raise SceneError(f"design.robust.{name}", "must be >= 0")
+            kw[name] = x
+    for name in ("samples", "mc", "seed"):
+        if name in r:
+            x = r[name]
+            if not isinstance(x, int) or isinstance(x, bool) or x < (0 if name == "seed" else 1):
+                raise SceneError(f"design.robust.{name}", "must be a positive integer")
+            kw[name] = x
+    return Robust(**kw)
+
+
+def sample_rates(target: Target, count: int, widen: float = 0.0) -> np.ndarray:
+    """`count` log-spaced speeds covering the target interval, widened by `widen` mm/s
+    on each side (the motor error of a robust design)."""
+    lo, hi = target.rates
+    return np.geomspace(max(lo - widen, 1e-6), hi + widen, count)

@@ -1,0 +1,143 @@
+"""Design: the loss gradient against finite differences, interrupt and resume give
+the same result as an uninterrupted run, bad design sections are refused, and a short
+run through the command line writes a scene every other command accepts."""
+
+import json
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import yaml
+from conftest import central_difference
+
+import chaindiff as cd
+from chaindiff._cli import main
+from chaindiff._design import Designer
+from chaindiff._objective import Problem
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+POLY = CONFIGS / "paper_two_element_poly.yaml"
+
+DESIGN = {
+    "tune": [1, 2],
+    "targets": [
+        {"direction": "extend", "element": 1, "rates": [5.0, 27.9]},
+        {"direction": "extend", "element": 2, "rates": [28.1, 60.0]},
+    ],
+    "samples": 3,
+    "margin": 1.0e-6,
+    "constraints": {"extrema_tolerance": 0.05},
+    "steps": 6,
+    "checkpoint_every": 2,
+}
+
+
+def scene_with(design):
+    data = yaml.safe_load(POLY.read_text())
+    data["design"] = design
+    return cd.parse_scene(data, source="design_test")
+
+
+@pytest.fixture(scope="module")
+def designer():
+    scene = scene_with(DESIGN)
+    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+
+
+def test_loss_gradient_matches_finite_differences(designer):
+    problem: Problem = designer.problem
+    u0 = jnp.asarray(np.random.default_rng(0).normal(0, 0.01, problem.theta0.shape))
+    brackets = designer.brackets(u0)
+    assert len(brackets) == 1  # the critical rate between elements 1 and 2 is placed
+    value, terms, margins, roots, grad = designer._step(u0, brackets)
+    assert np.all(np.isfinite(np.asarray(grad)))
+    assert float(terms["targets"]) > 0 and float(terms[next(k for k in terms if k.startswith("critical"))]) > 0
+
+    def f(x):
+        return float(designer._step(jnp.asarray(x).reshape(u0.shape), brackets)[0])
+
+    fd = central_difference(f, np.asarray(u0).ravel(), rel=1e-6).reshape(u0.shape)
+    # Margins and the critical rate come from tight default solves; agreement to 1e-4
+    # relative of the largest component (finite differences of a sum of hinges).
+    scale = float(np.max(np.abs(fd)))
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-4 * scale)
+
+
+def test_interrupt_and_resume_reproduce_the_uninterrupted_run(designer, tmp_path):
+    full = designer.run(tmp_path / "full.json", steps=6)
+
+    class Stop(Exception):
+        pass
+
+    def interrupt_at_step_3(message):
+        if message.startswith("step    3"):
+            raise KeyboardInterrupt
+
+    designer.log = interrupt_at_step_3
+    with pytest.raises(KeyboardInterrupt):
+        designer.run(tmp_path / "part.json", steps=6)
+    designer.log = lambda m: None
+    saved = json.loads((tmp_path / "part.json").read_text())
+    assert saved["step"] == 3  # saved on interrupt, before the fourth update
+    resumed = designer.run(tmp_path / "part.json", resume=True, steps=6)
+    np.testing.assert_array_equal(resumed.u, full.u)
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
+    assert resumed.steps == full.steps
+
+
+def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
+    designer.run(tmp_path / "a.json", steps=2)
+    other = scene_with({**DESIGN, "margin": 2.0e-6})
+    d2 = Designer(other.chain, other.design, other.solver, log=lambda m: None)
+    with pytest.raises(cd.ChainDiffError, match="another scene"):
+        d2.run(tmp_path / "a.json", resume=True)
+
+
+@pytest.mark.parametrize(
+    "change,path,fragment",
+    [
+        ({"tune": [3]}, "design.tune", "does not exist"),
+        ({"tune": "all"}, "design.tune", "list of element numbers"),
+        ({"targets": [{"direction": "up", "element": 1, "rates": [1, 2]}]}, "design.targets[0].direction", "extend"),
+        ({"targets": [{"direction": "extend", "element": 1, "rates": [5, 1]}]}, "design.targets[0].rates", "lo < hi"),
+        ({"targets": [{"direction": "extend", "element": 1}]}, "design.targets[0].rates", "missing"),
+        ({"targets": [], "cycles": None}, "design", "needs targets"),
+        ({"steps": 0}, "design.steps", "positive integer"),
+        ({"optimizer": "lbfgs"}, "design.optimizer", "adam"),
+        ({"constraints": {"intermediates": "maybe"}}, "design.constraints.intermediates", "stable"),
+        ({"learning": 0.1}, "design.learning", "unknown key"),
+    ],
+)
+def test_bad_design_sections_name_the_key_path(change, path, fragment):
+    with pytest.raises(cd.SceneError) as info:
+        scene_with({**DESIGN, **change})
+    assert info.value.path == path and fragment in info.value.message
+
+
+def test_tuning_a_trilinear_element_is_refused():
+    data = yaml.safe_load((CONFIGS / "paper_two_element.yaml").read_text())
+    data["design"] = DESIGN
+    with pytest.raises(cd.SceneError, match="not polynomial"):
+        cd.parse_scene(data)
+
+
+def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
+    scene = tmp_path / "d.yaml"
+    data = yaml.safe_load(POLY.read_text())
+    data["design"] = {**DESIGN, "steps": 2}
+    scene.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out" / "designed.yaml"
+    code = main(["design", str(scene), "--out", str(out), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert code in (0, 1)  # 1: not all targets met in 2 steps, said so
+    assert doc["steps"] <= 2 and len(doc["targets"]) == 2
+    assert {"met", "margin", "fraction_won"} <= set(doc["targets"][0])
+    assert doc["verified"] == all(t["met"] for t in doc["targets"])
+    for key in ("scene", "laws", "loss", "report", "checkpoint"):
+        assert Path(doc["files"][key]).exists()
+    designed = cd.load_scene(out)
+    assert designed.design is None and designed.chain.n == 2
+    assert main(["critical", str(out), "--json", "--no-figure"]) == 0
+    crit = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
