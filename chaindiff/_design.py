@@ -68,6 +68,10 @@ class Designer:
     """Runs the optimisation of one `Problem`."""
 
     def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver(), log=None):
+        if spec.cycles:
+            raise DesignError("design.cycles: whole-cycle goals are not implemented yet; give targets")
+        if spec.robust is not None:
+            raise DesignError("design.robust: robust design is not implemented yet")
         try:
             self.problem = Problem(chain, spec, solver)
         except ValueError as err:

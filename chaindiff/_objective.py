@@ -89,9 +89,8 @@ class Problem:
         self.extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
         self.groups, self.pairs = self._stages()
         self.delta = spec.margin
-        widen = spec.robust.motor if spec.robust else 0.0
         self.rates = [
-            np.concatenate([sample_rates(spec.targets[t], spec.samples, widen) for t in g.targets]) for g in self.groups
+            np.concatenate([sample_rates(spec.targets[t], spec.samples) for t in g.targets]) for g in self.groups
         ]
         self.owner = [
             np.concatenate([[spec.targets[t].element - 1] * spec.samples for t in g.targets]) for g in self.groups
