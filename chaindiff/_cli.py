@@ -31,73 +31,69 @@ def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="chaindiff", description="Differentiable design of multistable chains (units: mm, N, s).")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    sim = sub.add_parser("simulate", help="integrate a scene under its input; write a CSV and figures")
-    sim.add_argument("scene")
+    def command(
+        name,
+        help,
+        *,
+        direction=False,
+        initial=False,
+        accuracy=True,
+        out="output directory (default results/<scene name>)",
+    ):
+        sp = sub.add_parser(name, help=help)
+        sp.add_argument("scene")
+        if direction:
+            sp.add_argument("--direction", choices=["extend", "contract"], default="extend")
+        if initial:
+            sp.add_argument("--initial", help="start configuration at rest: E1,...,EN in mm")
+        if out:
+            sp.add_argument("--out", help=out)
+        sp.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+        if accuracy:
+            sp.add_argument(
+                "--accuracy",
+                choices=["fast", "default", "precise"],
+                help="solver preset (overrides the scene's solver)",
+            )
+        return sp
+
+    sim = command("simulate", "integrate a scene under its input; write a CSV and figures", initial=True)
     sim.add_argument("--rate", type=float, help="constant rate v in mm/s (overrides the scene's input)")
     sim.add_argument(
         "--duration",
         type=float,
         help="duration in s (default: the schedule's end, or long enough for a full stage sequence)",
     )
-    sim.add_argument("--initial", help="start configuration at rest: E1,...,EN in mm")
-    sim.add_argument("--out", help="output directory (default results/<scene name>)")
-    sim.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    crit = sub.add_parser(
-        "critical", help="critical rates of one stage, with the paper's closed forms where they apply"
+    crit = command(
+        "critical",
+        "critical rates of one stage, with the paper's closed forms where they apply",
+        direction=True,
+        initial=True,
     )
-    crit.add_argument("scene")
-    crit.add_argument("--direction", choices=["extend", "contract"], default="extend")
-    crit.add_argument("--initial", help="start configuration at rest: E1,...,EN in mm")
     crit.add_argument("--rates", help="range of |v| as LO:HI in mm/s (default from the scene, else 0:1000)")
-    crit.add_argument("--out", help="output directory for the figure (default results/<scene name>)")
     crit.add_argument("--no-figure", action="store_true", help="do not write the figure")
-    crit.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    swp = sub.add_parser("sweep", help="classify a batch of rates: which element snaps first at each")
-    swp.add_argument("scene")
+
+    swp = command("sweep", "classify a batch of rates: which element snaps first at each", direction=True, initial=True)
     swp.add_argument("--rates", required=True, help="LO:HI:COUNT of |v| in mm/s")
     swp.add_argument("--log", action="store_true", help="log-spaced rates (default linear)")
-    swp.add_argument("--direction", choices=["extend", "contract"], default="extend")
-    swp.add_argument("--initial", help="start configuration at rest: E1,...,EN in mm")
-    swp.add_argument("--out", help="output directory (default results/<scene name>)")
-    swp.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    eq = sub.add_parser("equilibria", help="all equilibria at a total length, with their stability")
-    eq.add_argument("scene")
+    eq = command("equilibria", "all equilibria at a total length, with their stability", accuracy=False)
     eq.add_argument("--length", type=float, required=True, help="total length L in mm")
-    eq.add_argument("--out", help="output directory (default results/<scene name>)")
-    eq.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    plan = sub.add_parser(
-        "plan", help="a rate schedule that drives a cycle in a given snapping order, proved by replay"
-    )
-    plan.add_argument("scene")
+    plan = command("plan", "a rate schedule that drives a cycle in a given snapping order, proved by replay")
     plan.add_argument("--extend-order", required=True, help="elements in snapping order, e.g. 3,2,4,1")
     plan.add_argument("--contract-order", help="elements in snapping order on the way back")
     plan.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
-    plan.add_argument("--out", help="output directory (default results/<scene name>)")
-    plan.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    atl = sub.add_parser(
-        "atlas", help="every extension and contraction order: which of the (N!)^2 cycles one motor can drive"
-    )
-    atl.add_argument("scene")
+    atl = command("atlas", "every extension and contraction order: which of the (N!)^2 cycles one motor can drive")
     atl.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
-    atl.add_argument("--out", help="output directory (default results/<scene name>)")
     atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
-    atl.add_argument("--json", action="store_true", help="print one JSON document on stdout")
 
-    des = sub.add_parser("design", help="tune the polynomial laws until the scene's design targets hold")
-    des.add_argument("scene")
+    des = command("design", "tune the polynomial laws until the scene's design targets hold", out=None)
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     des.add_argument("--steps", type=int, help="override design.steps")
-    des.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-
-    for sp in (sim, crit, swp, plan, atl, des):
-        sp.add_argument(
-            "--accuracy", choices=["fast", "default", "precise"], help="solver preset (overrides the scene's solver)"
-        )
     return p
 
 
