@@ -27,7 +27,7 @@ import numpy as np
 import optax
 
 from ._chain import Chain
-from ._critical import critical_rates
+from ._critical import _critical_speed, critical_rates
 from ._errors import ChainDiffError
 from ._objective import Problem
 from ._solver import Solver
@@ -56,6 +56,16 @@ class DesignResult:
     u: np.ndarray = field(repr=False, default=None)
 
 
+@eqx.filter_jit
+def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
+    """A critical speed |v_c| and its gradient in the chain (implicit function theorem)."""
+
+    def speed(c):
+        return _critical_speed(c, initial, lo, hi, a, b, direction, solver)
+
+    return eqx.filter_value_and_grad(speed)(chain)
+
+
 def _optimizer(spec: DesignSpec):
     if spec.optimizer == "sgd":
         return optax.sgd(spec.learning_rate)
@@ -68,8 +78,6 @@ class Designer:
     """Runs the optimisation of one `Problem`."""
 
     def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver(), log=None):
-        if spec.cycles:
-            raise DesignError("design.cycles: whole-cycle goals are not implemented yet; give targets")
         if spec.robust is not None:
             raise DesignError("design.robust: robust design is not implemented yet")
         try:
@@ -79,36 +87,55 @@ class Designer:
         self.spec, self.solver = spec, solver
         self.opt = _optimizer(spec)
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-        self._step = eqx.filter_jit(self._value_and_grad)
+        self._rest = eqx.filter_jit(jax.value_and_grad(self.problem.rest_loss, has_aux=True))
         self.roots: dict[int, float] = {}
 
     # -- one step ---------------------------------------------------------------------
 
-    def _value_and_grad(self, u, brackets):
-        (value, (terms, margins, roots)), grad = jax.value_and_grad(self.problem.loss, has_aux=True)(u, brackets)
-        return value, terms, margins, roots, grad
+    def _step(self, u, brackets):
+        """Loss, its terms, the target margins, the critical rates of `brackets`, and
+        the gradient in u. The critical rates are found one by one (each a compiled
+        bisection shared by all pairs) with their gradients by the implicit function
+        theorem, and chained into u with one vjp; the rest of the loss is one jitted
+        value-and-gradient."""
+        (value, (terms, margins)), grad = self._rest(u)
+        if not brackets:
+            return value, terms, margins, [], grad
+        chain, chain_vjp = jax.vjp(self.problem.chain_of, u)
+        roots, root_grads = [], []
+        for pair, (lo, hi) in brackets:
+            init = None if pair.initial is None else jnp.asarray(pair.initial)
+            v, g = _critical_value_and_grad(
+                chain, init, lo, hi, jnp.asarray(pair.a), jnp.asarray(pair.b), pair.direction, self.solver
+            )
+            roots.append(v)
+            root_grads.append(g)
+        pairs = [p for p, _ in brackets]
+        crit_value, dv = jax.value_and_grad(lambda r: sum(self.problem.critical_terms(pairs, list(r)).values()))(
+            jnp.stack(roots)
+        )
+        crit_terms = self.problem.critical_terms(pairs, roots)
+        cotangent = jax.tree.map(lambda *gs: sum(d * g for d, g in zip(dv, gs)), *root_grads)
+        (grad_crit,) = chain_vjp(cotangent)
+        return value + crit_value, {**terms, **crit_terms}, margins, roots, grad + grad_crit
 
     def brackets(self, u) -> list:
         """Brackets for the critical-rate terms at `u`: around the last root if the
-        pair still trades places there, else from a sweep over both intervals."""
+        pair still trades places there, else from a sweep of its search range."""
         chain = self.problem.chain_of(jnp.asarray(u))
         out = []
         for k, pair in enumerate(self.problem.pairs):
-            g = self.problem.groups[pair.group]
-            init = None if g.initial is None else np.asarray(g.initial)
-            targets = [self.spec.targets[t] for t in g.targets]
-            lo_all = min(t.rates[0] for t in targets)
-            hi_all = max(t.rates[1] for t in targets)
+            init = None if pair.initial is None else np.asarray(pair.initial)
             found = None
             if k in self.roots:
                 r = self.roots[k]
                 lo, hi = r * 0.97, r * 1.03
-                w = sweep(chain, [lo, hi], g.direction, init, self.solver, progress=False).element
+                w = sweep(chain, [lo, hi], pair.direction, init, self.solver, progress=False).element
                 if list(w) == [pair.a + 1, pair.b + 1]:
                     found = (lo, hi)
             if found is None:
-                speeds = np.geomspace(0.5 * lo_all, 2.0 * hi_all, 33)
-                w = sweep(chain, speeds, g.direction, init, self.solver, progress=False).element
+                speeds = np.geomspace(*pair.search, 33)
+                w = sweep(chain, speeds, pair.direction, init, self.solver, progress=False).element
                 for j in range(len(speeds) - 1):
                     if w[j] == pair.a + 1 and w[j + 1] == pair.b + 1:
                         found = (speeds[j], speeds[j + 1])
@@ -117,6 +144,21 @@ class Designer:
                 # strongly typed float64, as every step must hit the same compilation
                 out.append((pair, tuple(jnp.asarray(np.float64(x)) for x in found)))
         return out
+
+    def cycles_met(self, brackets, roots) -> bool:
+        """Every whole-cycle stage has all its critical rates, with every winning
+        interval at least 1.1 min_interval wide (from rest starts)."""
+        if not self.problem.cycle_stages:
+            return True
+        cycle_pairs = [p for p in self.problem.pairs if p.gap is None]
+        found = [(p, float(r)) for (p, _), r in zip(brackets, roots) if p.gap is None]
+        if len(found) != len(cycle_pairs):
+            return False
+        stages: dict[int, list] = {}
+        for p, r in found:
+            stages.setdefault(p.stage, []).append((p, r))
+        gaps = self.problem.cycle_gaps(stages)
+        return bool(gaps) and min(gaps) >= 1.1 * self.spec.min_interval
 
     def met(self, margins) -> bool:
         return all(bool(jnp.all(m >= self.spec.margin)) for m in margins)
@@ -165,7 +207,11 @@ class Designer:
                     )
                 self.roots = {self.problem.pairs.index(p): float(r) for (p, _), r in zip(brackets, roots)}
                 worst = min(float(jnp.min(m)) for m in margins) if margins else float("nan")
-                met = self.met(margins) and all(float(terms[k]) == 0.0 for k in terms if k.startswith("critical"))
+                met = (
+                    self.met(margins)
+                    and all(float(terms[k]) == 0.0 for k in terms if k.startswith("critical"))
+                    and self.cycles_met(brackets, roots)
+                )
                 history.append(
                     {
                         "step": step,
@@ -247,9 +293,25 @@ class Designer:
                     "intervals": [{"rates": list(iv.rates), "element": iv.element} for iv in cr.intervals],
                 }
             )
+        if self.spec.cycles:
+            from ._atlas import atlas
+
+            self.log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
+            result = atlas(chain, self.spec.motor, self.solver).to_dict()
+            narrow = result["narrowest_interval"]
+            width = narrow["width"] if narrow else 0.0
+            ok = result["cycles_achievable"] == result["cycles_total"] and width >= self.spec.min_interval
+            out["atlas"] = {
+                "cycles_total": result["cycles_total"],
+                "cycles_achievable": result["cycles_achievable"],
+                "narrowest_interval": narrow,
+                "motor": list(self.spec.motor),
+                "min_interval": self.spec.min_interval,
+                "met": ok,
+            }
         ext = jax.tree.map(np.asarray, chain.extrema())
         out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
-        out["met"] = all(t["met"] for t in out["targets"])
+        out["met"] = all(t["met"] for t in out["targets"]) and out.get("atlas", {}).get("met", True)
         return out
 
     # -- checkpoints ----------------------------------------------------------------------

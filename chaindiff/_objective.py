@@ -40,6 +40,8 @@ from ._targets import DesignSpec, sample_rates
 GRID = 48  # points per branch for the stiffness constraints
 MARGIN_SCALE = 0.01  # a margin shortfall of 1 % of a spinodal width costs 1
 RATE_SCALE = 0.01  # a critical rate 1 % off the middle of its gap costs 1
+CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_interval:
+# the atlas's stages start from moving handoffs, whose intervals differ
 
 
 @dataclass(frozen=True)
@@ -54,13 +56,19 @@ class Group:
 
 @dataclass(frozen=True)
 class Pair:
-    """A critical rate to place: between `a` and `b` (0-based) of group `group`, in
-    the gap (h, l) between their target intervals."""
+    """A critical rate to place, between candidates `a` and `b` (0-based) of the stage
+    of `direction` from `initial`: in the gap between two targets' intervals (`gap`),
+    or, for a whole-cycle goal, as the k-th of the stage `stage` (`gap` None).
+    `search` is the speed range where its bracket is looked for."""
 
-    group: int
+    direction: int
+    initial: tuple[float, ...] | None
     a: int
     b: int
-    gap: tuple[float, float]
+    gap: tuple[float, float] | None
+    search: tuple[float, float]
+    stage: int = -1
+    label: str = ""
 
 
 class Problem:
@@ -113,11 +121,50 @@ class Problem:
                     raise ValueError(f"target {t.describe()}: element {t.element} cannot snap from that start")
             groups.append(Group(direction, initial, tuple(ids), tuple(bool(x) for x in mask)))
             order = sorted(ids, key=lambda k: self.spec.targets[k].rates[0])
+            lo_all = min(self.spec.targets[k].rates[0] for k in ids)
+            hi_all = max(self.spec.targets[k].rates[1] for k in ids)
             for k1, k2 in zip(order, order[1:]):
                 t1, t2 = self.spec.targets[k1], self.spec.targets[k2]
                 if t1.element != t2.element and t1.rates[1] < t2.rates[0]:
-                    pairs.append(Pair(len(groups) - 1, t1.element - 1, t2.element - 1, (t1.rates[1], t2.rates[0])))
+                    label = f"critical_{'ext' if direction > 0 else 'con'}_{t1.element}_{t2.element}"
+                    pairs.append(
+                        Pair(
+                            direction,
+                            initial,
+                            t1.element - 1,
+                            t2.element - 1,
+                            (t1.rates[1], t2.rates[0]),
+                            (0.5 * lo_all, 2.0 * hi_all),
+                            label=label,
+                        )
+                    )
+        self.cycle_stages = []
+        if self.spec.cycles:
+            pairs += self._cycle_pairs()
         return groups, pairs
+
+    def _cycle_pairs(self):
+        """Whole-cycle goal: from rest in every binary state, the candidates must win in
+        order of their index along |v|, each over at least `min_interval` of the motor
+        range. One pair per consecutive candidates of each such stage."""
+        import itertools
+
+        n = self.chain0.n
+        rest = np.asarray(self.chain0.rest_phase1())
+        lo, hi = self.spec.motor
+        pairs = []
+        for bits in itertools.product((0, 1), repeat=n):
+            for direction, want in ((+1, 0), (-1, 1)):
+                cands = [i for i in range(n) if bits[i] == want]
+                if len(cands) < 2:
+                    continue
+                initial = tuple(float(rest[i]) if bits[i] else 0.0 for i in range(n))
+                stage = len(self.cycle_stages)
+                self.cycle_stages.append((direction, initial, tuple(cands), "".join(map(str, bits))))
+                for a, b in zip(cands, cands[1:]):
+                    label = f"cycle_{''.join(map(str, bits))}_{'ext' if direction > 0 else 'con'}_{a + 1}_{b + 1}"
+                    pairs.append(Pair(direction, initial, a, b, None, (0.5 * lo, 2.0 * hi), stage, label))
+        return pairs
 
     def chain_of(self, u: Float[Array, "t d"]) -> Chain:
         theta = self.theta0 + self.scale * u
@@ -152,11 +199,9 @@ class Problem:
         """Critical rates (|v|) of the active pairs, differentiable."""
         out = []
         for pair, (lo, hi) in brackets:
-            g = self.groups[pair.group]
-            init = None if g.initial is None else jnp.asarray(g.initial)
-            out.append(
-                _critical_speed(chain, init, lo, hi, jnp.asarray(pair.a), jnp.asarray(pair.b), g.direction, self.solver)
-            )
+            init = None if pair.initial is None else jnp.asarray(pair.initial)
+            a, b = jnp.asarray(pair.a), jnp.asarray(pair.b)
+            out.append(_critical_speed(chain, init, lo, hi, a, b, pair.direction, self.solver))
         return out
 
     def constraint_terms(self, chain: Chain, u) -> dict[str, Float[Array, ""]]:
@@ -211,22 +256,54 @@ class Problem:
             return 10.0 * jnp.sum(jax.nn.relu(x - 0.9) ** 2)
         return 10.0 * jnp.sum(jax.nn.relu(1.1 - x) ** 2)
 
-    def loss_terms(self, u, brackets):
+    def rest_terms(self, u):
+        """Every term but the critical rates: target margins and constraints."""
         chain = self.chain_of(u)
         terms = {}
         margins = self.margins(chain)
         if margins:
             m = jnp.concatenate(margins)
             terms["targets"] = jnp.mean(jax.nn.relu(self.delta - m) ** 2) / MARGIN_SCALE**2
-        roots = self.critical(chain, brackets)
-        for (pair, _), v in zip(brackets, roots):
+        terms.update(self.constraint_terms(chain, u))
+        return terms, margins
+
+    def rest_loss(self, u):
+        terms, margins = self.rest_terms(u)
+        return sum(terms.values()), (terms, margins)
+
+    def critical_terms(self, pairs, roots) -> dict:
+        """The critical-rate terms, as functions of the roots (|v|, mm/s) of `pairs`."""
+        terms = {}
+        stages: dict[int, list] = {}
+        for pair, v in zip(pairs, roots):
+            if pair.gap is None:
+                stages.setdefault(pair.stage, []).append((pair, v))
+                continue
             lower, upper = pair.gap
             center, quarter = 0.5 * (lower + upper), 0.25 * (upper - lower)
-            key = f"critical_{pair.group}_{pair.a + 1}_{pair.b + 1}"
-            terms[key] = jax.nn.relu(jnp.abs(v - center) - quarter) ** 2 / (RATE_SCALE * center) ** 2
-        terms.update(self.constraint_terms(chain, u))
-        return terms, margins, roots
+            terms[pair.label] = jax.nn.relu(jnp.abs(v - center) - quarter) ** 2 / (RATE_SCALE * center) ** 2
+        if self.cycle_stages:
+            terms["cycles"] = self._cycle_gaps(stages)
+        return terms
 
-    def loss(self, u, brackets):
-        terms, margins, roots = self.loss_terms(u, brackets)
-        return sum(terms.values()), (terms, margins, roots)
+    def cycle_gaps(self, stages) -> list:
+        """Winning-interval widths (mm/s) of every whole-cycle stage whose pairs all
+        have brackets: motor lo to the first critical rate, between consecutive ones,
+        the last to motor hi."""
+        lo, hi = self.spec.motor
+        out = []
+        for s, found in stages.items():
+            cands = self.cycle_stages[s][2]
+            if len(found) != len(cands) - 1:
+                continue
+            v = [r for _, r in sorted(found, key=lambda pr: pr[0].a)]
+            edges = [lo] + v + [hi]
+            out += [edges[k + 1] - edges[k] for k in range(len(edges) - 1)]
+        return out
+
+    def _cycle_gaps(self, stages):
+        w = max(self.spec.min_interval, 1e-3)
+        gaps = self.cycle_gaps(stages)
+        if not gaps:
+            return jnp.asarray(0.0)
+        return sum(jax.nn.relu(CYCLE_SAFETY * w - g) ** 2 for g in gaps) / w**2

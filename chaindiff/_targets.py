@@ -148,6 +148,8 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         raise SceneError("design.cycles", "must be 'all' (every (N!)^2 cycle achievable)")
     if not targets and cycles is None:
         raise SceneError("design", "needs targets, or cycles: all")
+    if cycles == "all" and "min_interval" not in d:
+        raise SceneError("design.min_interval", "missing: cycles: all needs the narrowest stage interval (mm/s)")
     if "motor" in d:
         m = mapping(d["motor"], "design.motor")
         keys(m, "design.motor", required={"rates"}, allowed={"rates"})

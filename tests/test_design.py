@@ -144,7 +144,7 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
 
 
 def test_unimplemented_goals_are_refused_not_ignored():
-    for extra in ({"cycles": "all"}, {"robust": {"f_max": 0.05}}):
+    for extra in ({"robust": {"f_max": 0.05}},):
         scene = scene_with({**DESIGN, **extra})
         with pytest.raises(cd.DesignError, match="not implemented"):
             Designer(scene.chain, scene.design, scene.solver)
