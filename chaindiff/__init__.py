@@ -25,8 +25,10 @@ from ._errors import ChainDiffError, LawError, SceneError, SolverError
 from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
 from ._plan import Plan, PlanError, Stage, plan_cycle
+from ._robust import MonteCarlo, monte_carlo, perturbed
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
+from ._sharding import initialize_distributed
 from ._simulate import Simulation, Transition, default_duration, simulate
 from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
@@ -40,9 +42,13 @@ __all__ = [
     "DesignResult",
     "DesignSpec",
     "Designer",
+    "MonteCarlo",
     "Robust",
     "Target",
     "design",
+    "initialize_distributed",
+    "monte_carlo",
+    "perturbed",
     "ACCURACY",
     "Atlas",
     "Branch",

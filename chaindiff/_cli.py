@@ -670,6 +670,21 @@ def _design(args, scene, initial) -> int:
             print(
                 f"  {a['direction']} from {a['initial_state']}: critical rates {_fmt(b['critical_rates'])} -> {_fmt(a['critical_rates'])} mm/s"
             )
+        if "atlas" in result.verification:
+            a, b = result.verification["atlas"], result.before.get("atlas", {})
+            narrow = (a["narrowest_interval"] or {}).get("width", 0.0)
+            print(
+                f"  atlas (motor {a['motor'][0]:g}-{a['motor'][1]:g} mm/s): {b.get('cycles_achievable', '?')} -> "
+                f"{a['cycles_achievable']} of {a['cycles_total']} cycles, narrowest interval {narrow:.2f} mm/s "
+                f"(asked {a['min_interval']:g})"
+            )
+        if "monte_carlo" in result.verification:
+            a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
+            print(
+                f"  Monte-Carlo ({a['count']} chains, f_max/f_min +-{100 * a['model']['f_max']:g}/"
+                f"{100 * a['model']['f_min']:g} %, motor +-{a['model']['motor']:g} mm/s): P(all targets met) "
+                f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
+            )
         for name, path in doc["files"].items():
             print(f"wrote {path}  ({name})")
     return 0 if result.verification["met"] else RUN_ERROR
@@ -681,14 +696,14 @@ def _fmt(rates):
 
 def _target_margins(designer, result):
     import jax.numpy as jnp
+    import numpy as np
 
     chain = designer.problem.chain_of(jnp.asarray(result.u))
     margins = designer.problem.margins(chain)
     out = []
     for g, m in zip(designer.problem.groups, margins):
-        m = [float(x) for x in m]
-        k = designer.spec.samples
-        out += [min(m[i * k : (i + 1) * k]) for i in range(len(g.targets))]
+        # rows: each target's sample rates (times the drawn chains of a robust design)
+        out += [float(x) for x in np.asarray(m).reshape(len(g.targets), -1).min(axis=1)]
     order = [t for g in designer.problem.groups for t in g.targets]
     by_target = dict(zip(order, out))
     return [by_target[i] for i in range(len(designer.spec.targets))]

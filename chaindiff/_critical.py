@@ -79,9 +79,12 @@ def _critical_speed_bwd(speed, g, perturbed, chain, initial, lo, hi, a, b, direc
     def margin(chain, speed):
         return _margin_at(chain, initial, speed, a, b, direction, solver)
 
-    _, vjp = eqx.filter_vjp(margin, chain, speed)
+    # A failed bisection (NaN) gives NaN gradients, but the reverse pass itself runs at
+    # a finite speed: NaN cotangents would trip optimistix's and lineax's checks.
+    failed = jnp.isnan(speed)
+    _, vjp = eqx.filter_vjp(margin, chain, jnp.where(failed, lo, speed))
     d_chain, d_speed = vjp(jnp.ones_like(speed))
-    scale = -g / d_speed
+    scale = jnp.where(failed, jnp.nan, -g / d_speed)
     return jax.tree.map(lambda x: None if x is None else scale * x, d_chain)
 
 

@@ -29,8 +29,10 @@ import optax
 from ._chain import Chain
 from ._critical import _critical_speed, critical_rates
 from ._errors import ChainDiffError
-from ._objective import Problem
+from ._objective import MARGIN_SCALE, Problem
 from ._solver import Solver
+from ._stage import pair_margin
+from ._start import start_state
 from ._sweep import sweep
 from ._targets import DesignSpec, Target
 
@@ -57,6 +59,24 @@ class DesignResult:
 
 
 @eqx.filter_jit
+def _pair_margins(chain, y0, speeds, a, b, direction, solver):
+    """The pair margin of `a` and `b` at each speed (vmapped)."""
+    return jax.vmap(lambda s: pair_margin(chain, y0, direction * s, a, b, direction, solver))(speeds)
+
+
+@eqx.filter_jit
+def _anchor_value_and_grad(chain, initial, speed, a, b, direction, solver):
+    """The pair margin of `a` and `b` at one speed from the stage start, and its
+    gradient in the chain (plain reverse mode through the solve)."""
+
+    def margin(c):
+        y0 = start_state(c, direction, initial)
+        return pair_margin(c, y0, direction * speed, a, b, direction, solver)
+
+    return eqx.filter_value_and_grad(margin)(chain)
+
+
+@eqx.filter_jit
 def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
     """A critical speed |v_c| and its gradient in the chain (implicit function theorem)."""
 
@@ -78,8 +98,6 @@ class Designer:
     """Runs the optimisation of one `Problem`."""
 
     def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver(), log=None):
-        if spec.robust is not None:
-            raise DesignError("design.robust: robust design is not implemented yet")
         try:
             self.problem = Problem(chain, spec, solver)
         except ValueError as err:
@@ -92,48 +110,132 @@ class Designer:
 
     # -- one step ---------------------------------------------------------------------
 
-    def _step(self, u, brackets):
+    def _step(self, u, brackets, anchors=()):
         """Loss, its terms, the target margins, the critical rates of `brackets`, and
         the gradient in u. The critical rates are found one by one (each a compiled
         bisection shared by all pairs) with their gradients by the implicit function
         theorem, and chained into u with one vjp; the rest of the loss is one jitted
-        value-and-gradient."""
+        value-and-gradient. `roots` is aligned with `brackets`, None where the bisection
+        failed (that pair is left out of this step's loss). `anchors` are whole-cycle
+        pairs without a root in their search range (see `search`)."""
         (value, (terms, margins)), grad = self._rest(u)
-        if not brackets:
+        if not brackets and not anchors:
             return value, terms, margins, [], grad
         chain, chain_vjp = jax.vjp(self.problem.chain_of, u)
-        roots, root_grads = [], []
+        all_roots, roots, root_grads, pairs = [], [], [], []
         for pair, (lo, hi) in brackets:
-            init = None if pair.initial is None else jnp.asarray(pair.initial)
             v, g = _critical_value_and_grad(
-                chain, init, lo, hi, jnp.asarray(pair.a), jnp.asarray(pair.b), pair.direction, self.solver
+                chain,
+                self._initial(pair),
+                lo,
+                hi,
+                jnp.asarray(pair.a),
+                jnp.asarray(pair.b),
+                pair.direction,
+                self.solver,
             )
-            roots.append(v)
-            root_grads.append(g)
-        pairs = [p for p, _ in brackets]
-        crit_value, dv = jax.value_and_grad(lambda r: sum(self.problem.critical_terms(pairs, list(r)).values()))(
-            jnp.stack(roots)
-        )
-        crit_terms = self.problem.critical_terms(pairs, roots)
-        cotangent = jax.tree.map(lambda *gs: sum(d * g for d, g in zip(dv, gs)), *root_grads)
-        (grad_crit,) = chain_vjp(cotangent)
-        return value + crit_value, {**terms, **crit_terms}, margins, roots, grad + grad_crit
+            ok = bool(jnp.isfinite(v))
+            all_roots.append(v if ok else None)
+            if ok:
+                roots.append(v)
+                root_grads.append(g)
+                pairs.append(pair)
+        values, grads, extra = [], [], {}
+        if pairs:
+            crit_value, dv = jax.value_and_grad(lambda r: sum(self.problem.critical_terms(pairs, list(r)).values()))(
+                jnp.stack(roots)
+            )
+            extra.update(self.problem.critical_terms(pairs, roots))
+            values.append(crit_value)
+            grads += [(d, g) for d, g in zip(dv, root_grads)]
+        if anchors:
+            # the root lies outside the search range: push the pair's margin at the
+            # motor edge to the side where the root must come in
+            total = 0.0
+            for pair, speed, sign in anchors:
+                m, g = _anchor_value_and_grad(
+                    chain, self._initial(pair), speed, jnp.asarray(pair.a), jnp.asarray(pair.b), pair.direction,
+                    self.solver,
+                )  # fmt: skip
+                short = jax.nn.relu(MARGIN_SCALE - sign * m)
+                total = total + short**2 / MARGIN_SCALE**2
+                grads.append((-2.0 * sign * short / MARGIN_SCALE**2, g))
+            extra["cycle_anchors"] = total
+            values.append(total)
+        if not grads:
+            return value, terms, margins, all_roots, grad
+        cotangent = jax.tree.map(lambda *gs: sum(d * x for (d, _), x in zip(grads, gs)), *[g for _, g in grads])
+        (grad_extra,) = chain_vjp(cotangent)
+        return value + sum(values), {**terms, **extra}, margins, all_roots, grad + grad_extra
+
+    @staticmethod
+    def _initial(pair):
+        return None if pair.initial is None else jnp.asarray(pair.initial)
 
     def brackets(self, u) -> list:
+        """Brackets for the critical-rate terms at `u` (see `search`)."""
+        return self.search(u)[0]
+
+    def search(self, u) -> tuple[list, list]:
         """Brackets for the critical-rate terms at `u`: around the last root if the
-        pair still trades places there, else from a sweep of its search range."""
+        pair still trades places there, else from a sweep of its search range; and the
+        anchors: whole-cycle pairs whose margin keeps one sign over the whole search
+        range, as (pair, speed, sign) with the motor edge where the margin must take
+        the sign `sign` (+1: `a` must win at the low edge; -1: `b` at the high edge)."""
         chain = self.problem.chain_of(jnp.asarray(u))
-        out = []
+        out, anchors = [], []
         for k, pair in enumerate(self.problem.pairs):
             init = None if pair.initial is None else np.asarray(pair.initial)
             found = None
             if k in self.roots:
                 r = self.roots[k]
                 lo, hi = r * 0.97, r * 1.03
-                w = sweep(chain, [lo, hi], pair.direction, init, self.solver, progress=False).element
-                if list(w) == [pair.a + 1, pair.b + 1]:
-                    found = (lo, hi)
-            if found is None:
+                if pair.gap is None:
+                    y0 = start_state(chain, pair.direction, None if init is None else jnp.asarray(init))
+                    m = np.asarray(
+                        _pair_margins(
+                            chain,
+                            y0,
+                            jnp.asarray([lo, hi]),
+                            jnp.asarray(pair.a),
+                            jnp.asarray(pair.b),
+                            pair.direction,
+                            self.solver,
+                        )
+                    )
+                    if m[0] > 0 and m[1] < 0:
+                        found = (lo, hi)
+                else:
+                    w = sweep(chain, [lo, hi], pair.direction, init, self.solver, progress=False).element
+                    if list(w) == [pair.a + 1, pair.b + 1]:
+                        found = (lo, hi)
+            if found is None and pair.gap is None:
+                # Whole-cycle pairs: the pair's own margin (only a and b compete), so
+                # a pair whose middle candidate never wins in the full stage still has
+                # a root, and the interval between its roots comes out negative.
+                speeds = np.geomspace(*pair.search, 33)
+                y0 = start_state(chain, pair.direction, None if init is None else jnp.asarray(init))
+                m = np.asarray(
+                    _pair_margins(
+                        chain,
+                        y0,
+                        jnp.asarray(speeds),
+                        jnp.asarray(pair.a),
+                        jnp.asarray(pair.b),
+                        pair.direction,
+                        self.solver,
+                    )
+                )
+                for j in range(len(speeds) - 1):
+                    if m[j] > 0 and m[j + 1] < 0:
+                        found = (speeds[j], speeds[j + 1])
+                        break
+                lo, hi = self.spec.motor
+                if found is None and np.all(m > 0):
+                    anchors.append((pair, jnp.asarray(np.float64(hi)), -1.0))
+                elif found is None and np.all(m < 0):
+                    anchors.append((pair, jnp.asarray(np.float64(lo)), +1.0))
+            elif found is None:
                 speeds = np.geomspace(*pair.search, 33)
                 w = sweep(chain, speeds, pair.direction, init, self.solver, progress=False).element
                 for j in range(len(speeds) - 1):
@@ -143,22 +245,27 @@ class Designer:
             if found is not None:
                 # strongly typed float64, as every step must hit the same compilation
                 out.append((pair, tuple(jnp.asarray(np.float64(x)) for x in found)))
-        return out
+        return out, anchors
+
+    def narrowest_cycle_interval(self, brackets, roots) -> tuple[float | None, int]:
+        """The narrowest winning interval over the whole-cycle stages (from rest
+        starts, mm/s; negative where a candidate is squeezed out; None if no stage has
+        a critical rate yet), and how many of their critical rates are still missing."""
+        cycle_pairs = [p for p in self.problem.pairs if p.gap is None]
+        found = [(p, float(r)) for (p, _), r in zip(brackets, roots) if p.gap is None and r is not None]
+        stages: dict[int, list] = {}
+        for p, r in found:
+            stages.setdefault(p.stage, []).append((p, r))
+        gaps = self.problem.cycle_gaps(stages)
+        return (min(gaps) if gaps else None), len(cycle_pairs) - len(found)
 
     def cycles_met(self, brackets, roots) -> bool:
         """Every whole-cycle stage has all its critical rates, with every winning
         interval at least 1.1 min_interval wide (from rest starts)."""
         if not self.problem.cycle_stages:
             return True
-        cycle_pairs = [p for p in self.problem.pairs if p.gap is None]
-        found = [(p, float(r)) for (p, _), r in zip(brackets, roots) if p.gap is None]
-        if len(found) != len(cycle_pairs):
-            return False
-        stages: dict[int, list] = {}
-        for p, r in found:
-            stages.setdefault(p.stage, []).append((p, r))
-        gaps = self.problem.cycle_gaps(stages)
-        return bool(gaps) and min(gaps) >= 1.1 * self.spec.min_interval
+        narrowest, missing = self.narrowest_cycle_interval(brackets, roots)
+        return missing == 0 and narrowest is not None and narrowest >= 1.1 * self.spec.min_interval
 
     def met(self, margins) -> bool:
         return all(bool(jnp.all(m >= self.spec.margin)) for m in margins)
@@ -196,8 +303,8 @@ class Designer:
                 # What a checkpoint of "the start of this step" holds: an interrupt
                 # anywhere inside the step saves exactly this, so a resume repeats it.
                 done, roots_before = len(history), dict(self.roots)
-                brackets = self.brackets(u)
-                value, terms, margins, roots, grad = self._step(u, brackets)
+                brackets, anchors = self.search(u)
+                value, terms, margins, roots, grad = self._step(u, brackets, anchors)
                 if not bool(jnp.isfinite(value)) or not all(
                     bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad)
                 ):
@@ -205,7 +312,9 @@ class Designer:
                         f"step {step}: the loss or its gradient is not finite (a tuned law left the bistable "
                         "region, or a solve failed); the last checkpoint holds the last good design"
                     )
-                self.roots = {self.problem.pairs.index(p): float(r) for (p, _), r in zip(brackets, roots)}
+                self.roots = {
+                    self.problem.pairs.index(p): float(r) for (p, _), r in zip(brackets, roots) if r is not None
+                }
                 worst = min(float(jnp.min(m)) for m in margins) if margins else float("nan")
                 met = (
                     self.met(margins)
@@ -221,11 +330,10 @@ class Designer:
                         "terms": {k: float(v) for k, v in terms.items()},
                     }
                 )
-                n_met = self._targets_met(margins)
                 if step % progress_every == 0 or met:
                     self.log(
-                        f"step {step:4d}  loss {float(value):.4e}  worst margin {worst:+.2e}  "
-                        f"targets met {n_met}/{len(spec.targets)}  ({time.perf_counter() - t0:.0f} s)"
+                        f"step {step:4d}  loss {float(value):.4e}  {self._progress(margins, brackets, roots)}  "
+                        f"({time.perf_counter() - t0:.0f} s)"
                     )
                 if met:
                     reason = f"every target met with margin {spec.margin:g} at step {step}"
@@ -247,6 +355,23 @@ class Designer:
         chain = self.problem.chain_of(u)
         verification = self.evaluate(chain)
         return DesignResult(chain, self.problem.chain0, step, reason, met, history, verification, before, np.asarray(u))
+
+    def _progress(self, margins, brackets, roots) -> str:
+        """What the progress line says about the goals: worst target margin and targets
+        met, and for whole-cycle goals the narrowest interval against the one asked."""
+        parts = []
+        if self.spec.targets:
+            worst = min(float(jnp.min(m)) for m in margins)
+            parts.append(
+                f"worst margin {worst:+.2e}  targets met {self._targets_met(margins)}/{len(self.spec.targets)}"
+            )
+        if self.problem.cycle_stages:
+            narrowest, missing = self.narrowest_cycle_interval(brackets, roots)
+            found = "?" if narrowest is None else f"{narrowest:+.2f}"
+            parts.append(f"narrowest interval {found} mm/s (goal {1.1 * self.spec.min_interval:.2f})")
+            if missing:
+                parts.append(f"{missing} critical rates not bracketed")
+        return "  ".join(parts)
 
     def _targets_met(self, margins) -> int:
         count, k = 0, 0
@@ -309,6 +434,13 @@ class Designer:
                 "min_interval": self.spec.min_interval,
                 "met": ok,
             }
+        if self.spec.robust is not None:
+            from ._robust import monte_carlo
+
+            r = self.spec.robust
+            self.log(f"Monte-Carlo check: {r.mc} chains with fabrication and motor error ...")
+            out["monte_carlo"] = monte_carlo(chain, self.spec.targets, r, self.solver).as_dict()
+            out["monte_carlo"]["model"] = {"f_max": r.f_max, "f_min": r.f_min, "motor": r.motor}
         ext = jax.tree.map(np.asarray, chain.extrema())
         out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
         out["met"] = all(t["met"] for t in out["targets"]) and out.get("atlas", {}).get("met", True)

@@ -10,6 +10,9 @@ Terms (each a sum of squared hinges, zero when satisfied):
 - target margins: at sample rates covering each target interval, the stage is solved
   to its first crossing and m = min over rivals of d_rival - d_target (normalised
   distances to threshold) must reach the margin `delta`; m > 0 iff the target wins.
+  A robust design (`design.robust`) asks it of `robust.samples` chains drawn with
+  fabrication error (fixed draws, so the loss is deterministic), over each interval
+  widened by the motor error (see `_robust`).
 - critical rates "where they help": between two targets of one stage whose intervals
   leave a gap [h, l], the critical rate of the pair (differentiable, implicit
   function theorem) is pulled into the middle half of the gap.
@@ -32,6 +35,8 @@ from jaxtyping import Array, Float
 from ._chain import Chain
 from ._critical import _critical_speed
 from ._laws import Polynomial
+from ._robust import fabrication_errors, perturbed
+from ._sharding import padded_size, shard_batch
 from ._solver import Solver
 from ._stage import first_crossing
 from ._start import stage_candidates, start_phases, start_state
@@ -97,8 +102,15 @@ class Problem:
         self.extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
         self.groups, self.pairs = self._stages()
         self.delta = spec.margin
+        robust = spec.robust
+        widen = 0.0 if robust is None else robust.motor
+        self.fabrication = None
+        if robust is not None:
+            drawn = fabrication_errors(robust, chain.n, robust.samples, robust.seed)
+            # the drawn chains are a batch: over every device when they divide evenly
+            self.fabrication = shard_batch(drawn) if padded_size(len(drawn)) == len(drawn) else jnp.asarray(drawn)
         self.rates = [
-            np.concatenate([sample_rates(spec.targets[t], spec.samples) for t in g.targets]) for g in self.groups
+            np.concatenate([sample_rates(spec.targets[t], spec.samples, widen) for t in g.targets]) for g in self.groups
         ]
         self.owner = [
             np.concatenate([[spec.targets[t].element - 1] * spec.samples for t in g.targets]) for g in self.groups
@@ -178,8 +190,15 @@ class Problem:
 
     # -- loss -----------------------------------------------------------------------
 
-    def margins(self, chain: Chain) -> list[Float[Array, " m"]]:
-        """Target margins at every sample rate, per group."""
+    def margins(self, chain: Chain) -> list[Float[Array, "m ..."]]:
+        """Target margins at every sample rate, per group: shape (m,), or (m, samples)
+        for a robust design (one column per drawn chain)."""
+        if self.fabrication is None:
+            return self._margins(chain)
+        drawn = jax.vmap(lambda delta: self._margins(perturbed(chain, delta)))(self.fabrication)
+        return [m.T for m in drawn]
+
+    def _margins(self, chain: Chain) -> list[Float[Array, " m"]]:
         out = []
         extrema = chain.extrema()
         for g, rates, owner in zip(self.groups, self.rates, self.owner):
@@ -293,11 +312,8 @@ class Problem:
         lo, hi = self.spec.motor
         out = []
         for s, found in stages.items():
-            cands = self.cycle_stages[s][2]
-            if len(found) != len(cands) - 1:
-                continue
             v = [r for _, r in sorted(found, key=lambda pr: pr[0].a)]
-            edges = [lo] + v + [hi]
+            edges = [lo] + v + [hi] if len(found) == len(self.cycle_stages[s][2]) - 1 else v
             out += [edges[k + 1] - edges[k] for k in range(len(edges) - 1)]
         return out
 

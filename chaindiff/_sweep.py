@@ -1,7 +1,8 @@
 """Batched rate sweeps: classify many rates of one stage in one compiled call.
 
 Three layers: `sweep` validates and converts; `_sweep_batch` is jitted and vmaps;
-`first_crossing` (in `_stage`) is the core for one rate.
+`first_crossing` (in `_stage`) is the core for one rate. With several devices each
+chunk's batch axis is split over all of them (`_sharding`).
 """
 
 from __future__ import annotations
@@ -18,34 +19,10 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._chain import Chain
 from ._errors import ChainDiffError
+from ._sharding import gather, padded_size, shard_batch
 from ._solver import Solver
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
-
-
-def _sweep_devices(chain: Chain, y0, mask, speeds: np.ndarray, direction: int, solver: Solver) -> Crossing:
-    """`_sweep_batch` with the batch split evenly over every device: each share is
-    placed on its device and dispatched asynchronously, so the devices run their own
-    vmapped solves (their own while loops) in parallel, with no synchronisation per
-    step. (A `shard_map` or `pmap` of the solve does not trace: optimistix's closure
-    conversion inside diffrax's event root find rejects its argument types there.)"""
-    devices = jax.devices()
-    d = len(devices)
-    outs = []
-    for k, dev in enumerate(devices):
-        # Interleaved shares: the chunk is sorted by rate, so each device gets rates
-        # of every speed and the same amount of work.
-        args = jax.device_put((chain, y0, mask, jnp.asarray(speeds[k::d])), dev)
-        outs.append(_sweep_batch(*args, direction, solver))
-
-    def interleave(*xs):
-        xs = [np.asarray(x) for x in xs]
-        out = np.empty((sum(x.shape[0] for x in xs),) + xs[0].shape[1:], xs[0].dtype)
-        for k, x in enumerate(xs):
-            out[k::d] = x
-        return out
-
-    return jax.tree.map(interleave, *outs)
 
 
 @eqx.filter_jit
@@ -111,9 +88,7 @@ def sweep(
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
     order = np.argsort(speeds)
-    devices = len(jax.devices())
-    size = min(chunk, speeds.size)
-    size = -(-size // devices) * devices  # a multiple of the device count
+    size = padded_size(min(chunk, speeds.size))  # a multiple of the device count
     n_chunks = -(-speeds.size // size)
     show = n_chunks > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
@@ -125,10 +100,7 @@ def sweep(
         idx = order[k * size : (k + 1) * size]
         batch = np.full(size, speeds[idx[-1]])
         batch[: idx.size] = speeds[idx]
-        if devices == 1:
-            crossing = _sweep_batch(chain, y0, jnp.asarray(mask), jnp.asarray(batch), d, solver)
-        else:
-            crossing = _sweep_devices(chain, y0, jnp.asarray(mask), batch, d, solver)
+        crossing = gather(_sweep_batch(chain, y0, jnp.asarray(mask), shard_batch(batch), d, solver))
         m = idx.size
         winner[idx] = np.asarray(crossing.winner)[:m]
         time_[idx] = np.asarray(crossing.time)[:m]

@@ -141,10 +141,3 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     assert main(["critical", str(out), "--json", "--no-figure"]) == 0
     crit = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
-
-
-def test_unimplemented_goals_are_refused_not_ignored():
-    for extra in ({"robust": {"f_max": 0.05}},):
-        scene = scene_with({**DESIGN, **extra})
-        with pytest.raises(cd.DesignError, match="not implemented"):
-            Designer(scene.chain, scene.design, scene.solver)

@@ -1,0 +1,165 @@
+"""Fabrication and motor error: perturbed chains, and the Monte-Carlo probability that
+a chain meets its design targets under both.
+
+Error model (stated, so that a probability means something):
+
+- fabrication: each element's f_max and f_min change by relative errors
+  (delta_max, delta_min), independent and uniform in +-robust.f_max and +-robust.f_min;
+  the elongations eps_max and eps_min of the extrema do not move. A polynomial law gets
+  the quartic p added with p(0) = 0, p(eps_max) = delta_max f_max, p(eps_min) =
+  delta_min f_min and p' = 0 at both, so its extrema are exactly the perturbed values
+  at the same elongations; a tri-linear law has f_max and f_min scaled (k1 kept).
+- motor: the rate the motor delivers is the commanded one plus a constant offset,
+  uniform in +-robust.motor mm/s (a calibration error, one per chain drawn).
+
+A drawn chain meets a target if the target element wins the stage at every one of
+`rates_per_target` commanded rates spread over the target interval (classified by
+the event-located first crossing, not by the loss). Units: mm, N, s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._chain import Chain
+from ._errors import ChainDiffError
+from ._laws import Polynomial, Trilinear
+from ._sharding import gather, padded_size, shard_batch
+from ._solver import Solver
+from ._stage import first_crossing
+from ._start import stage_candidates, start_phases, start_state
+from ._targets import Robust, Target
+
+
+def fabrication_errors(robust: Robust, n: int, count: int, seed: int) -> np.ndarray:
+    """`count` draws of relative (f_max, f_min) errors for `n` elements, shape
+    (count, n, 2), uniform in +-robust.f_max and +-robust.f_min."""
+    u = np.random.default_rng(seed).uniform(-1.0, 1.0, (count, n, 2))
+    return u * np.asarray([robust.f_max, robust.f_min])
+
+
+def motor_errors(robust: Robust, count: int, seed: int) -> np.ndarray:
+    """`count` motor offsets (mm/s), uniform in +-robust.motor."""
+    return np.random.default_rng([seed, 1]).uniform(-robust.motor, robust.motor, count)
+
+
+def _extrema_quartic(eps_max, d_max, eps_min, d_min):
+    """Coefficients c1..c4 of p(e) = c1 e + ... + c4 e^4 with p(eps_max) = d_max,
+    p(eps_min) = d_min, p'(eps_max) = p'(eps_min) = 0 (forces in N)."""
+    k = jnp.arange(1, 5, dtype=float)
+
+    def value(e):
+        return e**k
+
+    def slope(e):
+        return k * e ** (k - 1)
+
+    a = jnp.stack([value(eps_max), slope(eps_max), value(eps_min), slope(eps_min)])
+    return jnp.linalg.solve(a, jnp.stack([d_max, 0.0 * d_max, d_min, 0.0 * d_min]))
+
+
+def perturbed(chain: Chain, delta: Float[Array, "n 2"]) -> Chain:
+    """`chain` with f_max and f_min of element i changed by the relative errors
+    delta[i] (the extrema elongations kept). Differentiable in the chain and delta."""
+    ext = chain.extrema()
+    laws = []
+    for stack, idx in zip(chain.laws, chain.law_index):
+        i = jnp.asarray(idx)
+        d_max, d_min = delta[i, 0] * ext.f_max[i], delta[i, 1] * ext.f_min[i]
+        if isinstance(stack, Polynomial):
+            if stack.coeffs.shape[-1] < 5:
+                raise ChainDiffError("robust design needs polynomial laws of degree >= 4 (the error quartic)")
+            c = jax.vmap(_extrema_quartic)(ext.eps_max[i], d_max, ext.eps_min[i], d_min)
+            stack = eqx.tree_at(lambda s: s.coeffs, stack, stack.coeffs.at[:, 1:5].add(c))
+        elif isinstance(stack, Trilinear):
+            stack = eqx.tree_at(lambda s: (s.f_max, s.f_min), stack, (stack.f_max + d_max, stack.f_min + d_min))
+        else:
+            raise ChainDiffError(f"fabrication error is not modelled for {type(stack).__name__} laws")
+        laws.append(stack)
+    return eqx.tree_at(lambda c: c.laws, chain, tuple(laws))
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """Outcome of a Monte-Carlo check: `probability` that a drawn chain meets every
+    target, its binomial standard error, the probability of each target alone,
+    `count` draws, and `failed` solves (counted as not met)."""
+
+    probability: float
+    stderr: float
+    per_target: tuple[float, ...]
+    count: int
+    failed: int
+    seed: int
+
+    def as_dict(self) -> dict:
+        return {
+            "probability": self.probability,
+            "stderr": self.stderr,
+            "per_target": list(self.per_target),
+            "count": self.count,
+            "failed_solves": self.failed,
+            "seed": self.seed,
+        }
+
+
+@eqx.filter_jit
+def _winners(chain, deltas, offsets, speeds, initial, mask, direction, solver):
+    """Winner (0-based, -1 on failure) of every drawn chain at every commanded speed:
+    shape (draws, speeds)."""
+
+    def draw(delta, offset):
+        c = perturbed(chain, delta)
+        y0 = start_state(c, direction, initial)
+        extrema = c.extrema()
+
+        def at(speed):
+            v = jnp.maximum(speed + offset, 1e-6)
+            return first_crossing(c, y0, direction * v, mask, direction, solver, extrema).winner
+
+        return jax.vmap(at)(speeds)
+
+    return jax.vmap(draw)(deltas, offsets)
+
+
+def monte_carlo(
+    chain: Chain,
+    targets: tuple[Target, ...],
+    robust: Robust,
+    solver: Solver = Solver(),
+    count: int | None = None,
+    seed: int | None = None,
+    rates_per_target: int = 9,
+) -> MonteCarlo:
+    """Probability that `chain`, drawn with fabrication and motor error, meets every
+    target (see the module docstring for the error model). The same draws for every
+    target, so the per-draw verdict is a joint one."""
+    count = robust.mc if count is None else count
+    seed = robust.seed + 1 if seed is None else seed  # not the draws a design trained on
+    # the draws are the batch: split over every device (padded to a multiple of
+    # their count with copies of the last draw, cut off again below)
+    size = padded_size(count)
+    deltas = fabrication_errors(robust, chain.n, count, seed)
+    offsets = motor_errors(robust, count, seed)
+    deltas = shard_batch(np.concatenate([deltas, np.repeat(deltas[-1:], size - count, 0)]))
+    offsets = shard_batch(np.concatenate([offsets, np.repeat(offsets[-1:], size - count, 0)]))
+    met = np.ones((len(targets), count), bool)
+    failed = 0
+    for k, t in enumerate(targets):
+        init = None if t.initial is None else jnp.asarray(t.initial)
+        mask = jnp.asarray(stage_candidates(start_phases(chain, t.direction, init), t.direction))
+        speeds = jnp.linspace(t.rates[0], t.rates[1], rates_per_target)
+        w = gather(_winners(chain, deltas, offsets, speeds, init, mask, t.direction, solver))[:count]
+        failed += int(np.sum(w < 0))
+        met[k] = np.all(w == t.element - 1, axis=1)
+    joint = np.all(met, axis=0)
+    p = float(np.mean(joint))
+    return MonteCarlo(
+        p, float(np.sqrt(max(p * (1 - p), 1e-300) / count)), tuple(float(x) for x in met.mean(1)), count, failed, seed
+    )

@@ -1,0 +1,86 @@
+"""Robust design: the fabrication-error model moves exactly the extrema it says, the
+Monte-Carlo probability matches a closed form, and the robust loss has the gradient
+finite differences give."""
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import central_difference
+from test_design import scene_with
+
+import chaindiff as cd
+from chaindiff._design import Designer
+from chaindiff._robust import fabrication_errors, monte_carlo, perturbed
+
+DELTA = np.asarray([[0.05, -0.03], [-0.04, 0.02]])
+
+
+@pytest.mark.parametrize("pair", ["trilinear_pair", "quintic_pair"])
+def test_perturbed_chain_has_the_drawn_extrema_at_the_same_elongations(pair, request):
+    chain = request.getfixturevalue(pair)
+    e0, e1 = chain.extrema(), perturbed(chain, jnp.asarray(DELTA)).extrema()
+    # The quartic is built so that the extrema stay put and change by exactly delta:
+    # agreement to the Newton polish of the extrema (1e-10).
+    np.testing.assert_allclose(e1.eps_max, e0.eps_max, rtol=1e-10)
+    np.testing.assert_allclose(e1.eps_min, e0.eps_min, rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(e1.f_max) / np.asarray(e0.f_max) - 1, DELTA[:, 0], atol=1e-10)
+    np.testing.assert_allclose(np.asarray(e1.f_min) / np.asarray(e0.f_min) - 1, DELTA[:, 1], atol=1e-10)
+    same = perturbed(chain, jnp.zeros((2, 2)))
+    x = jnp.linspace(0.0, 9.0, 19)
+    for a, b in zip(same.laws, chain.laws):
+        np.testing.assert_allclose(a.force(x[:, None]), b.force(x[:, None]), atol=1e-15)
+
+
+def test_fabrication_errors_are_uniform_within_the_bounds():
+    r = cd.Robust(f_max=0.05, f_min=0.02)
+    d = fabrication_errors(r, 3, 4000, seed=0)
+    assert d.shape == (4000, 3, 2)
+    assert np.all(np.abs(d[..., 0]) <= 0.05) and np.all(np.abs(d[..., 1]) <= 0.02)
+    # mean 0 and variance b^2/3 of a uniform on [-b, b], to 4 standard errors
+    np.testing.assert_allclose(d[..., 0].mean(), 0.0, atol=4 * 0.05 / np.sqrt(3 * 12000))
+    np.testing.assert_allclose(d[..., 0].var(), 0.05**2 / 3, rtol=0.05)
+
+
+def test_monte_carlo_probability_matches_the_closed_form_of_a_motor_error(trilinear_pair):
+    # With only motor error (uniform +-1 mm/s), the target "element 1 on [5, v_c - 0.5]"
+    # holds exactly when the offset is below 0.5: probability 3/4.
+    v_c = cd.two_element_closed_form(trilinear_pair, +1)["transcendental"]
+    target = cd.Target(+1, 1, (5.0, v_c - 0.5))
+    r = cd.Robust(f_max=0.0, f_min=0.0, motor=1.0)
+    mc = monte_carlo(trilinear_pair, (target,), r, count=400, seed=3)
+    assert mc.failed == 0
+    assert abs(mc.probability - 0.75) < 4 * np.sqrt(0.75 * 0.25 / 400)
+    # and the other stage's target, far from any critical rate, always holds
+    far = cd.Target(+1, 2, (v_c + 5.0, 60.0))
+    assert monte_carlo(trilinear_pair, (far,), r, count=50).probability == 1.0
+
+
+ROBUST = {
+    "targets": [
+        {"direction": "extend", "element": 1, "rates": [5.0, 27.0]},
+        {"direction": "extend", "element": 2, "rates": [32.0, 60.0]},
+    ],
+    "robust": {"f_max": 0.05, "f_min": 0.05, "motor": 1.0, "samples": 2},
+    "samples": 2,
+    "margin": 0.02,
+}
+
+
+def test_robust_loss_gradient_matches_finite_differences():
+    scene = scene_with(ROBUST)
+    designer = Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, designer.problem.theta0.shape))
+    (value, (terms, margins)), grad = designer._rest(u0)
+    assert margins[0].shape == (4, 2)  # (targets x sample rates, drawn chains)
+    assert float(terms["targets"]) > 0  # the drawn chains miss the margin: the term is live
+
+    loss = eqx.filter_jit(designer.problem.rest_loss)
+
+    def f(x):
+        return float(loss(jnp.asarray(x).reshape(u0.shape))[0])
+
+    fd = central_difference(f, np.asarray(u0).ravel(), rel=1e-6).reshape(u0.shape)
+    # A sum of squared hinges of margins from tight solves: 1e-4 of the largest component.
+    scale = float(np.max(np.abs(fd)))
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-4 * scale)
