@@ -15,6 +15,18 @@ coordinate per element whose series spring folds back:
   an internal coordinate z = e_b,i with a small internal damping eta,
   eta dz/dt = k_s (e_i - z) - F_b(z). This keeps the snap-back well posed.
 
+Two more effects, each only where the scene asks for it:
+
+- material damping: a damper eta_i (N s/mm) in parallel with element i, so the
+  element carries F_i + eta_i de_i/dt. The inner node velocities then solve a
+  tridiagonal system (c_j + eta_j-1 + eta_j) u_j - eta_j-1 u_j-1 - eta_j u_j+1 =
+  F_j - F_j-1 (0-based elements, element j between nodes j and j+1; u_N = v);
+- cart masses m_j (kg) at the inner nodes (inertia): the state gains the node
+  velocities w_j, m_j dw_j/dt + c_j w_j = F_j + eta_j de_j/dt - F_j-1 - eta_j-1
+  de_j-1/dt, de_i/dt = w_i+1 - w_i (w_0 = 0, w_N = v). m -> 0 is the overdamped chain.
+
+State layout: [q (N), z (one per folding spring), w (N-1, with masses)].
+
 An effect the chain does not have adds no state and no operation to the vector
 field: with only plain elements the field is exactly de/dt = W F(e) + v e_N.
 """
@@ -37,6 +49,9 @@ from ._laws import AbstractLaw, Extrema, phase_of
 # spring balance away from the fold, slow enough to keep the ODE moderately stiff.
 FOLD_DAMPING_FRACTION = 0.01
 
+# A mass of 1 kg in the model's units (N s^2/mm): 1 N = 1 kg m/s^2 = 1000 kg mm/s^2.
+MASS_UNIT = 1e-3
+
 
 class Element(eqx.Module):
     """One element: a bistable law, optionally with a linear spring in series.
@@ -47,15 +62,22 @@ class Element(eqx.Module):
       pin released), or `None`.
     - `series_damping`: internal damping (N s/mm) used only if the spring folds;
       default `FOLD_DAMPING_FRACTION` times the chain's smallest node damping.
+    - `material_damping`: a damper (N s/mm) in parallel with the element, or `None`.
     """
 
     law: AbstractLaw
     series_spring: Float[Array, ""] | None = None
     series_damping: Float[Array, ""] | None = None
+    material_damping: Float[Array, ""] | None = None
 
     def __check_init__(self):
         if self.series_spring is not None and not float(self.series_spring) > 0:
             raise LawError("series_spring must be a positive stiffness (N/mm)")
+        if self.material_damping is not None:
+            if not float(self.material_damping) > 0:
+                raise LawError("material_damping must be a positive damping (N s/mm)")
+            if self.series_spring is not None:
+                raise LawError("material damping together with a series spring is not modelled")
 
     @property
     def folds(self) -> bool:
@@ -78,8 +100,9 @@ def _stack(laws: Sequence[AbstractLaw]) -> AbstractLaw:
 class Chain(eqx.Module):
     """N elements in series, element 1 at the fixed wall, element N at the driven end.
 
-    Build it with `Chain(elements, damping)`: `elements` a sequence of `Element` or of
-    laws; `damping` one value for every inner node or `(N-1,)` values, in N s/mm.
+    Build it with `Chain(elements, damping, masses=None)`: `elements` a sequence of
+    `Element` or of laws; `damping` one value for every inner node or `(N-1,)` values,
+    in N s/mm; `masses` (kg) the same way, or `None` for the overdamped chain.
 
     The fields are PyTrees of differentiable parameters: laws stacked by class, the
     node damping, the series springs. Which element is what is static.
@@ -90,12 +113,15 @@ class Chain(eqx.Module):
     spring_stiffness: Float[Array, " n_spring"]
     fold_stiffness: Float[Array, " n_fold"]
     fold_damping: Float[Array, " n_fold"]
+    material_damping: Float[Array, " n_material"]
+    masses: Float[Array, " n_minus_1"] | None
     law_index: tuple[tuple[int, ...], ...] = eqx.field(static=True)
     spring_index: tuple[int, ...] = eqx.field(static=True)
     fold_index: tuple[int, ...] = eqx.field(static=True)
+    material_index: tuple[int, ...] = eqx.field(static=True)
     n: int = eqx.field(static=True)
 
-    def __init__(self, elements: Sequence[Element | AbstractLaw], damping: ArrayLike):
+    def __init__(self, elements: Sequence[Element | AbstractLaw], damping: ArrayLike, masses: ArrayLike | None = None):
         elements = [e if isinstance(e, Element) else Element(e) for e in elements]
         if len(elements) == 0:
             raise LawError("a chain needs at least one element")
@@ -130,13 +156,39 @@ class Chain(eqx.Module):
             ],
             dtype=float,
         )
+        self.material_index = tuple(i for i, e in enumerate(elements) if e.material_damping is not None)
+        self.material_damping = jnp.asarray(
+            [float(elements[i].material_damping) for i in self.material_index], dtype=float
+        )
+        if masses is not None:
+            masses = jnp.asarray(masses, dtype=float)
+            if masses.ndim == 0:
+                masses = jnp.full((n - 1,), masses)
+            if masses.shape != (n - 1,):
+                raise LawError(f"masses must be one number or a list of {n - 1} (one per inner node, kg)")
+            if not isinstance(masses, jax.core.Tracer) and not bool(jnp.all(masses > 0)):
+                raise LawError("masses must be positive (kg)")
+            if n < 2:
+                masses = None
+        self.masses = masses
 
     # -- structure -----------------------------------------------------------------
 
     @property
     def state_size(self) -> int:
-        """Length of the ODE state: N plus one per folding series spring."""
+        """Length of the ODE state: N, plus one per folding series spring, plus N - 1
+        node velocities with cart masses."""
+        return self.n + len(self.fold_index) + (self.n - 1 if self.masses is not None else 0)
+
+    @property
+    def _nf(self) -> int:
         return self.n + len(self.fold_index)
+
+    def _with_velocities(self, y: Float[Array, " k"]) -> Float[Array, " state"]:
+        """A state at rest: zero node velocities appended where the chain has masses."""
+        if self.masses is None:
+            return y
+        return jnp.concatenate([y, jnp.zeros(self.n - 1, y.dtype)])
 
     def law(self, i: int) -> AbstractLaw:
         """The bistable law of element `i` (0-based), unstacked."""
@@ -204,7 +256,7 @@ class Chain(eqx.Module):
         """Elongation (mm) of each element's bistable part: what its phase depends on."""
         q = y[: self.n]
         if self.fold_index:
-            q = q.at[np.asarray(self.fold_index)].set(y[self.n :])
+            q = q.at[np.asarray(self.fold_index)].set(y[self.n : self._nf])
         return q
 
     def elongations(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
@@ -220,7 +272,7 @@ class Chain(eqx.Module):
         f = self.bistable_force(self.phase_coordinates(y))
         if self.fold_index:
             idx = np.asarray(self.fold_index)
-            f = f.at[idx].set(self.fold_stiffness * (y[idx] - y[self.n :]))
+            f = f.at[idx].set(self.fold_stiffness * (y[idx] - y[self.n : self._nf]))
         return f
 
     def phases(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
@@ -231,18 +283,18 @@ class Chain(eqx.Module):
         """The state at rest-consistent internal coordinates: bistable parts at `p`,
         series springs carrying the same force as their bistable part."""
         if not self.fold_index:
-            return p
+            return self._with_velocities(p)
         idx = np.asarray(self.fold_index)
         fb = self.bistable_force(p)[idx]
         q = p.at[idx].add(fb / self.fold_stiffness)
-        return jnp.concatenate([q, p[idx]])
+        return self._with_velocities(jnp.concatenate([q, p[idx]]))
 
     def state_from_elongations(self, e: Float[Array, " n"]) -> Float[Array, " state"]:
         """Invert `elongations` at rest: find the bistable-part elongations whose
         element elongations are `e`. Exact for plain chains; a Newton solve per spring."""
         e = jnp.asarray(e, dtype=float)
         if not (self.spring_index or self.fold_index):
-            return e
+            return self._with_velocities(e)
         import optimistix as optx
 
         ks = (
@@ -258,9 +310,9 @@ class Chain(eqx.Module):
 
         p = optx.root_find(residual, optx.Newton(rtol=1e-12, atol=1e-12), e, throw=True).value
         if not self.fold_index:
-            return p
+            return self._with_velocities(p)
         idx = np.asarray(self.fold_index)
-        return jnp.concatenate([p.at[idx].set(e[idx]), p[idx]])
+        return self._with_velocities(jnp.concatenate([p.at[idx].set(e[idx]), p[idx]]))
 
     def rest_state(self, phase1: Sequence[bool] | None = None) -> Float[Array, " state"]:
         """Rest at zero force: each element at e = 0, or at the zero of its phase-1
@@ -304,21 +356,49 @@ class Chain(eqx.Module):
         f = f_b
         if self.fold_index:
             idx = np.asarray(self.fold_index)
-            z = y[n:]
+            z = y[n : self._nf]
             f = f.at[idx].set(self.fold_stiffness * (q[idx] - z))
-        node_rate = jnp.concatenate(
-            [jnp.zeros(1, f.dtype), (f[1:] - f[:-1]) / self.damping, jnp.reshape(rate, (1,)).astype(f.dtype)]
-        )
+        if self.masses is not None:
+            w = y[self._nf :]
+            node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), w, jnp.reshape(rate, (1,)).astype(f.dtype)])
+        elif self.material_index:
+            v = jnp.reshape(rate, (1,)).astype(f.dtype)
+            node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), self._node_velocities(f, v), v])
+        else:  # the bare model, exactly
+            node_rate = jnp.concatenate(
+                [jnp.zeros(1, f.dtype), (f[1:] - f[:-1]) / self.damping, jnp.reshape(rate, (1,)).astype(f.dtype)]
+            )
         de = jnp.diff(node_rate)
+        if self.masses is not None:
+            g = f + self._material_forces(de) if self.material_index else f
+            dw = (g[1:] - g[:-1] - self.damping * w) / (self.masses * MASS_UNIT)
         if self.spring_index:
             idx = np.asarray(self.spring_index)
             k_b = self.bistable_stiffness(q, branch)[idx]
             de = de.at[idx].divide(1.0 + k_b / self.spring_stiffness)
+        parts = [de]
         if self.fold_index:
             idx = np.asarray(self.fold_index)
-            dz = (f[idx] - f_b[idx]) / self.fold_damping
-            return jnp.concatenate([de, dz])
-        return de
+            parts.append((f[idx] - f_b[idx]) / self.fold_damping)
+        if self.masses is not None:
+            parts.append(dw)
+        return jnp.concatenate(parts) if len(parts) > 1 else de
+
+    def _material_forces(self, de):
+        """eta_i de_i/dt of the elements with material damping (0 elsewhere), N."""
+        idx = np.asarray(self.material_index)
+        return jnp.zeros_like(de).at[idx].set(self.material_damping * de[idx])
+
+    def _node_velocities(self, f, rate):
+        """Inner node velocities (mm/s) of the overdamped chain with material damping:
+        the tridiagonal node balance of the module docstring."""
+        n = self.n
+        eta = jnp.zeros(n, f.dtype).at[np.asarray(self.material_index)].set(self.material_damping)
+        diag = self.damping + eta[:-1] + eta[1:]
+        lower = jnp.concatenate([jnp.zeros(1, f.dtype), -eta[1:-1]])
+        upper = jnp.concatenate([-eta[1:-1], jnp.zeros(1, f.dtype)])
+        rhs = (f[1:] - f[:-1]).at[-1].add(eta[-1] * rate[0])
+        return jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs[:, None])[:, 0]
 
     def elongation_thresholds(self) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
         """Whole-element elongations (mm) at each element's force maximum and minimum:

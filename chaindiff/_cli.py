@@ -90,6 +90,9 @@ def _parser() -> argparse.ArgumentParser:
     atl.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
     atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
 
+    mech = command("mechanism", "complete cycles at given rates with the three-link mechanism's joint angles")
+    mech.add_argument("--rates", required=True, help="|v| of each cycle in mm/s, e.g. 20,32 (slow and fast)")
+
     des = command("design", "tune the polynomial laws until the scene's design targets hold", out=None)
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
@@ -124,6 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             "plan": _plan,
             "atlas": _atlas,
             "design": _design,
+            "mechanism": _mechanism,
         }[args.command]
         return command(args, scene, initial)
     except SceneError as err:
@@ -200,7 +204,7 @@ def _simulate(args, scene, initial) -> int:
         rate = scene.rate
     if rate is not None:
         duration = args.duration or scene.duration or default_duration(scene.chain, rate, initial)
-        schedule = Schedule.constant(rate, duration)
+        schedule = Schedule.constant(rate, duration).with_ramp(scene.ramp)
     elif scene.schedule is not None:
         schedule, duration = scene.schedule, args.duration or scene.duration
     else:
@@ -488,7 +492,7 @@ def _plan(args, scene, initial) -> int:
         + (f" / {','.join(map(str, con))}" if con else "")
         + f" for {scene.name} ..."
     )
-    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver)
+    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp)
     _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
@@ -582,6 +586,56 @@ def _atlas(args, scene, initial) -> int:
         bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
         print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
         print(f"wrote {fig}")
+    return 0
+
+
+# -- mechanism -------------------------------------------------------------------------
+
+
+def _mechanism(args, scene, initial) -> int:
+    import numpy as np
+
+    from ._mechanism import ThreeLink, cycle
+    from ._plots import plot_joint_angles, save
+
+    del initial
+    speeds = _floats(args.rates, "--rates")
+    if not speeds or not all(v > 0 for v in speeds):
+        raise _UsageError("--rates: give positive rates |v| in mm/s, e.g. 20,32")
+    mechanism = scene.mechanism or ThreeLink()
+    runs, cycles = [], []
+    for v in speeds:
+        _say(f"cycle at |v| = {v:g} mm/s ...")
+        sim = cycle(scene.chain, v, scene.solver)
+        angles = mechanism.angles(scene.chain, sim.elongations)
+        runs.append((f"|v| = {v:g} mm/s", sim, angles))
+        cycles.append(
+            {
+                "rate": v,
+                "binary_states": sim.binary_states,
+                "duration": float(sim.times[-1]),
+                "joint_angles_at_transitions": [
+                    [float(x) for x in angles[int(np.searchsorted(sim.times, tr.time))]]
+                    for tr in sim.transitions
+                    if tr.after != "s"
+                ],
+            }
+        )
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = save(plot_joint_angles(runs, title=f"{scene.name}: three-link mechanism"), out / "joint_angles.png")
+    doc = {
+        "scene": scene.name,
+        "mechanism": {"kind": "three_link", "angles": [mechanism.down, mechanism.up]},
+        "cycles": cycles,
+        "files": {"joint_angles": str(figure)},
+    }
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for c in cycles:
+            print(f"|v| = {c['rate']:g} mm/s: {' -> '.join(c['binary_states'])}")
+        print(f"wrote {figure}  (joint_angles)")
     return 0
 
 

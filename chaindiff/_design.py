@@ -214,27 +214,32 @@ class Designer:
                 # a pair whose middle candidate never wins in the full stage still has
                 # a root, and the interval between its roots comes out negative.
                 speeds = np.geomspace(*pair.search, 33)
+                lo, hi = self.spec.motor
                 y0 = start_state(chain, pair.direction, None if init is None else jnp.asarray(init))
                 m = np.asarray(
                     _pair_margins(
                         chain,
                         y0,
-                        jnp.asarray(speeds),
+                        jnp.asarray(np.concatenate([speeds, [lo, hi]])),
                         jnp.asarray(pair.a),
                         jnp.asarray(pair.b),
                         pair.direction,
                         self.solver,
                     )
                 )
+                m, at_lo, at_hi = m[:-2], m[-2], m[-1]
                 for j in range(len(speeds) - 1):
                     if m[j] > 0 and m[j + 1] < 0:
                         found = (speeds[j], speeds[j + 1])
                         break
-                lo, hi = self.spec.motor
-                if found is None and np.all(m > 0):
-                    anchors.append((pair, jnp.asarray(np.float64(hi)), -1.0))
-                elif found is None and np.all(m < 0):
-                    anchors.append((pair, jnp.asarray(np.float64(lo)), +1.0))
+                if found is None:
+                    # no root where it belongs (one sign throughout, or the pair trades
+                    # the wrong way round): `a` must win at the motor's low edge and `b`
+                    # at its high edge
+                    if at_lo < 0:
+                        anchors.append((pair, jnp.asarray(np.float64(lo)), +1.0))
+                    if at_hi > 0:
+                        anchors.append((pair, jnp.asarray(np.float64(hi)), -1.0))
             elif found is None:
                 speeds = np.geomspace(*pair.search, 33)
                 w = sweep(chain, speeds, pair.direction, init, self.solver, progress=False).element

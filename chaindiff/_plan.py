@@ -24,7 +24,7 @@ from ._chain import Chain
 from ._critical import critical_rates
 from ._errors import ChainDiffError
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
-from ._simulate import Simulation, simulate
+from ._simulate import Simulation, ramp_term, simulate
 from ._solver import Solver, result_message
 from ._stage import CONTRACT, EXTEND, horizon
 from ._start import Handoff, next_state, stage_candidates, state_string
@@ -84,9 +84,10 @@ class Plan:
 
 
 @eqx.filter_jit
-def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver):
+def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver, ramp=None):
     """Integrate at `rate` from `y0` until `element` (traced index) has entered its new
-    phase: crossed eps_min going up, or eps_max going down."""
+    phase: crossed eps_min going up, or eps_max going down. With `ramp` = (v_from,
+    ramp time) the motor ramps from v_from to `rate` first."""
     ext = chain.extrema()
     width = ext.eps_min[element] - ext.eps_max[element]
 
@@ -96,14 +97,20 @@ def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver):
             return (ext.eps_min[element] - p) / width
         return (p - ext.eps_max[element]) / width
 
+    if ramp is None:
+        term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
+    else:
+        v_from, tau = ramp
+        term, args = ramp_term(chain), (v_from, rate, 0.0, tau)
+        t1 = tau + horizon(chain, y0, jnp.abs(rate), ext)
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(chain.vector_field),
+        term,
         solver.diffrax_solver(),
         t0=0.0,
-        t1=horizon(chain, y0, jnp.abs(rate), ext),
+        t1=t1,
         dt0=None,
         y0=y0,
-        args=rate,
+        args=args,
         saveat=dfx.SaveAt(t1=True),
         stepsize_controller=solver.controller(),
         event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
@@ -135,11 +142,13 @@ def _widest(intervals, element: int, motor) -> tuple[float, float] | None:
 class StageRunner:
     """Runs stages from handoffs: the shared step of `plan_cycle` and the atlas."""
 
-    def __init__(self, chain: Chain, motor=DEFAULT_MOTOR, solver: Solver = Solver()):
+    def __init__(self, chain: Chain, motor=DEFAULT_MOTOR, solver: Solver = Solver(), ramp: float = 0.0):
         lo, hi = float(motor[0]), float(motor[1])
         if not 0 < lo < hi:
             raise ChainDiffError(f"motor range must satisfy 0 < lo < hi, got {lo}:{hi}")
-        self.chain, self.motor, self.solver = chain, (lo, hi), solver
+        if not ramp >= 0:
+            raise ChainDiffError(f"motor ramp must be a time >= 0 (s), got {ramp}")
+        self.chain, self.motor, self.solver, self.ramp = chain, (lo, hi), solver, float(ramp)
 
     def options(self, start: Handoff, direction: int) -> dict[int, tuple[tuple[float, float] | None, str]]:
         """For each element (1-based): its winning interval of speeds from `start`
@@ -175,11 +184,15 @@ class StageRunner:
             out[j + 1] = (interval, reason)
         return out
 
-    def run(self, start: Handoff, t0: float, element: int, direction: int, interval) -> tuple[Handoff, Stage]:
-        """Hold the rate chosen in `interval` until `element` has entered its new phase."""
+    def run(
+        self, start: Handoff, t0: float, element: int, direction: int, interval, v_from: float = 0.0
+    ) -> tuple[Handoff, Stage]:
+        """Hold the rate chosen in `interval` until `element` has entered its new phase;
+        with a motor ramp, ramping there from the rate `v_from` the motor had."""
         rate = direction * choose_rate(interval)
+        ramp = None if self.ramp == 0 else (jnp.asarray(float(v_from)), jnp.asarray(self.ramp))
         t, y, ok, result = _run_stage(
-            self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, self.solver
+            self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, self.solver, ramp
         )
         state = state_string(start.phases)
         if not bool(ok):
@@ -204,9 +217,15 @@ def plan_cycle(
     contract_order: Sequence[int] | None = None,
     motor: tuple[float, float] = DEFAULT_MOTOR,
     solver: Solver = Solver(),
+    ramp: float = 0.0,
 ) -> Plan:
     """A verified schedule that snaps the elements in `extend_order` (1-based, e.g.
     (3, 2, 4, 1): element 3 first) from rest at e = 0, then in `contract_order`.
+
+    With `ramp` > 0 (s) the motor has finite acceleration: every stage is run, and the
+    schedule replayed, with the rate ramping from the previous stage's (see
+    `Schedule`). The winning intervals are those of constant rates from each
+    handoff; the ramped run and the replay prove that the chosen rate still works.
 
     Raises `PlanError` naming the first stage that cannot be selected and why, or
     if the schedule does not replay.
@@ -218,24 +237,32 @@ def plan_cycle(
             raise ChainDiffError(
                 f"{'extend' if d > 0 else 'contract'} order must be a permutation of 1..{n}, got {order}"
             )
-    runner = StageRunner(chain, motor, solver)
+    runner = StageRunner(chain, motor, solver, ramp)
     start = Handoff(chain.rest_state(), (0,) * n)
-    t, stages = 0.0, []
+    t, stages, v = 0.0, [], 0.0
     for order, d in orders:
         for element in order:
             interval, reason = runner.options(start, d)[element]
             if interval is None:
                 k = len(stages) + 1
                 raise PlanError(f"stage {k} ({'extend' if d > 0 else 'contract'}, element {element}): {reason}")
-            start, stage = runner.run(start, t, element, d, interval)
+            start, stage = runner.run(start, t, element, d, interval, v)
             stages.append(stage)
-            t = stage.t_end
-    return verify(chain, stages, solver)
+            t, v = stage.t_end, _rate_reached(v, stage, ramp)
+    return verify(chain, stages, solver, ramp)
 
 
-def verify(chain: Chain, stages: list[Stage], solver: Solver) -> Plan:
-    """Replay the schedule of `stages` alone and check the binary states visited."""
-    schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages))
+def _rate_reached(v_from: float, stage: Stage, ramp: float) -> float:
+    """The motor's rate at the end of `stage` (the ramp may not have finished)."""
+    if ramp == 0:
+        return stage.rate
+    return v_from + (stage.rate - v_from) * min((stage.t_end - stage.t_start) / ramp, 1.0)
+
+
+def verify(chain: Chain, stages: list[Stage], solver: Solver, ramp: float = 0.0) -> Plan:
+    """Replay the schedule of `stages` alone (with the motor's ramp) and check the
+    binary states visited."""
+    schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages), ramp)
     wanted = [stages[0].state] + [s.next_state for s in stages]
     # Hold (v = 0) for a while after the last switch, so that the last snap, which
     # the schedule ends on, completes in the replay too.

@@ -321,3 +321,28 @@ def plot_loss(history: list[dict]):
     ax.legend(fontsize=7, ncol=2)
     ax.set_title("design loss history")
     return fig
+
+
+def plot_joint_angles(runs, title: str = ""):
+    """Joint angles of the three-link mechanism versus time, one column per run
+    (`runs`: (label, Simulation, angles (T, N) in degrees)), with v(t) underneath
+    (the paper's Fig. 5b-c)."""
+    fig, axes = plt.subplots(
+        2, len(runs), figsize=(4.2 * len(runs), 4.8), squeeze=False, sharey="row", gridspec_kw={"height_ratios": [3, 1]}
+    )
+    for k, (label, sim, angles) in enumerate(runs):
+        ax, axv = axes[0, k], axes[1, k]
+        for i in range(angles.shape[1]):
+            ax.plot(sim.times, angles[:, i], color=_color(i), label=f"$\\theta_{i + 1}$ (element {i + 1})")
+        ax.set_title(f"{label}\n{' → '.join(sim.binary_states)}", fontsize=9)
+        ax.axhline(0, color="0.85", lw=0.6, zorder=0)
+        axv.step(sim.times, sim.rates, where="post", color="k")
+        axv.set_xlabel("time $t$ (s)")
+        if k == 0:
+            ax.set_ylabel("joint angle (deg)")
+            axv.set_ylabel("$v$ (mm/s)")
+            ax.legend(loc="lower center", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig

@@ -6,10 +6,12 @@ Units everywhere: mm, N, s (damping N s/mm, stiffness N/mm, rates mm/s).
 name: my chain                  # optional
 chain:
   damping: 0.015                # a number, or one value per inner node
+  masses: 0.01                  # optional cart masses (kg), a number or one per inner node
   elements:
     - {law: trilinear, eps_max: 2.0, f_max: 0.33, eps_min: 6.0, f_min: -0.35}
     - {law: polynomial, coeffs: [0.0, 0.60, -0.158, -0.00185, 0.00174], series_spring: 0.8}
     - {law: polynomial, fit: {points: [[0, 0], [1, 0.3], ...], degree: 5}}
+    - {law: trilinear, eps_max: 2.0, f_max: 0.4, eps_min: 6.0, f_min: -0.4, material_damping: 0.002}
 input:                          # optional
   rate: 26.0                    # constant rate, or
   schedule: [[0.0, 0.3, 24.0], [0.3, 0.6, -24.0]]   # (t_start, t_end, rate) rows
@@ -17,7 +19,9 @@ input:                          # optional
   initial: [0.0, 0.0]           # optional start configuration at rest (mm)
 solver: {name: dopri8, rtol: 1.0e-11, atol: 1.0e-13, max_steps: 16384}   # optional
 critical: {rates: [0.0, 1000.0]}                                          # optional
-motor: {rates: [1.0, 100.0]}      # optional: the rates plans may use (|v|, mm/s)
+motor: {rates: [1.0, 100.0], ramp: 0.0}   # optional: the rates plans may use (|v|, mm/s),
+                                  # and the time (s) the motor takes to change rate
+mechanism: {kind: three_link, angles: [-30, 30]}   # optional kinematic output (deg)
 ```
 
 Every problem raises `SceneError` with the key path of the offending value.
@@ -37,13 +41,14 @@ from ._chain import Chain, Element
 from ._errors import LawError, SceneError
 from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
+from ._mechanism import ThreeLink
 from ._schedule import DEFAULT_MOTOR, Schedule
 from ._solver import SOLVERS, Solver
 from ._targets import DesignSpec, parse_design
 
-_TOP = {"name", "description", "chain", "input", "solver", "critical", "motor", "design"}
-_CHAIN = {"damping", "elements"}
-_COMMON = {"law", "series_spring", "series_damping"}
+_TOP = {"name", "description", "chain", "input", "solver", "critical", "motor", "design", "mechanism"}
+_CHAIN = {"damping", "elements", "masses"}
+_COMMON = {"law", "series_spring", "series_damping", "material_damping"}
 _LAW_KEYS = {
     "trilinear": ({"eps_max", "f_max", "eps_min", "f_min"}, {"k1"}),
     "polynomial": (set(), {"coeffs", "fit", "span"}),
@@ -71,6 +76,8 @@ class Scene:
     source: str
     laws: tuple[AbstractLaw, ...]
     design: DesignSpec | None = None
+    mechanism: ThreeLink | None = None
+    ramp: float = 0.0
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -99,20 +106,25 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     name = top.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise SceneError("name", "must be a string")
-    laws, elements, damping = _chain(top["chain"], base)
+    laws, elements, damping, masses = _chain(top["chain"], base)
     try:
-        chain = Chain(elements, damping)
+        chain = Chain(elements, damping, masses)
     except LawError as err:
         raise SceneError("chain", str(err)) from None
     rate, schedule, duration, initial = _input(top.get("input"), len(elements))
     solver = _solver(top.get("solver"))
     rates = _critical(top.get("critical"))
-    motor = _motor(top.get("motor"))
+    motor, ramp = _motor(top.get("motor"))
+    if schedule is not None and ramp > 0:
+        schedule = schedule.with_ramp(ramp)
     spec = None
     if "design" in top:
         poly = [i + 1 for i, law in enumerate(laws) if isinstance(law, Polynomial)]
         spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping)
-    return Scene(chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws), spec)
+    mechanism = _mechanism(top["mechanism"]) if "mechanism" in top else None
+    return Scene(
+        chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws), spec, mechanism, ramp
+    )
 
 
 # -- pieces ------------------------------------------------------------------------
@@ -120,7 +132,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
 
 def _chain(value, base):
     chain = _mapping(value, "chain")
-    _keys(chain, "chain", required=_CHAIN, allowed=_CHAIN)
+    _keys(chain, "chain", required=_CHAIN - {"masses"}, allowed=_CHAIN)
     elems = chain["elements"]
     if not isinstance(elems, list):
         raise SceneError("chain.elements", "must be a list of elements")
@@ -141,7 +153,18 @@ def _chain(value, base):
         damping = [_positive(d, f"chain.damping[{j}]") for j, d in enumerate(damping)]
     else:
         damping = _positive(damping, "chain.damping")
-    return laws, elements, damping
+    masses = None
+    if "masses" in chain:
+        if n < 2:
+            raise SceneError("chain.masses", "a single element has no inner node to carry a mass")
+        masses = chain["masses"]
+        if isinstance(masses, list):
+            if len(masses) != n - 1:
+                raise SceneError("chain.masses", f"a list needs one mass per inner node (kg): {n - 1} for {n} elements")
+            masses = [_positive(m, f"chain.masses[{j}]") for j, m in enumerate(masses)]
+        else:
+            masses = _positive(masses, "chain.masses")
+    return laws, elements, damping, masses
 
 
 def _element(spec, path, base):
@@ -174,7 +197,10 @@ def _element(spec, path, base):
     damp = _positive(spec["series_damping"], f"{path}.series_damping") if "series_damping" in spec else None
     if damp is not None and spring is None:
         raise SceneError(f"{path}.series_damping", "needs series_spring")
-    return law, Element(law, spring, damp)
+    material = _positive(spec["material_damping"], f"{path}.material_damping") if "material_damping" in spec else None
+    if material is not None and spring is not None:
+        raise SceneError(f"{path}.material_damping", "material damping together with a series spring is not modelled")
+    return law, Element(law, spring, damp, material)
 
 
 def _polynomial(spec, path, base):
@@ -294,18 +320,41 @@ def _critical(value):
     return (lo, hi)
 
 
-def _motor(value):
+def _motor(value) -> tuple[tuple[float, float], float]:
     if value is None:
-        return DEFAULT_MOTOR
+        return DEFAULT_MOTOR, 0.0
     m = _mapping(value, "motor")
-    _keys(m, "motor", required={"rates"}, allowed={"rates"})
+    _keys(m, "motor", required=set(), allowed={"rates", "ramp"})
+    ramp = 0.0
+    if "ramp" in m:
+        ramp = _number(m["ramp"], "motor.ramp")
+        if ramp < 0:
+            raise SceneError("motor.ramp", "must be a time >= 0 (s): how long the motor takes to change its rate")
+    if "rates" not in m:
+        return DEFAULT_MOTOR, ramp
     r = m["rates"]
     if not isinstance(r, list) or len(r) != 2:
         raise SceneError("motor.rates", "must be [lo, hi] (|v| in mm/s)")
     lo, hi = _number(r[0], "motor.rates[0]"), _number(r[1], "motor.rates[1]")
     if not 0 < lo < hi:
         raise SceneError("motor.rates", "must satisfy 0 < lo < hi")
-    return (lo, hi)
+    return (lo, hi), ramp
+
+
+def _mechanism(value) -> ThreeLink:
+    m = _mapping(value, "mechanism")
+    _keys(m, "mechanism", required={"kind"}, allowed={"kind", "angles"})
+    if m["kind"] != "three_link":
+        raise SceneError("mechanism.kind", "must be 'three_link' (the paper's Fig. 5)")
+    if "angles" not in m:
+        return ThreeLink()
+    a = m["angles"]
+    if not isinstance(a, list) or len(a) != 2:
+        raise SceneError("mechanism.angles", "must be [closed, open] joint angles in degrees")
+    down, up = _number(a[0], "mechanism.angles[0]"), _number(a[1], "mechanism.angles[1]")
+    if down == up:
+        raise SceneError("mechanism.angles", "the closed and open angles must differ")
+    return ThreeLink(down, up)
 
 
 # -- primitives ----------------------------------------------------------------------
@@ -361,6 +410,7 @@ def scene_dict(
     springs = dict(zip(chain.spring_index, np.asarray(chain.spring_stiffness)))
     springs.update(zip(chain.fold_index, np.asarray(chain.fold_stiffness)))
     fold_damping = dict(zip(chain.fold_index, np.asarray(chain.fold_damping)))
+    material = dict(zip(chain.material_index, np.asarray(chain.material_damping)))
     elements = []
     for i in range(chain.n):
         law = chain.law(i)
@@ -377,6 +427,8 @@ def scene_dict(
             spec["series_spring"] = float(springs[i])
         if i in fold_damping:
             spec["series_damping"] = float(fold_damping[i])
+        if i in material:
+            spec["material_damping"] = float(material[i])
         elements.append(spec)
     damping = np.asarray(chain.damping)
     out = {
@@ -388,6 +440,11 @@ def scene_dict(
             "elements": elements,
         },
     }
+    if chain.masses is not None:
+        m = np.asarray(chain.masses)
+        out["chain"]["masses"] = float(m[0]) if np.all(m == m[0]) else [float(x) for x in m]
+    if scene.mechanism is not None:
+        out["mechanism"] = {"kind": "three_link", "angles": [scene.mechanism.down, scene.mechanism.up]}
     inp = {}
     if schedule is not None:
         inp["schedule"] = [[s.t_start, s.t_end, s.rate] for s in schedule.segments]
@@ -406,6 +463,8 @@ def scene_dict(
         out["solver"] = {"name": solver.name, "rtol": solver.rtol, "atol": solver.atol, "max_steps": solver.max_steps}
     out["critical"] = {"rates": list(scene.rates)}
     out["motor"] = {"rates": list(scene.motor)}
+    if scene.ramp > 0:
+        out["motor"]["ramp"] = scene.ramp
     return out
 
 

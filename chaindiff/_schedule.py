@@ -2,6 +2,11 @@
 
 Units: time in s, rate in mm/s (positive extends, negative contracts). Between and
 after segments the rate is 0 (the driven end holds still).
+
+A motor with finite acceleration: with `ramp` > 0 (s), each change of rate, from 0 at
+t = 0 and at every switch, is a linear ramp of that duration from the rate the motor
+had to the new one (acceleration = jump / ramp), so v(t) is continuous. `ramp` = 0 is
+the ideal motor that jumps.
 """
 
 from __future__ import annotations
@@ -27,10 +32,13 @@ class Schedule:
     """Sorted, non-overlapping segments (t_start, t_end, rate) of constant rate."""
 
     segments: tuple[Segment, ...]
+    ramp: float = 0.0
 
     def __post_init__(self):
         if not self.segments:
             raise ValueError("a schedule needs at least one segment")
+        if not (np.isfinite(self.ramp) and self.ramp >= 0):
+            raise ValueError("ramp must be a finite time >= 0 (s)")
         last = -np.inf
         for k, s in enumerate(self.segments):
             if not all(np.isfinite([s.t_start, s.t_end, s.rate])):
@@ -43,8 +51,11 @@ class Schedule:
                 raise ValueError(f"segment {k}: segments must be sorted and must not overlap")
             last = s.t_end
 
+    def with_ramp(self, ramp: float) -> Schedule:
+        return Schedule(self.segments, float(ramp))
+
     @classmethod
-    def from_list(cls, rows: Sequence) -> Schedule:
+    def from_list(cls, rows: Sequence, ramp: float = 0.0) -> Schedule:
         """From `[(t_start, t_end, rate), ...]` or `[{"t_start":..., "t_end":..., "rate":...}]`."""
         segs = []
         for row in rows:
@@ -53,7 +64,7 @@ class Schedule:
             else:
                 t0, t1, v = row
                 segs.append(Segment(float(t0), float(t1), float(v)))
-        return cls(tuple(segs))
+        return cls(tuple(segs), float(ramp))
 
     @classmethod
     def constant(cls, rate: float, duration: float) -> Schedule:
@@ -79,12 +90,29 @@ class Schedule:
             out.append(Segment(t, t_final, 0.0))
         return out
 
+    def ramps(self, duration: float | None = None) -> list[tuple[Segment, float]]:
+        """`pieces` with the rate each starts its ramp from (the rate at the end of
+        the piece before; 0 at t = 0). Without a ramp every piece starts at its own rate."""
+        out, v = [], 0.0
+        for piece in self.pieces(duration):
+            v_from = v if self.ramp > 0 else piece.rate
+            out.append((piece, v_from))
+            x = min((piece.t_end - piece.t_start) / self.ramp, 1.0) if self.ramp > 0 else 1.0
+            v = v_from + (piece.rate - v_from) * x
+        return out
+
     def rate_at(self, t: np.ndarray) -> np.ndarray:
-        """v(t) in mm/s at times `t` (right-continuous at switches)."""
+        """v(t) in mm/s at times `t` (right-continuous at switches without a ramp)."""
         t = np.asarray(t, dtype=float)
+        if self.ramp == 0:
+            v = np.zeros_like(t)
+            for s in self.segments:
+                v = np.where((t >= s.t_start) & (t < s.t_end), s.rate, v)
+            return v
         v = np.zeros_like(t)
-        for s in self.segments:
-            v = np.where((t >= s.t_start) & (t < s.t_end), s.rate, v)
+        for piece, v_from in self.ramps(max(self.end, float(np.max(t, initial=0.0)))):
+            x = np.clip((t - piece.t_start) / self.ramp, 0.0, 1.0)
+            v = np.where((t >= piece.t_start) & (t <= piece.t_end), v_from + (piece.rate - v_from) * x, v)
         return v
 
     def to_list(self) -> list[dict]:

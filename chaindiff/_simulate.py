@@ -42,8 +42,21 @@ def region_distances(p: Float[Array, " n"], phase: Int[Array, " n"], extrema: Ex
     return jnp.where(phase == 0, below, jnp.where(phase == 2, above, inside))
 
 
+def ramp_term(chain: Chain) -> dfx.ODETerm:
+    """The vector field under a ramped rate, args = (v_from, v_to, t_start, ramp):
+    v(t) = v_from + (v_to - v_from) clip((t - t_start) / ramp, 0, 1)."""
+
+    def field(t, y, args):
+        v_from, v_to, t_start, ramp = args
+        return chain.vector_field(t, y, v_from + (v_to - v_from) * jnp.clip((t - t_start) / ramp, 0.0, 1.0))
+
+    return dfx.ODETerm(field)
+
+
 @eqx.filter_jit
-def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver):
+def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ramp=None):
+    """One piece from t0 to t1 (or the first phase change): at constant `rate`, or with
+    `ramp` = (v_from, t_start, ramp time) under the ramped rate."""
     extrema = chain.extrema()
     offset = edge_offset(region_distances(chain.phase_coordinates(y0), phase, extrema))
 
@@ -51,14 +64,19 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver):
         return jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset)
 
     ts = jnp.clip(grid, t0, t1)
+    if ramp is None:
+        term, args = dfx.ODETerm(chain.vector_field), rate
+    else:
+        v_from, t_start, tau = ramp
+        term, args = ramp_term(chain), (v_from, rate, t_start, tau)
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(chain.vector_field),
+        term,
         solver.diffrax_solver(),
         t0=t0,
         t1=t1,
         dt0=None,
         y0=y0,
-        args=rate,
+        args=args,
         saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)]),
         stepsize_controller=solver.controller(),
         event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
@@ -157,8 +175,11 @@ def simulate(
     states = [state_string(phase)]
     transitions: list[Transition] = []
     out_t, out_y = [np.array([0.0])], [np.asarray(y)[None]]
-    for piece in pieces:
+    for piece, v_from in schedule.ramps(duration):
         t = piece.t_start
+        ramp = None
+        if schedule.ramp > 0:
+            ramp = (jnp.asarray(v_from), jnp.asarray(piece.t_start), jnp.asarray(schedule.ramp))
         while True:
             ts, ys, t_end, y_end, j, event, ok, result = _solve_piece(
                 chain,
@@ -169,6 +190,7 @@ def simulate(
                 jnp.asarray(phase),
                 grid,
                 solver,
+                ramp,
             )
             if not bool(ok):
                 raise SolverError(
