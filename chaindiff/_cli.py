@@ -93,6 +93,10 @@ def _parser() -> argparse.ArgumentParser:
     mech = command("mechanism", "complete cycles at given rates with the three-link mechanism's joint angles")
     mech.add_argument("--rates", required=True, help="|v| of each cycle in mm/s, e.g. 20,32 (slow and fast)")
 
+    cmp = command("compare", "two scenes under the same complete cycle: responses, critical rates, stable states")
+    cmp.add_argument("other", help="the second scene (e.g. the same elements with the pin released)")
+    cmp.add_argument("--rate", type=float, required=True, help="|v| of the cycle in mm/s")
+
     des = command("design", "tune the polynomial laws until the scene's design targets hold", out=None)
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
@@ -128,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             "atlas": _atlas,
             "design": _design,
             "mechanism": _mechanism,
+            "compare": _compare,
         }[args.command]
         return command(args, scene, initial)
     except SceneError as err:
@@ -636,6 +641,61 @@ def _mechanism(args, scene, initial) -> int:
         for c in cycles:
             print(f"|v| = {c['rate']:g} mm/s: {' -> '.join(c['binary_states'])}")
         print(f"wrote {figure}  (joint_angles)")
+    return 0
+
+
+# -- compare ----------------------------------------------------------------------------
+
+
+def _compare(args, scene, initial) -> int:
+    import dataclasses
+
+    from ._critical import critical_rates
+    from ._equilibria import stable_states
+    from ._mechanism import cycle
+    from ._plots import plot_compare, save
+    from ._scene import load_scene
+
+    del initial
+    if not (args.rate > 0 and _finite(args.rate)):
+        raise _UsageError("--rate must be a positive speed |v| in mm/s")
+    other = load_scene(args.other)
+    if args.accuracy:
+        other = dataclasses.replace(other, solver=scene.solver)
+    if other.chain.n != scene.chain.n:
+        raise _UsageError(f"the scenes have {scene.chain.n} and {other.chain.n} elements: compare like with like")
+    runs, rows = [], []
+    for sc in (scene, other):
+        _say(f"{sc.name}: cycle at |v| = {args.rate:g} mm/s, critical rates, equilibria ...")
+        sim = cycle(sc.chain, args.rate, sc.solver)
+        crit = {  # within the motor's range
+            d: critical_rates(sc.chain, d, rates=sc.motor, solver=sc.solver).critical_rates
+            for d in ("extend", "contract")
+        }
+        rows.append(
+            {
+                "scene": sc.name,
+                "states": sim.states,
+                "binary_states": sim.binary_states,
+                "critical_rates": crit,
+                "stable_states": stable_states(sc.chain),
+            }
+        )
+        runs.append((sc.name, sim))
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = save(plot_compare(runs, title=f"|v| = {args.rate:g} mm/s"), out / f"compare_{other.name}.png")
+    doc = {"rate": args.rate, "scenes": rows, "files": {"compare": str(figure)}}
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for r in rows:
+            print(
+                f"{r['scene']}: {' -> '.join(r['states'])}; critical rates extend {_fmt(r['critical_rates']['extend'])}, "
+                f"contract {_fmt(r['critical_rates']['contract'])} mm/s; {len(r['stable_states'])} stable states "
+                f"({', '.join(r['stable_states'])})"
+            )
+        print(f"wrote {figure}  (compare)")
     return 0
 
 

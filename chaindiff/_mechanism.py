@@ -39,12 +39,14 @@ class ThreeLink:
 
 def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 2001) -> Simulation:
     """A complete cycle at constant |v| = `speed` (mm/s) from rest at e = 0: extend
-    until every element is open (`default_duration`), then contract back to zero
-    length at the same speed."""
+    until every element is open (`default_duration`), contract back to zero length
+    at the same speed, and hold there while the chain settles."""
     t_ext = default_duration(chain, speed)
     t_con = t_ext  # the extension ends at length speed * t_ext; the same time back to 0
     schedule = Schedule.from_list([(0.0, t_ext, speed), (t_ext, t_ext + t_con, -speed)])
-    return simulate(chain, schedule, solver=solver, samples=samples)
+    # then hold at zero length for a quarter of the extension time, so that a snap
+    # under way when the motor stops completes
+    return simulate(chain, schedule, duration=2.25 * t_ext, solver=solver, samples=samples)
 
 
 __all__ = ["ThreeLink", "cycle"]

@@ -346,3 +346,24 @@ def plot_joint_angles(runs, title: str = ""):
         fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def plot_compare(runs, title: str = ""):
+    """Time responses of several scenes under the same input, one panel each
+    (`runs`: (label, Simulation)), with v(t) underneath (the paper's Fig. 3d-h)."""
+    k = len(runs)
+    fig, axes = plt.subplots(
+        k + 1, 1, figsize=(7.5, 2.6 * k + 1.6), sharex=True, gridspec_kw={"height_ratios": [3] * k + [1]}
+    )
+    for ax, (label, sim) in zip(axes, runs):
+        plot_response(sim, ax=ax)
+        ax.set_xlabel("")
+        ax.set_title(f"{label}: {' → '.join(sim.states)}", fontsize=9, loc="left")
+    sim = runs[0][1]
+    axes[-1].plot(sim.times, sim.rates, color="k")
+    axes[-1].set_ylabel("$v$ (mm/s)")
+    axes[-1].set_xlabel("time $t$ (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig

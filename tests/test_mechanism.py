@@ -59,3 +59,18 @@ def test_bad_mechanisms_are_refused(mechanism, where):
     assert cd.parse_scene({**data, "mechanism": {"kind": "three_link"}}).mechanism == ThreeLink()
     with pytest.raises(cd.SceneError, match=where.replace(".", r"\.")):
         cd.parse_scene({**data, "mechanism": mechanism})
+
+
+def test_pin_latched_and_released_compare(tmp_path, capsys):
+    configs = SCENE.parent
+    args = ["compare", str(configs / "pin_latched.yaml"), str(configs / "pin_released.yaml"), "--rate", "10"]
+    assert main(args + ["--out", str(tmp_path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    latched, released = doc["scenes"]
+    # stable intermediates with the pin latched: 2^(N-1) (N+2) = 8 states; released: 2^N = 4
+    assert len(latched["stable_states"]) == 8 and len(released["stable_states"]) == 4
+    assert latched["binary_states"] == released["binary_states"] == ["00", "10", "11", "01", "00"]
+    chain = cd.load_scene(configs / "pin_latched.yaml").chain
+    exact = cd.two_element_closed_form(chain, +1)["transcendental"]
+    np.testing.assert_allclose(latched["critical_rates"]["extend"], [exact], rtol=1e-8)
+    assert Path(doc["files"]["compare"]).exists()
