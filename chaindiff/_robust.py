@@ -30,7 +30,7 @@ from jaxtyping import Array, Float
 from ._chain import Chain
 from ._errors import ChainDiffError
 from ._laws import Polynomial, Trilinear
-from ._sharding import gather, padded_size, shard_batch
+from ._sharding import padded_size, sharded_map
 from ._solver import Solver
 from ._stage import first_crossing
 from ._start import stage_candidates, start_phases, start_state
@@ -147,15 +147,19 @@ def monte_carlo(
     size = padded_size(count)
     deltas = fabrication_errors(robust, chain.n, count, seed)
     offsets = motor_errors(robust, count, seed)
-    deltas = shard_batch(np.concatenate([deltas, np.repeat(deltas[-1:], size - count, 0)]))
-    offsets = shard_batch(np.concatenate([offsets, np.repeat(offsets[-1:], size - count, 0)]))
+    deltas = np.concatenate([deltas, np.repeat(deltas[-1:], size - count, 0)])
+    offsets = np.concatenate([offsets, np.repeat(offsets[-1:], size - count, 0)])
     met = np.ones((len(targets), count), bool)
     failed = 0
     for k, t in enumerate(targets):
         init = None if t.initial is None else jnp.asarray(t.initial)
         mask = jnp.asarray(stage_candidates(start_phases(chain, t.direction, init), t.direction))
         speeds = jnp.linspace(t.rates[0], t.rates[1], rates_per_target)
-        w = gather(_winners(chain, deltas, offsets, speeds, init, mask, t.direction, solver))[:count]
+
+        def winners(dl, of, speeds=speeds, init=init, mask=mask, direction=t.direction):
+            return _winners(chain, dl, of, speeds, init, mask, direction, solver)
+
+        w = sharded_map(winners, deltas, offsets)[:count]
         failed += int(np.sum(w < 0))
         met[k] = np.all(w == t.element - 1, axis=1)
     joint = np.all(met, axis=0)

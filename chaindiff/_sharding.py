@@ -1,7 +1,14 @@
-"""Batches over every device: a one-axis mesh ("batch") over `jax.devices()`, and the
-placement of a batch on it. A jitted vmapped solve whose batch argument is placed so
-is partitioned by XLA over the devices (each runs its share of the batch); results
-equal those on one device, member for member.
+"""Batches over every device: a one-axis mesh ("batch") over `jax.devices()`, the
+placement of a batch on it, and `sharded_map`, which runs a jitted vmapped solve on
+each device's shard. Results equal those on one device, member for member.
+
+Each device runs its own compiled solve on its shard, dispatched asynchronously, and
+the shards are assembled into one global array on the mesh. (A solve partitioned by
+XLA over the mesh works too, but its vmapped while loop then steps every device until
+the slowest member of the whole batch is done, with a synchronisation per step: 25 %
+slower on 2 CPU devices, measured. shard_map and pmap of the solve do not trace in
+diffrax 0.7's event root find.) Shards are interleaved: device k gets members k, k + D,
+..., so a batch sorted by cost gives every device the same mix.
 
 One CPU, several host devices (`XLA_FLAGS=--xla_force_host_platform_device_count=K`),
 several GPUs, or every device of a multi-process run after `jax.distributed.initialize`
@@ -13,6 +20,30 @@ from __future__ import annotations
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+
+def sharded_map(fn, *batches: np.ndarray):
+    """`fn(*shards)` on each device's shard of `batches` (numpy arrays with the same
+    leading axis, a multiple of the device count), results gathered into numpy arrays
+    of the whole batch (in every process). `fn` returns a PyTree of arrays with the
+    batch as their leading axis."""
+    if device_count() == 1:
+        return jax.tree.map(np.asarray, fn(*[jax.numpy.asarray(b) for b in batches]))
+    size, d = batches[0].shape[0], device_count()
+    order = np.concatenate([np.arange(k, size, d) for k in range(d)])  # interleave
+    placed = [shard_batch(np.asarray(b)[order]) for b in batches]
+    sharding = placed[0].sharding
+    outs = [fn(*parts) for parts in zip(*[[s.data for s in a.addressable_shards] for a in placed])]
+    treedef = jax.tree.structure(outs[0])
+    leaves = []
+    for parts in zip(*[jax.tree.leaves(o) for o in outs]):
+        shape = (size,) + parts[0].shape[1:]
+        spec = NamedSharding(sharding.mesh, PartitionSpec("batch", *[None] * (len(shape) - 1)))
+        leaves.append(jax.make_array_from_single_device_arrays(shape, spec, list(parts)))
+    result = gather(jax.tree.unflatten(treedef, leaves))
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(size)
+    return jax.tree.map(lambda x: x[inverse], result)
 
 
 def device_count() -> int:

@@ -19,7 +19,7 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._chain import Chain
 from ._errors import ChainDiffError
-from ._sharding import gather, padded_size, shard_batch
+from ._sharding import padded_size, sharded_map
 from ._solver import Solver
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
@@ -100,7 +100,7 @@ def sweep(
         idx = order[k * size : (k + 1) * size]
         batch = np.full(size, speeds[idx[-1]])
         batch[: idx.size] = speeds[idx]
-        crossing = gather(_sweep_batch(chain, y0, jnp.asarray(mask), shard_batch(batch), d, solver))
+        crossing = sharded_map(lambda b: _sweep_batch(chain, y0, jnp.asarray(mask), b, d, solver), batch)
         m = idx.size
         winner[idx] = np.asarray(crossing.winner)[:m]
         time_[idx] = np.asarray(crossing.time)[:m]
