@@ -45,12 +45,17 @@ def two_element_linear(k1: float, k2: float, a1: float, a2: float, damping: floa
     v_asym = (f2 - f1) * (k1 + k2) / (damping * k2)
     big_a = (k1 + k2) * (a1 + a2) / damping
 
-    def residual(v, _):
-        return v * (1.0 - jnp.exp(-big_a / v)) - v_asym
+    # In u = v / v_asym the residual u (1 - exp(-b / u)) - 1, b = A / v_asym, is of
+    # order one whatever the units and the damping, so a fixed tolerance converges
+    # (a dimensional residual of size |v| cannot reach atol = 1e-14 once |v| >> 1).
+    b = big_a / v_asym
 
-    # The residual is increasing in v and v_asym is a lower bound of the root.
-    sol = optx.root_find(residual, optx.Newton(rtol=1e-14, atol=1e-14), jnp.asarray(v_asym, float), max_steps=64)
-    return {"asymptotic": float(v_asym), "transcendental": float(sol.value)}
+    def residual(u, _):
+        return u * (1.0 - jnp.exp(-b / u)) - 1.0
+
+    # The residual is increasing in u and u = 1 is a lower bound of the root.
+    sol = optx.root_find(residual, optx.Newton(rtol=1e-14, atol=1e-14), jnp.asarray(1.0, float), max_steps=64)
+    return {"asymptotic": float(v_asym), "transcendental": float(sol.value * v_asym)}
 
 
 def two_element_closed_form(chain: Chain, direction: int) -> dict[str, float] | None:

@@ -375,7 +375,8 @@ class Chain(eqx.Module):
         if self.spring_index:
             idx = np.asarray(self.spring_index)
             k_b = self.bistable_stiffness(q, branch)[idx]
-            de = de.at[idx].divide(1.0 + k_b / self.spring_stiffness)
+            # (a set, not .at[].divide: JAX cannot differentiate a scatter-multiply)
+            de = de.at[idx].set(de[idx] / (1.0 + k_b / self.spring_stiffness))
         parts = [de]
         if self.fold_index:
             idx = np.asarray(self.fold_index)
@@ -410,6 +411,11 @@ class Chain(eqx.Module):
             if idx:
                 compliance = compliance.at[np.asarray(idx)].set(1.0 / k)
         return ext.eps_max + ext.f_max * compliance, ext.eps_min + ext.f_min * compliance
+
+    def turnovers(self) -> np.ndarray:
+        """Per element, the bistable part's elongation (mm) where its law turns over
+        past eps_min (`Polynomial.turnover`), inf where it does not (concrete)."""
+        return np.asarray([getattr(self.law(i), "turnover", lambda: np.inf)() for i in range(self.n)])
 
     def relaxation_time(self) -> float:
         """A characteristic relaxation time c/k (s) from the phase-0 slopes, concrete."""

@@ -396,6 +396,7 @@ def _sweep(args, scene, initial) -> int:
         "time": [float(t) for t in result.time],
         "ok": [bool(o) for o in result.ok],
         "failed": int((~result.ok).sum()),
+        "ambiguous": [bool(a) for a in result.ambiguous],
         "files": {"csv": str(out / f"sweep_{args.direction}.csv")},
     }
     if args.json:
@@ -407,7 +408,11 @@ def _sweep(args, scene, initial) -> int:
                 runs[-1][1] = r
             else:
                 runs.append([r, r, e])
-        print(f"{args.direction} from {result.initial_state}: {count} rates, {doc['failed']} failed")
+        amb = int(result.ambiguous.sum())
+        print(
+            f"{args.direction} from {result.initial_state}: {count} rates, {doc['failed']} failed"
+            + (f", {amb} ambiguous (within solver error of a critical rate)" if amb else "")
+        )
         for a, b, e in runs:
             print(f"  |v| in [{abs(a):9.4f}, {abs(b):9.4f}] mm/s: " + (f"element {e}" if e else "solve failed"))
         print(f"wrote {doc['files']['csv']}")

@@ -40,10 +40,15 @@ from ._sweep import sweep
 
 # Bisection runs on x = (|v| - lo)/(hi - lo) in [0, 1] and stops when the bracket is
 # narrower than X_TOL; margins below MARGIN_TOL count as zero (they are at the noise
-# level of the default ODE tolerances), so only the bracket width decides.
+# level of the default ODE tolerances), so only the bracket width decides. In a
+# lower precision both are raised to what it resolves (float32: 1.2e-6 and 1.2e-5).
 X_TOL = 1e-12
 MARGIN_TOL = 1e-8
-_BISECTION = optx.Bisection(rtol=0.0, atol=X_TOL, flip=True)
+
+
+def _tolerances(dtype) -> tuple[float, float]:
+    eps = float(jnp.finfo(dtype).eps)
+    return max(X_TOL, 10 * eps), max(MARGIN_TOL, 100 * eps)
 
 
 def _margin_at(chain, initial, speed, a, b, direction, solver):
@@ -52,12 +57,15 @@ def _margin_at(chain, initial, speed, a, b, direction, solver):
 
 
 def _bisect(chain, initial, lo, hi, a, b, direction, solver):
+    x_tol, margin_tol = _tolerances(lo.dtype)
+
     def fn(x, _):
         speed = lo + x * (hi - lo)
-        return _margin_at(chain, initial, speed, a, b, direction, solver) * (X_TOL / MARGIN_TOL)
+        return _margin_at(chain, initial, speed, a, b, direction, solver) * (x_tol / margin_tol)
 
+    bisection = optx.Bisection(rtol=0.0, atol=x_tol, flip=True)
     sol = optx.root_find(
-        fn, _BISECTION, jnp.asarray(0.5, lo.dtype), options=dict(lower=0.0, upper=1.0), max_steps=128, throw=False
+        fn, bisection, jnp.asarray(0.5, lo.dtype), options=dict(lower=0.0, upper=1.0), max_steps=128, throw=False
     )
     ok = sol.result == optx.RESULTS.successful
     return jnp.where(ok, lo + sol.value * (hi - lo), jnp.nan)

@@ -246,6 +246,18 @@ class Polynomial(AbstractLaw):
         good = (ext.f_min < 0) & (sol.result == optx.RESULTS.successful)
         return jnp.where(good, sol.value, jnp.nan)
 
+    def turnover(self) -> float:
+        """The first critical point past eps_min (mm, concrete), where the phase-1
+        branch turns over and the law stops describing a bistable element (a quintic
+        fit beyond its data); inf if it never does."""
+        coeffs = np.asarray(self.coeffs)
+        _, eps_min = polynomial_critical_points(coeffs)
+        P = np.polynomial.polynomial
+        roots = P.polyroots(P.polyder(coeffs))
+        real = np.sort(roots[np.abs(roots.imag) <= 1e-9 * max(1.0, float(np.max(np.abs(roots))))].real)
+        beyond = real[real > eps_min * (1 + 1e-9)]
+        return float(beyond[0]) if beyond.size else float("inf")
+
     def spinodal_stiffness(self):
         eps_max, eps_min = polynomial_critical_points(np.asarray(self.coeffs))
         x = np.linspace(eps_max, eps_min, 257)

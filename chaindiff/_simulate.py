@@ -192,11 +192,9 @@ def simulate(
                 solver,
                 ramp,
             )
-            if not bool(ok):
-                raise SolverError(
-                    f"simulation failed at t = {t:.6g} s (rate {piece.rate:g} mm/s): {result_message(result)}"
-                )
             ts, ys = np.asarray(ts), np.asarray(ys)
+            if not bool(ok):
+                raise SolverError(_failure(chain, np.concatenate([ys, np.asarray(y_end)[None]]), t, piece.rate, result))
             keep = (grid_np > t) & (grid_np < float(t_end))
             out_t.append(ts[keep])
             out_y.append(ys[keep])
@@ -216,6 +214,29 @@ def simulate(
     times = np.concatenate(out_t)
     ys = np.concatenate(out_y)
     return _assemble(chain, schedule, times, ys, transitions, states)
+
+
+def _failure(chain: Chain, ys: np.ndarray, t: float, rate: float, result) -> str:
+    """Why a piece failed: an element driven past where its law turns over (the
+    fitted polynomial's third critical point: there the element runs away, and more
+    steps cannot help), or the solver's own reason."""
+    where = f"simulation failed after t = {t:.6g} s (rate {rate:g} mm/s)"
+    turn = chain.turnovers()
+    if np.all(np.isinf(turn)):
+        return f"{where}: {result_message(result)}"
+    ys = ys[np.all(np.isfinite(ys), axis=1)]
+    p = np.asarray(jax.vmap(chain.phase_coordinates)(jnp.asarray(ys))) if len(ys) else np.zeros((0, chain.n))
+    reach = p.max(axis=0) if len(p) else np.zeros(chain.n)
+    past = [i for i in range(chain.n) if reach[i] >= 0.97 * turn[i]]
+    if past:
+        i = past[0]
+        return (
+            f"{where}: element {i + 1} reached e = {reach[i]:.4g} mm, at or past e = {turn[i]:.4g} mm where its "
+            "polynomial law turns over (a third critical point: beyond it the stiffness is negative again and the "
+            "element runs away); the law is not valid there: refit it over the range the chain reaches, or keep "
+            "the input within it"
+        )
+    return f"{where}: {result_message(result)}"
 
 
 def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import diffrax as dfx
 import equinox as eqx
+import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jaxtyping import Float
@@ -54,9 +55,17 @@ class Solver(eqx.Module):
         if not (isinstance(self.max_steps, int) and self.max_steps > 0):
             raise ValueError("max_steps must be a positive integer")
 
+    @property
+    def implicit(self) -> bool:
+        return self.name == "kvaerno5"
+
     def diffrax_solver(self) -> dfx.AbstractSolver:
-        # Kvaerno5 keeps diffrax's default VeryChord, which takes the controller's
-        # tolerances and rejects (shrinks) a step whose Newton iteration diverges.
+        if self.implicit:
+            # Its Newton iteration (VeryChord) to 100 x the step tolerances: at the
+            # step tolerances themselves (1e-11) it stalls on rounding and steps are
+            # rejected over and over (a slow stage: 48679 steps, against 380).
+            tol = 100 * _resolvable(self.rtol), 100 * _resolvable(self.atol)
+            return dfx.Kvaerno5(root_finder=dfx.VeryChord(rtol=tol[0], atol=tol[1]))
         return SOLVERS[self.name]()
 
     def controller(self) -> dfx.PIDController:
@@ -64,10 +73,18 @@ class Solver(eqx.Module):
         # limit, where the default integral-only controller keeps rejecting steps;
         # pcoeff = 0.4, icoeff = 0.3 measured 18 % faster on a 16-element sweep with
         # the same error (benchmarks/sweep_throughput.py).
-        return dfx.PIDController(rtol=self.rtol, atol=self.atol, pcoeff=0.4, icoeff=0.3)
+        return dfx.PIDController(rtol=_resolvable(self.rtol), atol=_resolvable(self.atol), pcoeff=0.4, icoeff=0.3)
 
     def root_finder(self) -> optx.AbstractRootFinder:
-        return optx.Newton(rtol=self.event_tol, atol=self.event_tol)
+        tol = _resolvable(self.event_tol)
+        return optx.Newton(rtol=tol, atol=tol)
+
+
+def _resolvable(tol):
+    """`tol`, raised to 10 eps of the working float type (float32: 1.2e-6): tighter
+    tolerances than the arithmetic resolves make steps fail or pass by rounding."""
+    eps = float(jnp.finfo(jnp.result_type(float)).eps)
+    return jnp.maximum(jnp.asarray(tol, jnp.result_type(float)), 10 * eps)
 
 
 def result_message(result) -> str:

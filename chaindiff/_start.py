@@ -92,14 +92,31 @@ def stage_candidates(phases: np.ndarray, direction: int) -> np.ndarray:
 
 
 def check_default_contraction_start(chain: Chain) -> None:
-    """Raise if some element has no zero-force rest in phase 1 (f_min >= 0)."""
+    """Raise if some element has no zero-force rest in phase 1, saying why: f_min >= 0,
+    or a phase-1 branch that turns over before it reaches zero force."""
     rest = np.asarray(chain.rest_phase1())
-    bad = [i + 1 for i in range(chain.n) if not np.isfinite(rest[i])]
-    if bad:
-        raise ChainDiffError(
-            f"element(s) {', '.join(map(str, bad))} have no rest state in phase 1 at zero force "
-            "(f_min >= 0): give an explicit start configuration (--initial / initial:)"
-        )
+    bad = [i for i in range(chain.n) if not np.isfinite(rest[i])]
+    if not bad:
+        return
+    f_min = np.asarray(chain.extrema().f_min)
+    turn = chain.turnovers()
+    reasons = []
+    for i in bad:
+        if f_min[i] >= 0:
+            reasons.append(f"element {i + 1}: f_min = {f_min[i]:.4g} N >= 0")
+        elif np.isfinite(turn[i]):
+            peak = float(chain.law(i).force(turn[i]))
+            reasons.append(
+                f"element {i + 1}: its phase-1 branch turns over at e = {turn[i]:.4g} mm "
+                f"(F = {peak:.4g} N) before reaching zero force"
+            )
+        else:
+            reasons.append(f"element {i + 1}: no zero of its phase-1 branch was found")
+    raise ChainDiffError(
+        "no rest state in phase 1 at zero force ("
+        + "; ".join(reasons)
+        + "): give an explicit start configuration (--initial / initial:)"
+    )
 
 
 def next_state(state: str, element: int, direction: int) -> str:

@@ -24,12 +24,25 @@ from ._solver import Solver
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
 
+# A crossing is a near tie when the runner-up's normalised distance to its threshold
+# is below AMBIGUITY x rtol. The distances' error is far smaller (critical rates come
+# out to ~0.03 rtol in distance; README "Accuracy and cost"), so this flags only rates
+# within about 10 rtol / (d margin / d ln v) of a critical rate.
+AMBIGUITY = 10.0
+
 
 @eqx.filter_jit
 def _sweep_batch(
     chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction: int, solver: Solver
 ) -> Crossing:
-    return jax.vmap(lambda s: first_crossing(chain, y0, direction * s, mask, direction, solver))(speeds)
+    def one(s):
+        return first_crossing(chain, y0, direction * s, mask, direction, solver)
+
+    if solver.implicit:
+        # Under vmap diffrax's implicit steps take ~100 x more steps than alone (the
+        # batch's Newton iterations run in lock step): one member at a time.
+        return jax.lax.map(one, speeds)
+    return jax.vmap(one)(speeds)
 
 
 @dataclass(frozen=True)
@@ -41,6 +54,10 @@ class Sweep:
     - `next_state`: state after the winner snaps ("" where failed).
     - `time`: crossing time (s).
     - `ok`: whether a crossing was found; `result`: diffrax result message per rate.
+    - `ambiguous`: the runner-up was within `AMBIGUITY` x rtol (normalised distance)
+      of its own threshold when the winner crossed: a near tie that the solver's
+      error could decide either way (the rate is within about that of a critical
+      rate). The winner is still reported; trust it only with a tighter solver.
     """
 
     initial_state: str
@@ -50,6 +67,7 @@ class Sweep:
     time: np.ndarray
     ok: np.ndarray
     result: list[str]
+    ambiguous: np.ndarray
 
 
 def sweep(
@@ -95,6 +113,7 @@ def sweep(
     time_ = np.empty(speeds.size)
     ok = np.empty(speeds.size, bool)
     code = np.empty(speeds.size, int)
+    runner_up = np.empty(speeds.size)
     bar = _Progress(n_chunks, speeds.size) if show else None
     for k in range(n_chunks):
         idx = order[k * size : (k + 1) * size]
@@ -106,6 +125,8 @@ def sweep(
         time_[idx] = np.asarray(crossing.time)[:m]
         ok[idx] = np.asarray(crossing.ok)[:m]
         code[idx] = np.asarray(crossing.result._value)[:m]
+        dist = np.sort(np.asarray(crossing.distances), axis=1)
+        runner_up[idx] = (dist[:, 1] if dist.shape[1] > 1 else np.full(size, np.inf))[:m]
         if bar is not None:
             bar.update(k + 1)
     if bar is not None:
@@ -119,6 +140,8 @@ def sweep(
         time=time_,
         ok=ok,
         result=[_result_text(c) for c in code],
+        ambiguous=ok
+        & (runner_up < AMBIGUITY * max(float(solver.rtol), 10 * float(jnp.finfo(jnp.result_type(float)).eps))),
     )
 
 

@@ -21,8 +21,12 @@ reported (`ok` False, `SolverError`, NaN where documented), never a silent wrong
 8. float32 (in a subprocess: x64 cannot be switched off once on) and float64, with the
    accuracy each gives.
 
-Tests marked xfail(strict=True) document bugs found by these cases; each reason says
-where the bug is.
+These cases first exposed eight bugs, each fixed since (git log): a closed form that
+could not converge above ~100 mm/s, a series-spring scatter JAX could not
+differentiate, sweeps with no notion of a near tie (now `Sweep.ambiguous`), an implicit
+solver that stalled (its Newton now at 100 x the step tolerances, one batch member at
+a time), tolerances below float32 resolution (now raised to 10 eps), a bisection that
+could not finish in float32, and two misleading messages for a law that turns over.
 """
 
 import json
@@ -120,14 +124,6 @@ def test_low_damping_critical_rate_scales_with_one_over_damping(direction):
     assert list(check.element) == [1, 2]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=eqx.EquinoxRuntimeError,
-    reason="two_element_linear (chaindiff/_analytic.py) runs optx.Newton(rtol=1e-14, atol=1e-14) on the "
-    "dimensional residual v(1-exp(-A/v)) - v_asym; optimistix's Cauchy termination needs |residual| < atol, "
-    "below the residual's rounding (~eps*|v|) once |v| >~ 100 mm/s, so the closed form (and critical_rates, "
-    "which calls it) raises EquinoxRuntimeError 'maximum number of steps' for any such pair",
-)
 def test_critical_rates_of_a_low_damping_pair_with_its_closed_form():
     chain = paper_pair(damping=LOW_C)
     ref = linear_pair_vc(*paper_linear(+1), LOW_C)
@@ -168,8 +164,9 @@ def test_stiff_branches_match_the_closed_form(k1_factor, eps_max, direction, rto
 
 
 def _right_or_flagged(sweep, expected):
-    """Every rate is either classified as `expected` or reported as failed."""
-    return all((not ok) or el == ex for ok, el, ex in zip(sweep.ok, sweep.element, expected))
+    """Every rate is either classified as `expected` or reported as failed or ambiguous."""
+    flagged = ~sweep.ok | sweep.ambiguous
+    return all(f or el == ex for f, el, ex in zip(flagged, sweep.element, expected))
 
 
 @pytest.mark.parametrize("direction", [+1, -1])
@@ -182,25 +179,23 @@ def test_rates_a_billionth_from_the_critical_rate_trilinear(direction):
     assert list(result.element) == [1, 2]
 
 
+@pytest.mark.slow
 def test_rates_a_billionth_from_the_critical_rate_quintic(quintic_pair):
-    """Reference: a tight solve (agrees with dopri8 at the same tolerance to 5e-13)."""
+    """Smooth laws (slow: the trilinear case above covers the default run).
+    Reference: a tight solve (agrees with dopri8 at the same tolerance to 5e-13)."""
     vc = float(cd.critical_rate(quintic_pair, (20.0, 35.0), 0, 1, +1, solver=TIGHT))
     result = cd.sweep(quintic_pair, [vc * (1 - 1e-9), vc * (1 + 1e-9)], +1)
     assert result.ok.all()
     assert list(result.element) == [1, 2]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sweep has no notion of an ambiguous classification: with ACCURACY['fast'] (critical rates ~3e-8) "
-    "v_c*(1+1e-9) comes back ok=True, element 1 (the closed form says 2). The winner is argmin of the "
-    "distances at the event (chaindiff/_stage.py first_crossing); the runner-up's distance, already in "
-    "Crossing.distances, is below the solver's error there and could flag the rate",
-)
 def test_fast_preset_near_the_critical_rate_is_right_or_flagged():
     vc = PAPER_VC[+1]
     result = cd.sweep(paper_pair(), [vc * (1 - 1e-9), vc * (1 + 1e-9)], +1, solver=cd.ACCURACY["fast"])
     assert _right_or_flagged(result, [1, 2])
+    assert result.ambiguous.all()  # a billionth from the critical rate is a tie at rtol 1e-6
+    far = cd.sweep(paper_pair(), [0.9 * vc, 1.1 * vc], +1, solver=cd.ACCURACY["fast"])
+    assert list(far.element) == [1, 2] and not far.ambiguous.any()  # 10 % away is not
 
 
 # -- 3. long chains ---------------------------------------------------------------------
@@ -316,17 +311,6 @@ def test_stable_intermediate_at_a_thousandth_of_a_millimetre_per_second(trilinea
     assert not default.ok[0] and default.element[0] == 0 and default.result[0] == "max_steps_reached"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Solver(name='kvaerno5'), documented as the solver for stiff chains, hits max_steps (16384) on slow "
-    "stiff stages (1e-3, 2.2e-3 mm/s; tsit5 needs ~3e4 steps). Two causes: (1) Solver.diffrax_solver "
-    "(chaindiff/_solver.py) builds Kvaerno5() whose VeryChord Newton inherits rtol=1e-11/atol=1e-13, where "
-    "it stalls on rounding and steps are rejected over and over (one solve alone: 48679 steps at 1e-3 mm/s, "
-    "380 with VeryChord(rtol=100*rtol, atol=100*atol)); (2) under jax.vmap (sweep's _sweep_batch) diffrax's "
-    "Kvaerno5 takes ~100x more steps than the same solve alone whatever the Newton tolerance (even identical "
-    "batch members differ: 40714 vs 661), so outcomes depend on the batch. jax.lax.map + the looser Newton: "
-    "143-502 steps",
-)
 def test_implicit_solver_handles_slow_stiff_stages(trilinear_pair):
     rates = [1e-3, 2.2e-3, 1e-2]
     swept = cd.sweep(trilinear_pair, rates, "extend", solver=cd.Solver(name="kvaerno5"))
@@ -390,13 +374,6 @@ def test_stages_that_end_before_the_turnover_are_unaffected():
         np.testing.assert_allclose(v, ref, rtol=1e-9)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="extending past the turnover, element 1 runs away (F -> -inf in finite time); simulate raises "
-    "SolverError 'the solver reached max_steps ...; raise solver.max_steps' (at 1 mm/s: 'a nonlinear solve did "
-    "not converge'), advice that cannot help (2e5 steps fail at the same t = 1.857 s). Nothing checks a law's "
-    "third critical point (_laws.Polynomial / polynomial_critical_points) or the range the laws are valid in",
-)
 def test_a_quintic_turning_over_is_refused_clearly_or_handled():
     e_turn = _turnover(TURNING)
     try:
@@ -408,19 +385,13 @@ def test_a_quintic_turning_over_is_refused_clearly_or_handled():
     assert np.all(sim.elongations[:, 0] < e_turn)  # handled: never past the turnover
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="check_default_contraction_start (chaindiff/_start.py) says '(f_min >= 0)' for every NaN "
-    "rest_phase1, but here f_min = -0.35: the phase-1 branch turns over (peak -0.096 N at 8.24 mm) "
-    "before reaching zero",
-)
 def test_missing_contraction_start_names_the_real_reason():
     coeffs = quintic_coefficients(2.0, 0.33, 6.0, -0.35, 0.2)
     chain = _turning_pair(coeffs)
     assert float(chain.extrema().f_min[0]) < 0
     with pytest.raises(cd.ChainDiffError) as err:
         cd.critical_rates(chain, "contract")
-    assert "f_min >= 0" not in str(err.value)
+    assert "f_min" not in str(err.value) and "turns over" in str(err.value)
 
 
 # -- 7. gradients near critical rates and near folds ------------------------------------
@@ -435,7 +406,7 @@ def _closed_form_extension(f_max, eps_max):
 def test_gradient_with_a_bracket_hugging_the_critical_rate(trilinear_pair, width):
     """The bisection runs on a bracket v_c (1 +- width); the implicit-function gradient
     must not care. Reference: central differences of the exact closed form (step 1e-5,
-    error ~1e-10). Measured 4e-11 (extension, f_max), 1.6e-9 (contraction, f_min)."""
+    error ~1e-10). Measured 4e-11 (f_max), asserted 1e-8."""
     vc = PAPER_VC[+1]
     f = lambda c: cd.critical_rate(c, (vc * (1 - width), vc * (1 + width)), 0, 1, +1)  # noqa: E731
     grad = eqx.filter_grad(f)(trilinear_pair)
@@ -445,7 +416,13 @@ def test_gradient_with_a_bracket_hugging_the_critical_rate(trilinear_pair, width
     np.testing.assert_allclose(np.asarray(law.f_max), fd_fmax, rtol=1e-8)
     np.testing.assert_allclose(np.asarray(law.eps_max), fd_emax, rtol=1e-8)
     np.testing.assert_allclose(np.asarray(grad.damping), [-vc / PAPER_C], rtol=1e-9)  # v_c ~ 1/c exactly
-    # Contraction: k = k1 (held), a_i = -f_min,i / k1,i.
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("width", [1e-2, 1e-9])
+def test_contraction_gradient_with_a_bracket_hugging_the_critical_rate(trilinear_pair, width):
+    """As above, contracting, w.r.t. f_min: k = k1 (held), a_i = -f_min,i / k1,i.
+    Measured 1.6e-9 against central differences of the closed form; asserted 1e-8."""
     vcc = PAPER_VC[-1]
     g = jax.grad(
         lambda fm: cd.critical_rate(
@@ -490,13 +467,6 @@ def test_gradient_through_a_folding_spring_near_the_fold_threshold():
     np.testing.assert_allclose(float(f(chain)), stiff, rtol=1e-2)  # O(eta/c), eta = 1e-2 c
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=NotImplementedError,
-    reason="Chain._field (chaindiff/_chain.py) applies a stiff series spring with de.at[idx].divide(...), a "
-    "scatter_mul whose gradient JAX only implements with unique_indices=True: any gradient through a chain "
-    "with a non-folding series spring raises NotImplementedError. Fix: de.at[idx].set(de[idx] / (1 + k_b/k_s))",
-)
 def test_gradient_through_a_stiff_spring_near_the_fold_threshold():
     k_s = 1.01 * K_STAR
     chain = _one_spring_pair(k_s)
@@ -563,27 +533,16 @@ def test_float32_sweeps_with_float32_tolerances(float32_run, trilinear_pair):
         np.testing.assert_allclose(v64, d * PAPER_VC[d], rtol=2e-11)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Solver's defaults (rtol 1e-11, atol 1e-13, event_tol 1e-12 s; chaindiff/_solver.py) are below "
-    "float32 resolution and nothing checks them against the dtype: extending, every float32 solve hits "
-    "max_steps (reported), but contracting, v_c*(1-1e-5) comes back ok=True with element 2 (closed form: 1; "
-    "float32 with rtol 1e-6 gets it right). Fix: clamp or refuse tolerances below ~100 eps of the dtype",
-)
 def test_float32_with_the_default_tolerances_is_right_or_flagged(float32_run):
+    """The float64 defaults are raised to 10 eps of float32 (1.2e-6): right again."""
     for d in (+1, -1):
         default = float32_run[f"default{d}"]
         assert all((not ok) or el == ex for ok, el, ex in zip(default["ok"], default["element"], [1, 2, 1, 2])), d
+        assert all(default["ok"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="critical_rate returns NaN in float32 for every solver: the bisection (chaindiff/_critical.py) stops "
-    "only when the bracket in x is narrower than X_TOL = 1e-12 and |margin| < MARGIN_TOL = 1e-8, both below "
-    "float32 resolution (~6e-8), so it runs out of max_steps=128. With dtype-scaled tolerances (X_TOL 1e-6, "
-    "MARGIN_TOL 1e-5) it gives 5e-8 (extend) and 5e-7 (contract) relative",
-)
 def test_float32_critical_rate(float32_run):
     for d in (+1, -1):
-        # bound: 10x the error measured with dtype-scaled bisection tolerances
-        np.testing.assert_allclose(float32_run[f"critical{d}"], d * PAPER_VC[d], rtol=5e-6)
+        # measured 5.2e-8 (extend) and 3.3e-8 (contract) with the dtype-scaled
+        # bisection tolerances; asserted 10 x
+        np.testing.assert_allclose(float32_run[f"critical{d}"], d * PAPER_VC[d], rtol=5e-7)
