@@ -71,9 +71,11 @@ def test_polynomial_critical_rate_agrees_with_a_tight_reference(quintic_pair):
 
 @pytest.mark.slow
 def test_polynomial_critical_rates_agree_with_a_tight_reference_both_directions(quintic_pair):
+    # 1-1000 mm/s: at rtol 1e-13 the slowest default sweep rates (~0.02 mm/s) need more
+    # than the default step budget, which is reported, not what is tested here
     for direction in ("extend", "contract"):
-        default = cd.critical_rates(quintic_pair, direction)
-        reference = cd.critical_rates(quintic_pair, direction, solver=TIGHT)
+        default = cd.critical_rates(quintic_pair, direction, rates=(1.0, 1000.0))
+        reference = cd.critical_rates(quintic_pair, direction, rates=(1.0, 1000.0), solver=TIGHT)
         np.testing.assert_allclose(default.critical_rates, reference.critical_rates, rtol=1e-8)
 
 
