@@ -268,7 +268,8 @@ class Chain(eqx.Module):
         return q
 
     def forces(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
-        """Force (N) carried by each element."""
+        """Elastic force (N) carried by each element (without a parallel damper's
+        eta de/dt, which needs the rates)."""
         f = self.bistable_force(self.phase_coordinates(y))
         if self.fold_index:
             idx = np.asarray(self.fold_index)
@@ -308,7 +309,17 @@ class Chain(eqx.Module):
         def residual(p, _):
             return jnp.where(has, p + self.bistable_force(p) / jnp.where(has, ks, 1.0) - e, p - e)
 
-        p = optx.root_find(residual, optx.Newton(rtol=1e-12, atol=1e-12), e, throw=True).value
+        # Start each sprung element on the branch its elongation selects: a folding
+        # element has up to three solutions (closed, spinodal, open). Up to the whole
+        # element's force-maximum elongation eps_max + f_max/k_s it is closed (phase 0,
+        # slope about k0 = f_max/eps_max), beyond it open (phase 1 from eps_min).
+        ext = self.extrema()
+        k0 = ext.f_max / ext.eps_max
+        safe = jnp.where(has, ks, 1.0)
+        closed = e * safe / (safe + k0)
+        opened = ext.eps_min + (e - ext.eps_min - ext.f_min / safe) * safe / (safe + k0)
+        start = jnp.where(has, jnp.where(e <= ext.eps_max + ext.f_max / safe, closed, opened), e)
+        p = optx.root_find(residual, optx.Newton(rtol=1e-12, atol=1e-12), start, throw=True).value
         if not self.fold_index:
             return self._with_velocities(p)
         idx = np.asarray(self.fold_index)
@@ -361,7 +372,7 @@ class Chain(eqx.Module):
         if self.masses is not None:
             w = y[self._nf :]
             node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), w, jnp.reshape(rate, (1,)).astype(f.dtype)])
-        elif self.material_index:
+        elif self.material_index and n > 1:
             v = jnp.reshape(rate, (1,)).astype(f.dtype)
             node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), self._node_velocities(f, v), v])
         else:  # the bare model, exactly

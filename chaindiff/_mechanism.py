@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._chain import Chain
+from ._errors import ChainDiffError
 from ._schedule import Schedule
 from ._simulate import Simulation, default_duration, simulate
 from ._solver import Solver
@@ -33,6 +34,12 @@ class ThreeLink:
     def angles(self, chain: Chain, elongations: np.ndarray) -> np.ndarray:
         """Joint angles (degrees), shape `(T, N)`, from elongations `(T, N)` in mm."""
         open_rest = np.asarray(chain.elongations(chain.rest_state(phase1=[True] * chain.n)))
+        if not np.all(np.isfinite(open_rest) & (open_rest > 0)):
+            bad = [i + 1 for i in range(chain.n) if not (np.isfinite(open_rest[i]) and open_rest[i] > 0)]
+            raise ChainDiffError(
+                f"three-link mechanism: element(s) {bad} have no open rest at zero force, which the joint angle "
+                "is measured against"
+            )
         x = np.clip(np.asarray(elongations) / open_rest, 0.0, 1.0)
         return self.down + (self.up - self.down) * x
 
@@ -41,6 +48,8 @@ def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 
     """A complete cycle at constant |v| = `speed` (mm/s) from rest at e = 0: extend
     until every element is open (`default_duration`), contract back to zero length
     at the same speed, and hold there while the chain settles."""
+    if not speed > 0:
+        raise ChainDiffError(f"a cycle needs a positive speed |v| (mm/s), got {speed}")
     t_ext = default_duration(chain, speed)
     t_con = t_ext  # the extension ends at length speed * t_ext; the same time back to 0
     schedule = Schedule.from_list([(0.0, t_ext, speed), (t_ext, t_ext + t_con, -speed)])

@@ -24,6 +24,7 @@ Terms (each a sum of squared hinges, zero when satisfied):
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -36,7 +37,6 @@ from ._chain import Chain
 from ._critical import _critical_speed
 from ._laws import Polynomial
 from ._robust import fabrication_errors, perturbed
-from ._sharding import padded_size, shard_batch
 from ._solver import Solver
 from ._stage import first_crossing
 from ._start import stage_candidates, start_phases, start_state
@@ -106,9 +106,8 @@ class Problem:
         widen = 0.0 if robust is None else robust.motor
         self.fabrication = None
         if robust is not None:
-            drawn = fabrication_errors(robust, chain.n, robust.samples, robust.seed)
-            # the drawn chains are a batch: over every device when they divide evenly
-            self.fabrication = shard_batch(drawn) if padded_size(len(drawn)) == len(drawn) else jnp.asarray(drawn)
+            # fixed draws (a constant of the compiled loss), vmapped on one device
+            self.fabrication = jnp.asarray(fabrication_errors(robust, chain.n, robust.samples, robust.seed))
         self.rates = [
             np.concatenate([sample_rates(spec.targets[t], spec.samples, widen) for t in g.targets]) for g in self.groups
         ]
@@ -153,6 +152,14 @@ class Problem:
         self.cycle_stages = []
         if self.spec.cycles:
             pairs += self._cycle_pairs()
+        # one loss term per pair: a label shared by two pairs (the same elements in two
+        # stages, or twice in one) gets the pair's number
+        seen: dict[str, int] = {}
+        for p in pairs:
+            seen[p.label] = seen.get(p.label, 0) + 1
+        pairs = [
+            dataclasses.replace(p, label=f"{p.label}_{k}") if seen[p.label] > 1 else p for k, p in enumerate(pairs)
+        ]
         return groups, pairs
 
     def _cycle_pairs(self):

@@ -3,10 +3,11 @@
 Units: time in s, rate in mm/s (positive extends, negative contracts). Between and
 after segments the rate is 0 (the driven end holds still).
 
-A motor with finite acceleration: with `ramp` > 0 (s), each change of rate, from 0 at
-t = 0 and at every switch, is a linear ramp of that duration from the rate the motor
-had to the new one (acceleration = jump / ramp), so v(t) is continuous. `ramp` = 0 is
-the ideal motor that jumps.
+A motor with finite acceleration: with `ramp` > 0 (s), every switch (and t = 0, from
+rest) starts a linear ramp of that duration from the rate the motor has to the
+segment's rate (acceleration = jump / ramp), so v(t) is continuous. A switch that
+comes before the last ramp is done starts a new one from where that ramp got to.
+`ramp` = 0 is the ideal motor that jumps.
 """
 
 from __future__ import annotations

@@ -134,3 +134,16 @@ def test_folding_series_spring_is_well_posed_and_converges_as_internal_damping_v
     np.testing.assert_allclose(onsets[0], onsets[1], rtol=1e-3)
     snap = [[b.time - a.time for a, b in zip(sim.transitions[::2], sim.transitions[1::2])] for sim in runs]
     assert all(s1 < s0 for s0, s1 in zip(snap[0], snap[1]))
+
+
+def test_a_folding_element_starts_on_the_branch_its_elongation_selects():
+    # k_s = 0.5 < spinodal slope 1.5: the element folds. Whole-element thresholds:
+    # eps_max + f_max/k_s = 3 mm and eps_min + f_min/k_s = 1 mm; e = 1, 2 are closed
+    # (bistable part at e k_s / (k_s + k0) = e/3), e = 4 is open (phase 1: z = 3).
+    law = cd.Trilinear(1.0, 1.0, 2.0, -0.5)
+    chain = cd.Chain([cd.Element(law, series_spring=0.5), law], 0.015)
+    for e, z, state in ((1.0, 1 / 3, "00"), (2.0, 2 / 3, "00"), (4.0, 3.0, "10")):
+        y = chain.state_from_elongations(np.array([e, 0.0]))
+        np.testing.assert_allclose(y[2], z, rtol=1e-12)
+        assert cd.state_string(np.asarray(chain.phases(y))) == state
+        np.testing.assert_allclose(chain.elongations(y), [e, 0.0], atol=1e-12)

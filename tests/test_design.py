@@ -141,3 +141,36 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     assert main(["critical", str(out), "--json", "--no-figure"]) == 0
     crit = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
+
+
+def test_whole_cycle_loss_gradient_matches_finite_differences():
+    """`cycles: all` on three quintics (the extrema of three_element.yaml): the loss
+    through every rest-start stage's critical rates (implicit-function gradients) and
+    the anchors of pairs without a root in range, against central differences along
+    two random directions (the brackets held fixed)."""
+    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
+    scene = cd.parse_scene(
+        {
+            "chain": {
+                "damping": 0.015,
+                "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
+            },
+            "design": {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2},
+        }
+    )
+    designer = Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    u0 = jnp.asarray(np.random.default_rng(2).normal(0, 0.01, designer.problem.theta0.shape))
+    brackets, anchors = designer.search(u0)
+    assert len(brackets) + len(anchors) > 0 and len(designer.problem.cycle_stages) == 8
+    value, terms, _, roots, grad = designer._step(u0, brackets, anchors)
+    assert "cycles" in terms or "cycle_anchors" in terms
+    assert np.all(np.isfinite(np.asarray(grad)))
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        d = jnp.asarray(rng.normal(size=u0.shape))
+        h = 1e-5
+        plus = float(designer._step(u0 + h * d, brackets, anchors)[0])
+        minus = float(designer._step(u0 - h * d, brackets, anchors)[0])
+        # a sum of squared hinges of critical rates (bisection to 1e-12) and margins
+        # from tight solves: the directional derivative to 1e-4 relative
+        np.testing.assert_allclose(float(jnp.vdot(grad, d)), (plus - minus) / (2 * h), rtol=1e-4)

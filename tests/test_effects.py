@@ -151,3 +151,9 @@ def test_scenes_declare_the_effects_and_write_them_back():
     elements[1]["material_damping"] = 0.0
     with pytest.raises(cd.SceneError, match=r"chain\.elements\[1\]\.material_damping"):
         cd.parse_scene({"chain": {**data["chain"], "elements": elements}})
+
+
+def test_a_single_element_with_material_damping_is_driven_directly():
+    # one element: no inner node, the element's elongation is L itself (de/dt = v)
+    chain = cd.Chain([cd.Element(cd.Trilinear(2.0, 0.3, 6.0, -0.3), material_damping=0.01)], [])
+    np.testing.assert_allclose(chain.vector_field(0.0, np.array([0.5]), 3.0), [3.0])
