@@ -31,7 +31,7 @@ from ._critical import _critical_speed, critical_rates
 from ._errors import ChainDiffError
 from ._objective import MARGIN_SCALE, Problem
 from ._solver import Solver
-from ._stage import pair_margin
+from ._stage import first_crossing, pair_margin
 from ._start import start_state
 from ._sweep import sweep
 from ._targets import DesignSpec, Target
@@ -72,6 +72,19 @@ def _anchor_value_and_grad(chain, initial, speed, a, b, direction, solver):
     def margin(c):
         y0 = start_state(c, direction, initial)
         return pair_margin(c, y0, direction * speed, a, b, direction, solver)
+
+    return eqx.filter_value_and_grad(margin)(chain)
+
+
+@eqx.filter_jit
+def _winner_margin_value_and_grad(chain, initial, speed, element, mask, direction, solver):
+    """The stage margin of `element` at one speed (its rivals' smallest distance minus
+    its own, over the stage's candidates `mask`), and its gradient in the chain."""
+
+    def margin(c):
+        y0 = start_state(c, direction, initial)
+        d = first_crossing(c, y0, direction * speed, mask, direction, solver).distances
+        return jnp.min(jnp.where(jnp.arange(c.n) == element, jnp.inf, d)) - d[element]
 
     return eqx.filter_value_and_grad(margin)(chain)
 
@@ -122,7 +135,7 @@ class Designer:
         if not brackets and not anchors:
             return value, terms, margins, [], grad
         chain, chain_vjp = jax.vjp(self.problem.chain_of, u)
-        all_roots, roots, root_grads, pairs = [], [], [], []
+        all_roots, roots, root_grads, pairs, squeezed = [], [], [], [], []
         for pair, (lo, hi) in brackets:
             v, g = _critical_value_and_grad(
                 chain,
@@ -140,7 +153,26 @@ class Designer:
                 roots.append(v)
                 root_grads.append(g)
                 pairs.append(pair)
+            elif pair.gap is None:
+                squeezed.append((pair, jnp.sqrt(lo * hi)))
         values, grads, extra = [], [], {}
+        if squeezed:
+            # A whole-cycle pair whose margin jumps instead of crossing zero: a third
+            # candidate snaps first where a and b would trade, so b never wins. Ask b
+            # to win the whole stage there.
+            total = 0.0
+            for pair, speed in squeezed:
+                mask = np.zeros(chain.n, bool)
+                mask[list(self.problem.cycle_stages[pair.stage][2])] = True
+                m, g = _winner_margin_value_and_grad(
+                    chain, self._initial(pair), speed, jnp.asarray(pair.b), jnp.asarray(mask), pair.direction,
+                    self.solver,
+                )  # fmt: skip
+                short = jax.nn.relu(MARGIN_SCALE - m)
+                total = total + short**2 / MARGIN_SCALE**2
+                grads.append((-2.0 * short / MARGIN_SCALE**2, g))
+            extra["cycle_squeezed"] = total
+            values.append(total)
         if pairs:
             crit_value, dv = jax.value_and_grad(lambda r: sum(self.problem.critical_terms(pairs, list(r)).values()))(
                 jnp.stack(roots)
