@@ -495,7 +495,7 @@ class Designer:
             "step": step,
             "history": history,
             "roots": self.roots,
-            "spec": repr(self.spec),
+            "spec": self._spec_key(),
             "theta0": np.asarray(self.problem.theta0).tolist(),
         }
         meta_tmp = path.with_name(f".{path.name}.tmp.json")
@@ -503,12 +503,17 @@ class Designer:
         os.replace(tmp, path.with_suffix(".npz"))
         os.replace(meta_tmp, path)
 
+    def _spec_key(self) -> str:
+        """What a checkpoint must match: the design section less its step limit (a
+        resumed run may go on for more steps than the first one asked)."""
+        return repr(dataclasses.replace(self.spec, steps=0))
+
     def _load(self, path, u, state):
         path = Path(path)
         meta = json.loads(path.read_text())
         if meta.get("version") != CHECKPOINT_VERSION:
             raise DesignError(f"{path}: checkpoint version {meta.get('version')} is not {CHECKPOINT_VERSION}")
-        if meta["spec"] != repr(self.spec) or not np.allclose(meta["theta0"], np.asarray(self.problem.theta0)):
+        if meta["spec"] != self._spec_key() or not np.allclose(meta["theta0"], np.asarray(self.problem.theta0)):
             raise DesignError(f"{path}: the checkpoint belongs to another scene or design section")
         data = np.load(path.with_suffix(".npz"))
         leaves = [data[f"arr_{k}"] for k in range(len(jax.tree.leaves(state)))]

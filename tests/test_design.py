@@ -92,6 +92,11 @@ def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
     d2 = Designer(other.chain, other.design, other.solver, log=lambda m: None)
     with pytest.raises(cd.ChainDiffError, match="another scene"):
         d2.run(tmp_path / "a.json", resume=True)
+    # a larger step limit (`--steps`) is the same design, continued
+    longer = scene_with({**DESIGN, "steps": 9})
+    d3 = Designer(longer.chain, longer.design, longer.solver, log=lambda m: None)
+    u0 = jnp.zeros_like(jnp.asarray(d3.problem.theta0))
+    assert d3._load(tmp_path / "a.json", u0, d3.opt.init(u0))[3] == 2
 
 
 @pytest.mark.parametrize(
