@@ -5,6 +5,8 @@
 # The loss asks, from rest in every binary state, that the candidates win in order
 # of their index along |v|, each over at least 1.5 x 2 mm/s of the motor range
 # (the atlas's stages start from moving handoffs, whose intervals differ).
+# Measured: 500 steps (about 20 min on 2 cores) reach 408 of 576 cycles, every
+# achievable one with intervals of at least 2.10 mm/s (README, demo 2).
 # Units: mm, N, s.
 name: four_element_design
 chain:
@@ -20,6 +22,6 @@ design:
   cycles: all
   motor: {rates: [5.0, 60.0]}
   min_interval: 2.0
-  steps: 300
+  steps: 500
   learning_rate: 0.01
   constraints: {ordered: true, bistable: true}
