@@ -65,26 +65,18 @@ def _pair_margins(chain, y0, speeds, a, b, direction, solver):
 
 
 @eqx.filter_jit
-def _anchor_value_and_grad(chain, initial, speed, a, b, direction, solver):
-    """The pair margin of `a` and `b` at one speed from the stage start, and its
-    gradient in the chain (plain reverse mode through the solve)."""
-
-    def margin(c):
-        y0 = start_state(c, direction, initial)
-        return pair_margin(c, y0, direction * speed, a, b, direction, solver)
-
-    return eqx.filter_value_and_grad(margin)(chain)
-
-
-@eqx.filter_jit
 def _winner_margin_value_and_grad(chain, initial, speed, element, mask, direction, solver):
     """The stage margin of `element` at one speed (its rivals' smallest distance minus
-    its own, over the stage's candidates `mask`), and its gradient in the chain."""
+    its own, over the candidates `mask`; NaN where the solve failed), and its gradient
+    in the chain (plain reverse mode through the solve). With `mask` = {a, b} it is
+    the pair margin of `pair_margin`, signed for `element`."""
 
     def margin(c):
         y0 = start_state(c, direction, initial)
-        d = first_crossing(c, y0, direction * speed, mask, direction, solver).distances
-        return jnp.min(jnp.where(jnp.arange(c.n) == element, jnp.inf, d)) - d[element]
+        crossing = first_crossing(c, y0, direction * speed, mask, direction, solver)
+        d = crossing.distances
+        m = jnp.min(jnp.where(jnp.arange(c.n) == element, jnp.inf, d)) - d[element]
+        return jnp.where(crossing.ok, m, jnp.nan)
 
     return eqx.filter_value_and_grad(margin)(chain)
 
@@ -156,23 +148,6 @@ class Designer:
             elif pair.gap is None:
                 squeezed.append((pair, jnp.sqrt(lo * hi)))
         values, grads, extra = [], [], {}
-        if squeezed:
-            # A whole-cycle pair whose margin jumps instead of crossing zero: a third
-            # candidate snaps first where a and b would trade, so b never wins. Ask b
-            # to win the whole stage there.
-            total = 0.0
-            for pair, speed in squeezed:
-                mask = np.zeros(chain.n, bool)
-                mask[list(self.problem.cycle_stages[pair.stage][2])] = True
-                m, g = _winner_margin_value_and_grad(
-                    chain, self._initial(pair), speed, jnp.asarray(pair.b), jnp.asarray(mask), pair.direction,
-                    self.solver,
-                )  # fmt: skip
-                short = jax.nn.relu(MARGIN_SCALE - m)
-                total = total + short**2 / MARGIN_SCALE**2
-                grads.append((-2.0 * short / MARGIN_SCALE**2, g))
-            extra["cycle_squeezed"] = total
-            values.append(total)
         if pairs:
             crit_value, dv = jax.value_and_grad(lambda r: sum(self.problem.critical_terms(pairs, list(r)).values()))(
                 jnp.stack(roots)
@@ -180,19 +155,32 @@ class Designer:
             extra.update(self.problem.critical_terms(pairs, roots))
             values.append(crit_value)
             grads += [(d, g) for d, g in zip(dv, root_grads)]
-        if anchors:
-            # the root lies outside the search range: push the pair's margin at the
-            # motor edge to the side where the root must come in
+        # Whole-cycle pairs without a usable root ask one candidate to win at one speed:
+        # an anchor (no root in range) asks `a` at the motor's low edge or `b` at its
+        # high edge, in the pair's own stage ({a, b}); a squeezed pair (the margin jumps:
+        # a third candidate snaps first where a and b would trade) asks `b` to win the
+        # whole stage at the jump.
+        wins = [("cycle_anchors", pair, speed, element, [pair.a, pair.b]) for pair, speed, element in anchors]
+        wins += [
+            ("cycle_squeezed", pair, speed, pair.b, self.problem.cycle_stages[pair.stage][2])
+            for pair, speed in squeezed
+        ]
+        for key in ("cycle_anchors", "cycle_squeezed"):
+            group = [w for w in wins if w[0] == key]
+            if not group:
+                continue
             total = 0.0
-            for pair, speed, sign in anchors:
-                m, g = _anchor_value_and_grad(
-                    chain, self._initial(pair), speed, jnp.asarray(pair.a), jnp.asarray(pair.b), pair.direction,
+            for _, pair, speed, element, candidates in group:
+                mask = np.zeros(chain.n, bool)
+                mask[list(candidates)] = True
+                m, g = _winner_margin_value_and_grad(
+                    chain, self._initial(pair), speed, jnp.asarray(element), jnp.asarray(mask), pair.direction,
                     self.solver,
                 )  # fmt: skip
-                short = jax.nn.relu(MARGIN_SCALE - sign * m)
+                short = jax.nn.relu(MARGIN_SCALE - m)
                 total = total + short**2 / MARGIN_SCALE**2
-                grads.append((-2.0 * sign * short / MARGIN_SCALE**2, g))
-            extra["cycle_anchors"] = total
+                grads.append((-2.0 * short / MARGIN_SCALE**2, g))
+            extra[key] = total
             values.append(total)
         if not grads:
             return value, terms, margins, all_roots, grad
@@ -211,10 +199,15 @@ class Designer:
     def search(self, u) -> tuple[list, list]:
         """Brackets for the critical-rate terms at `u`: around the last root if the
         pair still trades places there, else from a sweep of its search range; and the
-        anchors: whole-cycle pairs whose margin keeps one sign over the whole search
-        range, as (pair, speed, sign) with the motor edge where the margin must take
-        the sign `sign` (+1: `a` must win at the low edge; -1: `b` at the high edge)."""
+        anchors: whole-cycle pairs with no root where it belongs, as (pair, speed,
+        element): `a` must win at the motor's low edge, `b` at its high edge."""
         chain = self.problem.chain_of(jnp.asarray(u))
+
+        def margins(pair, speeds):
+            y0 = start_state(chain, pair.direction, self._initial(pair))
+            a, b = jnp.asarray(pair.a), jnp.asarray(pair.b)
+            return np.asarray(_pair_margins(chain, y0, jnp.asarray(speeds), a, b, pair.direction, self.solver))
+
         out, anchors = [], []
         for k, pair in enumerate(self.problem.pairs):
             init = None if pair.initial is None else np.asarray(pair.initial)
@@ -223,18 +216,7 @@ class Designer:
                 r = self.roots[k]
                 lo, hi = r * 0.97, r * 1.03
                 if pair.gap is None:
-                    y0 = start_state(chain, pair.direction, None if init is None else jnp.asarray(init))
-                    m = np.asarray(
-                        _pair_margins(
-                            chain,
-                            y0,
-                            jnp.asarray([lo, hi]),
-                            jnp.asarray(pair.a),
-                            jnp.asarray(pair.b),
-                            pair.direction,
-                            self.solver,
-                        )
-                    )
+                    m = margins(pair, [lo, hi])
                     if m[0] > 0 and m[1] < 0:
                         found = (lo, hi)
                 else:
@@ -247,18 +229,7 @@ class Designer:
                 # a root, and the interval between its roots comes out negative.
                 speeds = np.geomspace(*pair.search, 33)
                 lo, hi = self.spec.motor
-                y0 = start_state(chain, pair.direction, None if init is None else jnp.asarray(init))
-                m = np.asarray(
-                    _pair_margins(
-                        chain,
-                        y0,
-                        jnp.asarray(np.concatenate([speeds, [lo, hi]])),
-                        jnp.asarray(pair.a),
-                        jnp.asarray(pair.b),
-                        pair.direction,
-                        self.solver,
-                    )
-                )
+                m = margins(pair, np.concatenate([speeds, [lo, hi]]))
                 m, at_lo, at_hi = m[:-2], m[-2], m[-1]
                 for j in range(len(speeds) - 1):
                     if m[j] > 0 and m[j + 1] < 0:
@@ -269,9 +240,9 @@ class Designer:
                     # the wrong way round): `a` must win at the motor's low edge and `b`
                     # at its high edge
                     if at_lo < 0:
-                        anchors.append((pair, jnp.asarray(np.float64(lo)), +1.0))
+                        anchors.append((pair, jnp.asarray(np.float64(lo)), pair.a))
                     if at_hi > 0:
-                        anchors.append((pair, jnp.asarray(np.float64(hi)), -1.0))
+                        anchors.append((pair, jnp.asarray(np.float64(hi)), pair.b))
             elif found is None:
                 speeds = np.geomspace(*pair.search, 33)
                 w = sweep(chain, speeds, pair.direction, init, self.solver, progress=False).element

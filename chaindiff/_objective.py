@@ -34,7 +34,6 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._chain import Chain
-from ._critical import _critical_speed
 from ._laws import Polynomial
 from ._robust import fabrication_errors, perturbed
 from ._solver import Solver
@@ -219,15 +218,6 @@ class Problem:
                 return jnp.where(c.ok, rival - d[j], -1.0)
 
             out.append(jax.vmap(one)(jnp.asarray(rates), jnp.asarray(owner)))
-        return out
-
-    def critical(self, chain: Chain, brackets) -> list[Float[Array, ""]]:
-        """Critical rates (|v|) of the active pairs, differentiable."""
-        out = []
-        for pair, (lo, hi) in brackets:
-            init = None if pair.initial is None else jnp.asarray(pair.initial)
-            a, b = jnp.asarray(pair.a), jnp.asarray(pair.b)
-            out.append(_critical_speed(chain, init, lo, hi, a, b, pair.direction, self.solver))
         return out
 
     def constraint_terms(self, chain: Chain, u) -> dict[str, Float[Array, ""]]:

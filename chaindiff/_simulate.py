@@ -277,15 +277,6 @@ def _observables(chain: Chain, ys):
 
 def _assemble(chain, schedule, times, ys, transitions, states) -> Simulation:
     elong, forces, p, ext = (jax.tree.map(np.asarray, x) for x in _observables(chain, jnp.asarray(ys)))
-    spring = np.full(chain.n, np.inf)
-    for idx, k in ((chain.spring_index, chain.spring_stiffness), (chain.fold_index, chain.fold_stiffness)):
-        spring[list(idx)] = np.asarray(k)
-    thresholds = np.stack(
-        [
-            np.asarray(ext.eps_max) + np.asarray(ext.f_max) / spring,
-            np.asarray(ext.eps_min) + np.asarray(ext.f_min) / spring,
-        ],
-        axis=1,
-    )
+    thresholds = np.stack([np.asarray(x) for x in chain.elongation_thresholds()], axis=1)
     phases = np.asarray(phase_of(p, ext))
     return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds)
