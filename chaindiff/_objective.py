@@ -1,9 +1,16 @@
 """The design loss: how far a chain is from its targets, differentiable in the tuned
 polynomial coefficients through the diffrax solves.
 
-Parameters: u, the relative change of each tuned coefficient (a_1 ... a_d of each
-tuned element; a_0 stays), theta = theta_0 + scale * u with scale = |theta_0| (or a
-floor), so Adam sees well-scaled variables.
+Parameters u, one row of d numbers per tuned element (a_0 = F(0) stays):
+
+- basis "monomial": the relative change of each coefficient a_1 ... a_d,
+  theta = theta_0 + scale * u with scale = |theta_0| (or a floor);
+- basis "bernstein": the change of the law's Bernstein coefficients b_1 ... b_d on
+  [0, X], X = working_range x eps_min, in units of its f_max:
+  F(x) = F_0(x) + f_max sum_k u_k C(d, k) (x/X)^k (1 - x/X)^(d-k). A unit of u moves the
+  force by at most f_max anywhere on [0, X], whatever the degree.
+
+Either way Adam sees well-scaled variables.
 
 Terms (each a sum of squared hinges, zero when satisfied):
 
@@ -48,6 +55,31 @@ CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_int
 # the atlas's stages start from moving handoffs, whose intervals differ
 
 
+def bernstein_to_monomial(d: int, span: float) -> np.ndarray:
+    """`(d, d)` matrix M with M[k-1, m-1] the coefficient of x^m in the Bernstein
+    polynomial C(d, k) (x/span)^k (1 - x/span)^(d-k), k, m = 1 .. d (each is 0 at x = 0)."""
+    from math import comb
+
+    m = np.zeros((d, d))
+    for k in range(1, d + 1):
+        for p in range(k, d + 1):
+            m[k - 1, p - 1] = comb(d, k) * comb(d - k, p - k) * (-1) ** (p - k) / span**p
+    return m
+
+
+def raise_degree(chain: Chain, stack: int, degree: int) -> Chain:
+    """The chain with its polynomial laws (stack `stack`) written to `degree` with zero
+    leading coefficients: the same laws."""
+    coeffs = chain.laws[stack].coeffs
+    have = coeffs.shape[-1] - 1
+    if degree < have:
+        raise ValueError(f"design.degree {degree} is below the laws' degree {have}")
+    if degree == have:
+        return chain
+    padded = jnp.concatenate([coeffs, jnp.zeros(coeffs.shape[:-1] + (degree - have,), coeffs.dtype)], axis=-1)
+    return eqx.tree_at(lambda c: c.laws[stack].coeffs, chain, padded)
+
+
 @dataclass(frozen=True)
 class Group:
     """Targets sharing one stage (direction and start)."""
@@ -87,6 +119,9 @@ class Problem:
         index = chain.law_index[self.stack]
         self.tuned = tuple(i - 1 for i in spec.tune)
         self.rows = np.asarray([index.index(i) for i in self.tuned])
+        if spec.degree is not None:
+            chain = raise_degree(chain, self.stack, spec.degree)
+            self.chain0 = chain
         coeffs = np.asarray(chain.laws[self.stack].coeffs)
         self.theta0 = coeffs[self.rows, 1:]
         # Scale of each coefficient: its own size, or for a zero (padded) coefficient
@@ -99,6 +134,11 @@ class Problem:
         self.scale = np.maximum(scale, 1e-12)
         ext0 = jax.tree.map(np.asarray, chain.extrema())
         self.extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
+        self.basis = None
+        if spec.basis == "bernstein":
+            d = self.theta0.shape[1]
+            span = spec.constraints.working_range * self.extrema0[2]
+            self.basis = np.stack([f * bernstein_to_monomial(d, x) for f, x in zip(self.extrema0[1], span)])
         self.groups, self.pairs = self._stages()
         self.delta = spec.margin
         robust = spec.robust
@@ -185,7 +225,10 @@ class Problem:
         return pairs
 
     def chain_of(self, u: Float[Array, "t d"]) -> Chain:
-        theta = self.theta0 + self.scale * u
+        if self.basis is None:
+            theta = self.theta0 + self.scale * u
+        else:
+            theta = self.theta0 + jnp.einsum("tk,tkm->tm", u, self.basis)
         laws = self.chain0.laws[self.stack]
         coeffs = laws.coeffs.at[self.rows, 1:].set(theta)
         return eqx.tree_at(lambda c: c.laws[self.stack].coeffs, self.chain0, coeffs)

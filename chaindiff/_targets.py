@@ -73,9 +73,23 @@ class Robust:
     seed: int = 0
 
 
+# How the design moves each tuned law (see `_objective.Problem`): "monomial", relative
+# changes of the coefficients a_1 .. a_d; "bernstein", changes of the law's Bernstein
+# coefficients on [0, working_range x eps_min] in units of its f_max: well conditioned
+# for degrees above 5, where monomial terms cancel each other by orders of magnitude.
+BASES = ("monomial", "bernstein")
+
+
 @dataclass(frozen=True)
 class DesignSpec:
-    """A scene's `design` section, validated."""
+    """A scene's `design` section, validated.
+
+    `decay = (after, half_life)` (steps), if given, keeps the learning rate for `after`
+    steps and then halves it every `half_life` steps.
+    `basis` is how the tuned laws move (`BASES`); `degree` raises every polynomial law
+    to that degree before tuning (zero leading coefficients: the starting laws are
+    unchanged), giving the design more shape to work with than the extrema fix.
+    """
 
     tune: tuple[int, ...]
     targets: tuple[Target, ...]
@@ -84,19 +98,23 @@ class DesignSpec:
     min_interval: float = 0.0
     steps: int = 400
     learning_rate: float = 0.01
+    decay: tuple[int, int] | None = None
     optimizer: str = "adam"
     margin: float = 1e-3
     samples: int = 5
     checkpoint_every: int = 10
     constraints: Constraints = field(default_factory=Constraints)
     robust: Robust | None = None
+    basis: str = "monomial"
+    degree: int | None = None
 
 
 # -- parsing -------------------------------------------------------------------------
 
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
-    "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust",
+    "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree",
+    "decay",
 }  # fmt: skip
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
@@ -174,9 +192,26 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
             kw[name] = x
     if "optimizer" in d:
         opt = d["optimizer"]
-        if opt not in ("adam", "sgd", "adabelief"):
-            raise SceneError("design.optimizer", "must be adam, sgd or adabelief")
+        if opt not in ("adam", "sgd", "adabelief", "lbfgs"):
+            raise SceneError("design.optimizer", "must be adam, sgd, adabelief or lbfgs")
         kw["optimizer"] = opt
+    if "decay" in d:
+        m = mapping(d["decay"], "design.decay")
+        keys(m, "design.decay", required={"half_life"}, allowed={"after", "half_life"})
+        after, half_life = m.get("after", 0), m["half_life"]
+        for name, x in (("after", after), ("half_life", half_life)):
+            if not isinstance(x, int) or isinstance(x, bool) or x < (1 if name == "half_life" else 0):
+                raise SceneError(f"design.decay.{name}", "must be a non-negative integer (half_life: positive)")
+        kw["decay"] = (after, half_life)
+    if "basis" in d:
+        if d["basis"] not in BASES:
+            raise SceneError("design.basis", f"must be one of {', '.join(BASES)}")
+        kw["basis"] = d["basis"]
+    if "degree" in d:
+        x = d["degree"]
+        if not isinstance(x, int) or isinstance(x, bool) or not 3 <= x <= 12:
+            raise SceneError("design.degree", "must be an integer from 3 to 12")
+        kw["degree"] = x
     constraints = _constraints(d.get("constraints"), d.get("intermediates"), number, keys, mapping)
     robust = _robust(d["robust"], number, keys, mapping) if "robust" in d else None
     return DesignSpec(tuple(tune), tuple(targets), cycles == "all", motor, constraints=constraints, robust=robust, **kw)

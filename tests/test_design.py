@@ -45,6 +45,13 @@ def designer():
     return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
 
 
+@pytest.fixture(scope="module")
+def bernstein_designer():
+    """Degree-7 laws moved in the Bernstein basis by L-BFGS (demo 1's settings)."""
+    scene = scene_with({**DESIGN, "degree": 7, "basis": "bernstein", "optimizer": "lbfgs", "learning_rate": 0.3})
+    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+
+
 def test_loss_gradient_matches_finite_differences(designer):
     problem: Problem = designer.problem
     u0 = jnp.asarray(np.random.default_rng(0).normal(0, 0.01, problem.theta0.shape))
@@ -64,11 +71,9 @@ def test_loss_gradient_matches_finite_differences(designer):
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-4 * scale)
 
 
-def test_interrupt_and_resume_reproduce_the_uninterrupted_run(designer, tmp_path):
+def interrupt_and_resume(designer, tmp_path):
+    """An uninterrupted 6-step run, and one interrupted at step 3 then resumed."""
     full = designer.run(tmp_path / "full.json", steps=6)
-
-    class Stop(Exception):
-        pass
 
     def interrupt_at_step_3(message):
         if message.startswith("step    3"):
@@ -81,9 +86,21 @@ def test_interrupt_and_resume_reproduce_the_uninterrupted_run(designer, tmp_path
     saved = json.loads((tmp_path / "part.json").read_text())
     assert saved["step"] == 3  # saved on interrupt, before the fourth update
     resumed = designer.run(tmp_path / "part.json", resume=True, steps=6)
+    return full, resumed
+
+
+def test_interrupt_and_resume_reproduce_the_uninterrupted_run(designer, tmp_path):
+    full, resumed = interrupt_and_resume(designer, tmp_path)
     np.testing.assert_array_equal(resumed.u, full.u)
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
     assert resumed.steps == full.steps
+
+
+def test_lbfgs_in_the_bernstein_basis_resumes_exactly(bernstein_designer, tmp_path):
+    """The L-BFGS state (its memory of past steps) is checkpointed too."""
+    full, resumed = interrupt_and_resume(bernstein_designer, tmp_path)
+    np.testing.assert_array_equal(resumed.u, full.u)
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
 
 
 def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
@@ -109,15 +126,67 @@ def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
         ({"targets": [{"direction": "extend", "element": 1}]}, "design.targets[0].rates", "missing"),
         ({"targets": [], "cycles": None}, "design", "needs targets"),
         ({"steps": 0}, "design.steps", "positive integer"),
-        ({"optimizer": "lbfgs"}, "design.optimizer", "adam"),
+        ({"optimizer": "newton"}, "design.optimizer", "adam"),
         ({"constraints": {"intermediates": "maybe"}}, "design.constraints.intermediates", "stable"),
         ({"learning": 0.1}, "design.learning", "unknown key"),
+        ({"basis": "chebyshev"}, "design.basis", "monomial"),
+        ({"degree": 2}, "design.degree", "integer from 3"),
+        ({"decay": {"half_life": 0}}, "design.decay.half_life", "positive"),
+        ({"decay": {"after": 10}}, "design.decay.half_life", "missing"),
     ],
 )
 def test_bad_design_sections_name_the_key_path(change, path, fragment):
     with pytest.raises(cd.SceneError) as info:
         scene_with({**DESIGN, **change})
     assert info.value.path == path and fragment in info.value.message
+
+
+def test_a_degree_below_the_laws_is_refused():
+    scene = scene_with({**DESIGN, "degree": 4})
+    with pytest.raises(cd.DesignError, match="below the laws' degree 5"):
+        Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+
+
+def test_bernstein_basis_moves_each_law_by_its_bernstein_polynomials():
+    """`degree: 7, basis: bernstein`: u = 0 is the starting quintic exactly, and a unit
+    of u_k adds f_max C(7, k) (x/X)^k (1 - x/X)^(7-k) to the law, X = 1.4 eps_min,
+    evaluated here from the formula (not from the monomial matrix the design uses)."""
+    from math import comb
+
+    scene = scene_with({**DESIGN, "degree": 7, "basis": "bernstein"})
+    problem = Problem(scene.chain, scene.design, scene.solver)
+    assert problem.theta0.shape == (2, 7)
+    x = np.linspace(0.0, 8.4, 50)
+    for element in range(2):
+        law0 = scene.chain.law(element)
+        np.testing.assert_allclose(
+            np.asarray(problem.chain_of(jnp.zeros((2, 7))).law(element).force(x)), np.asarray(law0.force(x)), atol=1e-15
+        )
+        ext = law0.extrema()
+        span = 1.4 * float(ext.eps_min)
+        for k in (1, 4, 7):
+            u = jnp.zeros((2, 7)).at[element, k - 1].set(1.0)
+            moved = np.asarray(problem.chain_of(u).law(element).force(x)) - np.asarray(law0.force(x))
+            t = x / span
+            expected = float(ext.f_max) * comb(7, k) * t**k * (1 - t) ** (7 - k)
+            # the monomial form of a degree-7 Bernstein polynomial cancels terms up to
+            # ~C(7,3)^2 ~ 1e3 times larger: 1e-12 absolute (N) is rounding
+            np.testing.assert_allclose(moved, expected, atol=1e-12)
+
+
+def test_bernstein_loss_gradient_matches_finite_differences(bernstein_designer):
+    designer = bernstein_designer
+    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, designer.problem.theta0.shape))
+    brackets = designer.brackets(u0)
+    value, terms, margins, roots, grad = designer._step(u0, brackets)
+    rng = np.random.default_rng(4)
+    for _ in range(2):
+        d = jnp.asarray(rng.normal(size=u0.shape))
+        h = 1e-5
+        plus = float(designer._step(u0 + h * d, brackets)[0])
+        minus = float(designer._step(u0 - h * d, brackets)[0])
+        # as in the monomial test: hinges of tight solves, 1e-4 relative
+        np.testing.assert_allclose(float(jnp.vdot(grad, d)), (plus - minus) / (2 * h), rtol=1e-4)
 
 
 def test_tuning_a_trilinear_element_is_refused():
