@@ -85,7 +85,7 @@ def sweep(
     - `direction`: "extend" or "contract"; the sign of `rates` is ignored.
     - `initial`: start configuration at rest (mm, `(N,)`), a `Handoff` state, or
       `None` for the direction's default start.
-    - `chunk`: rates per compiled call (default `default_chunk(N)`). The rates are
+    - `chunk`: rates per compiled call (default `default_chunk(state size, m)`). The rates are
       sorted before chunking, so each lock-step vmapped batch holds rates of similar
       cost, and memory stays bounded; the last chunk is padded to the same shape, so
       one compilation serves all.
@@ -97,7 +97,7 @@ def sweep(
     speeds = np.abs(np.asarray(rates, dtype=float)).ravel()
     if speeds.size == 0 or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ChainDiffError("sweep rates must be finite and non-zero")
-    chunk = default_chunk(chain.state_size) if chunk is None else chunk
+    chunk = default_chunk(chain.state_size, speeds.size) if chunk is None else chunk
     if chunk < 1:
         raise ChainDiffError("chunk must be a positive number of rates")
     y0 = start_state(chain, d, initial)
@@ -145,12 +145,20 @@ def sweep(
     )
 
 
-def default_chunk(state_size: int) -> int:
-    """Rates per vmapped batch: about 1024 state entries, 64 to 512 rates. Measured on
-    2 CPU cores (benchmarks/sweep_throughput.py): larger batches run slower per rate
-    (N = 16: 560 rates/s at 4096 per batch, 2000-3500 at 64-256; the slowest rate of a
-    batch sets its step count), much smaller ones pay per-call overhead."""
-    return int(np.clip(1024 // max(state_size, 1), 64, 512))
+def default_chunk(state_size: int, count: int | None = None) -> int:
+    """Rates per vmapped batch: about 1024 state entries, or a twentieth of a large
+    sweep (`count` rates) if that is more, within 64 to 512 rates.
+
+    A batch runs in lock step until its slowest rate is done, so a batch should span a
+    narrow band of the sorted rates; a wide one wastes steps (N = 16: 560 rates/s at
+    4096 rates per batch against 2000-3500 at 64-256), a small one pays per-step
+    overhead. A twentieth of the sweep keeps the band narrow. Measured on 2 CPU cores
+    (benchmarks/sweep_throughput.py chains, 10^4 rates, same run): N = 4, 500 rates per
+    batch 25700 rates/s against 20000 at 256; N = 16, 2950 against 2830 at 64."""
+    size = 1024 // max(state_size, 1)
+    if count is not None:
+        size = max(size, count // 20)
+    return int(np.clip(size, 64, 512))
 
 
 class _Progress:

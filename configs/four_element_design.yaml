@@ -5,8 +5,10 @@
 # The loss asks, from rest in every binary state, that the candidates win in order
 # of their index along |v|, each over at least 1.5 x 2 mm/s of the motor range
 # (the atlas's stages start from moving handoffs, whose intervals differ).
-# Measured: 500 steps (about 20 min on 2 cores) reach 408 of 576 cycles, every
-# achievable one with intervals of at least 2.10 mm/s (README, demo 2).
+# The laws move in the Bernstein basis, with L-BFGS steps. Measured: the rest-start
+# goal is met at step 46 (about 6 min on 2 cores with both atlases), and the atlas
+# gets 432 of 576 cycles, every achievable one with intervals of at least 2.22 mm/s
+# (README, demo 2). Adam in the monomial basis got 408 in 500 steps (20 min).
 # Units: mm, N, s.
 name: four_element_design
 chain:
@@ -22,6 +24,8 @@ design:
   cycles: all
   motor: {rates: [5.0, 60.0]}
   min_interval: 2.0
-  steps: 500
-  learning_rate: 0.01
+  steps: 300
+  basis: bernstein
+  optimizer: lbfgs
+  learning_rate: 0.3
   constraints: {ordered: true, bistable: true}
