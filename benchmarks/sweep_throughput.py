@@ -91,7 +91,9 @@ def main(quick: bool = False):
                 break
         for m in sizes:
             rates = np.geomspace(1.0, 100.0, m)
-            result, run_s, compile_s = time_sweep(chain, rates, solver, chunk=min(cd.default_chunk(chain.state_size, m), m))
+            result, run_s, compile_s = time_sweep(
+                chain, rates, solver, chunk=min(cd.default_chunk(chain.state_size, m), m)
+            )
             assert result.ok.all()
             row = dict(
                 n=n,
