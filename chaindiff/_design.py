@@ -93,11 +93,6 @@ def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
 
 def _optimizer(spec: DesignSpec):
     lr = spec.learning_rate
-    if spec.decay is not None:
-        # constant for `after` steps, then halved every `half_life` steps, by the
-        # optimiser's own step count: a resumed or extended run follows the same schedule
-        after, half_life = spec.decay
-        lr = optax.exponential_decay(spec.learning_rate, half_life, 0.5, transition_begin=after)
     if spec.optimizer == "sgd":
         return optax.sgd(lr)
     if spec.optimizer == "adabelief":

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from math import comb
 
 import equinox as eqx
 import jax
@@ -58,8 +59,6 @@ CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_int
 def bernstein_to_monomial(d: int, span: float) -> np.ndarray:
     """`(d, d)` matrix M with M[k-1, m-1] the coefficient of x^m in the Bernstein
     polynomial C(d, k) (x/span)^k (1 - x/span)^(d-k), k, m = 1 .. d (each is 0 at x = 0)."""
-    from math import comb
-
     m = np.zeros((d, d))
     for k in range(1, d + 1):
         for p in range(k, d + 1):
@@ -111,34 +110,33 @@ class Problem:
     """A design problem: the starting chain, the spec, and the loss built from them."""
 
     def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver):
-        self.chain0, self.spec, self.solver = chain, spec, solver
         poly = [k for k, laws in enumerate(chain.laws) if isinstance(laws, Polynomial)]
         if len(poly) != 1:
             raise ValueError("design tunes polynomial elements: the chain has none")
         self.stack = poly[0]
+        if spec.degree is not None:
+            chain = raise_degree(chain, self.stack, spec.degree)
+        self.chain0, self.spec, self.solver = chain, spec, solver
         index = chain.law_index[self.stack]
         self.tuned = tuple(i - 1 for i in spec.tune)
         self.rows = np.asarray([index.index(i) for i in self.tuned])
-        if spec.degree is not None:
-            chain = raise_degree(chain, self.stack, spec.degree)
-            self.chain0 = chain
         coeffs = np.asarray(chain.laws[self.stack].coeffs)
         self.theta0 = coeffs[self.rows, 1:]
-        # Scale of each coefficient: its own size, or for a zero (padded) coefficient
-        # the size of the one below divided by eps_min, so that every term of F
-        # changes by a comparable force for a unit change of u.
-        eps_min = np.asarray(chain.extrema().eps_min)[list(self.tuned)][:, None]
-        scale = np.abs(self.theta0).copy()
-        for k in range(1, scale.shape[1]):
-            scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / eps_min[:, 0])
-        self.scale = np.maximum(scale, 1e-12)
         ext0 = jax.tree.map(np.asarray, chain.extrema())
         self.extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
-        self.basis = None
+        # theta = theta0 + u @ basis, one (d, d) basis per tuned element
         if spec.basis == "bernstein":
             d = self.theta0.shape[1]
             span = spec.constraints.working_range * self.extrema0[2]
             self.basis = np.stack([f * bernstein_to_monomial(d, x) for f, x in zip(self.extrema0[1], span)])
+        else:
+            # Scale of each coefficient: its own size, or for a zero (padded)
+            # coefficient the size of the one below divided by eps_min, so that every
+            # term of F changes by a comparable force for a unit change of u.
+            scale = np.abs(self.theta0).copy()
+            for k in range(1, scale.shape[1]):
+                scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / self.extrema0[2])
+            self.basis = np.stack([np.diag(s) for s in np.maximum(scale, 1e-12)])
         self.groups, self.pairs = self._stages()
         self.delta = spec.margin
         robust = spec.robust
@@ -225,10 +223,7 @@ class Problem:
         return pairs
 
     def chain_of(self, u: Float[Array, "t d"]) -> Chain:
-        if self.basis is None:
-            theta = self.theta0 + self.scale * u
-        else:
-            theta = self.theta0 + jnp.einsum("tk,tkm->tm", u, self.basis)
+        theta = self.theta0 + jnp.einsum("tk,tkm->tm", u, self.basis)
         laws = self.chain0.laws[self.stack]
         coeffs = laws.coeffs.at[self.rows, 1:].set(theta)
         return eqx.tree_at(lambda c: c.laws[self.stack].coeffs, self.chain0, coeffs)

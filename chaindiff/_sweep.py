@@ -20,7 +20,7 @@ from jaxtyping import Array, ArrayLike, Float
 from ._chain import Chain
 from ._errors import ChainDiffError
 from ._sharding import padded_size, sharded_map
-from ._solver import Solver
+from ._solver import Solver, _resolvable
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
 
@@ -140,8 +140,7 @@ def sweep(
         time=time_,
         ok=ok,
         result=[_result_text(c) for c in code],
-        ambiguous=ok
-        & (runner_up < AMBIGUITY * max(float(solver.rtol), 10 * float(jnp.finfo(jnp.result_type(float)).eps))),
+        ambiguous=ok & (runner_up < AMBIGUITY * float(_resolvable(solver.rtol))),
     )
 
 

@@ -84,8 +84,6 @@ BASES = ("monomial", "bernstein")
 class DesignSpec:
     """A scene's `design` section, validated.
 
-    `decay = (after, half_life)` (steps), if given, keeps the learning rate for `after`
-    steps and then halves it every `half_life` steps.
     `basis` is how the tuned laws move (`BASES`); `degree` raises every polynomial law
     to that degree before tuning (zero leading coefficients: the starting laws are
     unchanged), giving the design more shape to work with than the extrema fix.
@@ -98,7 +96,6 @@ class DesignSpec:
     min_interval: float = 0.0
     steps: int = 400
     learning_rate: float = 0.01
-    decay: tuple[int, int] | None = None
     optimizer: str = "adam"
     margin: float = 1e-3
     samples: int = 5
@@ -114,7 +111,6 @@ class DesignSpec:
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
     "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree",
-    "decay",
 }  # fmt: skip
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
@@ -195,14 +191,6 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         if opt not in ("adam", "sgd", "adabelief", "lbfgs"):
             raise SceneError("design.optimizer", "must be adam, sgd, adabelief or lbfgs")
         kw["optimizer"] = opt
-    if "decay" in d:
-        m = mapping(d["decay"], "design.decay")
-        keys(m, "design.decay", required={"half_life"}, allowed={"after", "half_life"})
-        after, half_life = m.get("after", 0), m["half_life"]
-        for name, x in (("after", after), ("half_life", half_life)):
-            if not isinstance(x, int) or isinstance(x, bool) or x < (1 if name == "half_life" else 0):
-                raise SceneError(f"design.decay.{name}", "must be a non-negative integer (half_life: positive)")
-        kw["decay"] = (after, half_life)
     if "basis" in d:
         if d["basis"] not in BASES:
             raise SceneError("design.basis", f"must be one of {', '.join(BASES)}")

@@ -131,8 +131,6 @@ def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
         ({"learning": 0.1}, "design.learning", "unknown key"),
         ({"basis": "chebyshev"}, "design.basis", "monomial"),
         ({"degree": 2}, "design.degree", "integer from 3"),
-        ({"decay": {"half_life": 0}}, "design.decay.half_life", "positive"),
-        ({"decay": {"after": 10}}, "design.decay.half_life", "missing"),
     ],
 )
 def test_bad_design_sections_name_the_key_path(change, path, fragment):
@@ -174,19 +172,26 @@ def test_bernstein_basis_moves_each_law_by_its_bernstein_polynomials():
             np.testing.assert_allclose(moved, expected, atol=1e-12)
 
 
-def test_bernstein_loss_gradient_matches_finite_differences(bernstein_designer):
-    designer = bernstein_designer
-    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, designer.problem.theta0.shape))
-    brackets = designer.brackets(u0)
-    value, terms, margins, roots, grad = designer._step(u0, brackets)
-    rng = np.random.default_rng(4)
+def assert_directional_derivatives(designer, u0, *args, seed):
+    """The loss gradient at u0 against central differences along two random directions
+    (brackets and anchors `args` held fixed). The loss is a sum of squared hinges of
+    critical rates (bisection to 1e-12) and margins from tight solves: 1e-4 relative.
+    Returns the loss terms at u0."""
+    _, terms, _, _, grad = designer._step(u0, *args)
+    assert np.all(np.isfinite(np.asarray(grad)))
+    rng = np.random.default_rng(seed)
     for _ in range(2):
         d = jnp.asarray(rng.normal(size=u0.shape))
         h = 1e-5
-        plus = float(designer._step(u0 + h * d, brackets)[0])
-        minus = float(designer._step(u0 - h * d, brackets)[0])
-        # as in the monomial test: hinges of tight solves, 1e-4 relative
+        plus = float(designer._step(u0 + h * d, *args)[0])
+        minus = float(designer._step(u0 - h * d, *args)[0])
         np.testing.assert_allclose(float(jnp.vdot(grad, d)), (plus - minus) / (2 * h), rtol=1e-4)
+    return terms
+
+
+def test_bernstein_loss_gradient_matches_finite_differences(bernstein_designer):
+    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, bernstein_designer.problem.theta0.shape))
+    assert_directional_derivatives(bernstein_designer, u0, bernstein_designer.brackets(u0), seed=4)
 
 
 def test_tuning_a_trilinear_element_is_refused():
@@ -236,15 +241,5 @@ def test_whole_cycle_loss_gradient_matches_finite_differences():
     u0 = jnp.asarray(np.random.default_rng(2).normal(0, 0.01, designer.problem.theta0.shape))
     brackets, anchors = designer.search(u0)
     assert len(brackets) + len(anchors) > 0 and len(designer.problem.cycle_stages) == 8
-    value, terms, _, roots, grad = designer._step(u0, brackets, anchors)
+    terms = assert_directional_derivatives(designer, u0, brackets, anchors, seed=3)
     assert "cycles" in terms or "cycle_anchors" in terms
-    assert np.all(np.isfinite(np.asarray(grad)))
-    rng = np.random.default_rng(3)
-    for _ in range(2):
-        d = jnp.asarray(rng.normal(size=u0.shape))
-        h = 1e-5
-        plus = float(designer._step(u0 + h * d, brackets, anchors)[0])
-        minus = float(designer._step(u0 - h * d, brackets, anchors)[0])
-        # a sum of squared hinges of critical rates (bisection to 1e-12) and margins
-        # from tight solves: the directional derivative to 1e-4 relative
-        np.testing.assert_allclose(float(jnp.vdot(grad, d)), (plus - minus) / (2 * h), rtol=1e-4)
