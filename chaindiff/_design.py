@@ -29,7 +29,7 @@ import optax
 from ._chain import Chain
 from ._critical import _critical_speed, critical_rates
 from ._errors import ChainDiffError
-from ._objective import MARGIN_SCALE, Problem
+from ._objective import CLEAN_MARGIN, MARGIN_SCALE, Problem
 from ._solver import Solver
 from ._stage import first_crossing, pair_margin
 from ._start import start_state
@@ -37,6 +37,7 @@ from ._sweep import sweep
 from ._targets import DesignSpec, Target
 
 CHECKPOINT_VERSION = 1
+CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 
 
 class DesignError(ChainDiffError):
@@ -116,7 +117,10 @@ class Designer:
         self.opt = _optimizer(spec)
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self._rest = eqx.filter_jit(jax.value_and_grad(self.problem.rest_loss, has_aux=True))
+        self._clean = eqx.filter_jit(jax.value_and_grad(self.problem.clean_term, has_aux=True))
         self.roots: dict[int, float] = {}
+        self.clean_worst: float | None = None  # the last step's smallest cascade margin
+        self.cascades = False  # whether the cascade term is on (it stays on once on)
 
     # -- one step ---------------------------------------------------------------------
 
@@ -129,6 +133,7 @@ class Designer:
         failed (that pair is left out of this step's loss). `anchors` are whole-cycle
         pairs without a root in their search range (see `search`)."""
         (value, (terms, margins)), grad = self._rest(u)
+        self.clean_worst = None
         if not brackets and not anchors:
             return value, terms, margins, [], grad
         chain, chain_vjp = jax.vjp(self.problem.chain_of, u)
@@ -187,11 +192,39 @@ class Designer:
                 grads.append((-2.0 * short / MARGIN_SCALE**2, g))
             extra[key] = total
             values.append(total)
+        narrowest, missing = self.narrowest_cycle_interval(brackets, all_roots)
+        if self.cascades or (missing == 0 and narrowest is not None and narrowest >= 1.1 * self.spec.min_interval):
+            # every winning interval is as wide as asked (at this step or an earlier
+            # one): now also ask that each winner snaps alone in it
+            value, grad = self._cascades(u, brackets, value, extra, grad)
         if not grads:
-            return value, terms, margins, all_roots, grad
+            return value, {**terms, **extra}, margins, all_roots, grad
         cotangent = jax.tree.map(lambda *gs: sum(d * x for (d, _), x in zip(grads, gs)), *[g for _, g in grads])
         (grad_extra,) = chain_vjp(cotangent)
         return value + sum(values), {**terms, **extra}, margins, all_roots, grad + grad_extra
+
+    def _cascades(self, u, brackets, value, terms, grad):
+        """Add the cascade term (whole-cycle goals), sampled inside the winning
+        intervals that `brackets` give (their geometric middles stand for the critical
+        rates: fixed sample speeds for fixed brackets). Only from the first step at
+        which every winning interval of the whole-cycle stages is as wide as asked: in
+        narrower ones the samples lie near critical rates, where some neighbour is
+        always close to its threshold and its snap-through is no guide."""
+        if not self.problem.clean:
+            return value, grad
+        stage_roots: dict[int, list] = {}
+        for pair, (lo, hi) in brackets:
+            if pair.gap is None:
+                cands = self.problem.cycle_stages[pair.stage][2]
+                roots = stage_roots.setdefault(pair.stage, [None] * (len(cands) - 1))
+                roots[cands.index(pair.a)] = float(np.sqrt(float(lo) * float(hi)))
+        speeds, use = self.problem.clean_speeds(stage_roots)
+        if not use.any():
+            return value, grad
+        (clean, m), g = self._clean(u, jnp.asarray(speeds), jnp.asarray(use))
+        terms["cycle_cascades"] = clean
+        self.clean_worst = float(np.min(np.asarray(m)[use]))
+        return value + clean, grad + g
 
     @staticmethod
     def _initial(pair):
@@ -274,11 +307,18 @@ class Designer:
 
     def cycles_met(self, brackets, roots) -> bool:
         """Every whole-cycle stage has all its critical rates, with every winning
-        interval at least 1.1 min_interval wide (from rest starts)."""
+        interval at least 1.1 min_interval wide (from rest starts), and every winner
+        snaps alone, with half the cascade margin the loss asks."""
         if not self.problem.cycle_stages:
             return True
         narrowest, missing = self.narrowest_cycle_interval(brackets, roots)
-        return missing == 0 and narrowest is not None and narrowest >= 1.1 * self.spec.min_interval
+        return (
+            missing == 0
+            and narrowest is not None
+            and narrowest >= 1.1 * self.spec.min_interval
+            and self.clean_worst is not None
+            and self.clean_worst >= 0.5 * CLEAN_MARGIN
+        )
 
     def met(self, margins) -> bool:
         return all(bool(jnp.all(m >= self.spec.margin)) for m in margins)
@@ -295,7 +335,7 @@ class Designer:
         """Optimise from the starting laws (or from `checkpoint` if `resume`) for up to
         `steps` steps (default `spec.steps`)."""
         spec = self.spec if steps is None else dataclasses.replace(self.spec, steps=steps)
-        self.roots = {}
+        self.roots, self.cascades = {}, False
         u = jnp.zeros_like(jnp.asarray(self.problem.theta0))
         state = self.opt.init(u)
         history: list[dict] = []
@@ -304,6 +344,7 @@ class Designer:
             if checkpoint is None or not Path(checkpoint).exists():
                 raise DesignError(f"nothing to resume: no checkpoint at {checkpoint}")
             u, state, history, start, self.roots = self._load(checkpoint, u, state)
+            self.cascades = any("cycle_cascades" in h["terms"] for h in history)
             self.log(f"resumed from {checkpoint} at step {start}")
         before = self.evaluate(self.problem.chain0)
         reason, met = f"step limit ({spec.steps}) reached", False
@@ -317,14 +358,18 @@ class Designer:
                 # anywhere inside the step saves exactly this, so a resume repeats it.
                 done, roots_before = len(history), dict(self.roots)
                 brackets, anchors = self.search(u)
-                value, terms, margins, roots, grad = self._step(u, brackets, anchors)
+                bad = (
+                    f"step {step}: the loss or its gradient is not finite (a tuned law left the bistable "
+                    "region, or a solve failed); the last checkpoint holds the last good design"
+                )
+                try:
+                    value, terms, margins, roots, grad = self._step(u, brackets, anchors)
+                except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
+                    raise DesignError(f"{bad}: {str(err).splitlines()[0]}") from None
                 if not bool(jnp.isfinite(value)) or not all(
                     bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad)
                 ):
-                    raise DesignError(
-                        f"step {step}: the loss or its gradient is not finite (a tuned law left the bistable "
-                        "region, or a solve failed); the last checkpoint holds the last good design"
-                    )
+                    raise DesignError(bad)
                 self.roots = {
                     self.problem.pairs.index(p): float(r) for (p, _), r in zip(brackets, roots) if r is not None
                 }
@@ -351,7 +396,19 @@ class Designer:
                 if met:
                     reason = f"every target met with margin {spec.margin:g} at step {step}"
                     break
+                if "cycle_cascades" in terms and not self.cascades:
+                    # the cascade term came in: the loss changed, so the optimiser's
+                    # memory of its curvature no longer holds
+                    self.cascades = True
+                    state = self.opt.init(u)
                 updates, state = self.opt.update(grad, state, u)
+                if self.cascades:
+                    # a trust region: the cascade term makes the loss rougher (its
+                    # samples move with the intervals), and a full step can snap
+                    # the intervals shut
+                    norm = float(optax.global_norm(updates))
+                    if norm > CASCADE_STEP:
+                        updates = jax.tree.map(lambda x: x * (CASCADE_STEP / norm), updates)
                 u = optax.apply_updates(u, updates)
                 step += 1
                 if checkpoint is not None and step % spec.checkpoint_every == 0:
@@ -384,6 +441,8 @@ class Designer:
             parts.append(f"narrowest interval {found} mm/s (goal {1.1 * self.spec.min_interval:.2f})")
             if missing:
                 parts.append(f"{missing} critical rates not bracketed")
+            if self.clean_worst is not None:
+                parts.append(f"cascade margin {self.clean_worst:+.3f} (goal {0.5 * CLEAN_MARGIN:.3f})")
         return "  ".join(parts)
 
     def _targets_met(self, margins) -> int:

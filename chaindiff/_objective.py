@@ -23,6 +23,11 @@ Terms (each a sum of squared hinges, zero when satisfied):
 - critical rates "where they help": between two targets of one stage whose intervals
   leave a gap [h, l], the critical rate of the pair (differentiable, implicit
   function theorem) is pulled into the middle half of the gap.
+- cascades (whole-cycle goals): a stage only counts if its winner snaps alone. The
+  stage is solved on, at a few rates inside each winner's interval, until the winner
+  has entered its new phase (as a plan's stage runs), and every other element must
+  then still be `CLEAN_MARGIN` inside its own phase: the snap of one element can drag
+  a neighbour across its threshold, which the first crossing alone does not see.
 - constraints: bistability (positive stiffness on phase 0 and phase 1 over the
   working range), ordered variability, extrema drift, printable bounds, intermediate
   (in)stability by the K_eq criterion of each law's tri-linear approximation, and a
@@ -43,7 +48,9 @@ from jaxtyping import Array, Float
 
 from ._chain import Chain
 from ._laws import Polynomial
+from ._plan import complete_stage
 from ._robust import fabrication_errors, perturbed
+from ._simulate import region_distances
 from ._solver import Solver
 from ._stage import first_crossing
 from ._start import stage_candidates, start_phases, start_state
@@ -54,6 +61,12 @@ MARGIN_SCALE = 0.01  # a margin shortfall of 1 % of a spinodal width costs 1
 RATE_SCALE = 0.01  # a critical rate 1 % off the middle of its gap costs 1
 CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_interval:
 # the atlas's stages start from moving handoffs, whose intervals differ
+CLEAN_MARGIN = 0.02  # whole-cycle stages: once the winner has entered its new phase,
+# every other element must still be 2 % of its spinodal width inside its own phase
+CLEAN_AT = (0.3, 0.5, 0.7)  # where that is asked: fractions (in log |v|) of each
+# winner's interval, around its middle, where a plan's rate is chosen
+CLEAN_CAP = 0.1  # shortfalls count up to this: beyond it the neighbour has snapped
+# through, and its end position says little about how to stop it
 
 
 def bernstein_to_monomial(d: int, span: float) -> np.ndarray:
@@ -189,6 +202,10 @@ class Problem:
         self.cycle_stages = []
         if self.spec.cycles:
             pairs += self._cycle_pairs()
+        # cascade samples (stage, position of the winner among its candidates, where)
+        self.clean = [
+            (s, k, f) for s, stage in enumerate(self.cycle_stages) for k in range(len(stage[2])) for f in CLEAN_AT
+        ]
         # one loss term per pair: a label shared by two pairs (the same elements in two
         # stages, or twice in one) gets the pair's number
         seen: dict[str, int] = {}
@@ -339,6 +356,57 @@ class Problem:
         if self.cycle_stages:
             terms["cycles"] = self._cycle_gaps(stages)
         return terms
+
+    def clean_speeds(self, stage_roots: dict[int, list]) -> tuple[np.ndarray, np.ndarray]:
+        """Speeds |v| (mm/s) of the cascade samples (`self.clean`) and which are used:
+        the `CLEAN_AT` fractions (log |v|) of each winner's interval, whose edges are
+        the motor's low edge, the stage's critical rates (`stage_roots[s]`, one per
+        consecutive pair of candidates, None where unknown) and the motor's high edge.
+        Stages with an unknown critical rate, and empty intervals, are not sampled."""
+        lo, hi = self.spec.motor
+        speeds = np.full(len(self.clean), np.sqrt(lo * hi))
+        use = np.zeros(len(self.clean), bool)
+        for i, (s, k, f) in enumerate(self.clean):
+            roots = stage_roots.get(s, [None])
+            if any(r is None for r in roots):
+                continue
+            edges = [lo, *roots, hi]
+            a, b = edges[k], edges[k + 1]
+            if b > a:
+                speeds[i], use[i] = a * (b / a) ** f, True
+        return speeds, use
+
+    def clean_margins(self, chain: Chain, speeds) -> Float[Array, " samples"]:
+        """At each cascade sample: the stage from rest, at |v| = `speeds[i]`, run until
+        its winner has entered its new phase; the smallest normalised distance of any
+        other element to the edge of its own phase then (-1 where the solve failed)."""
+        extrema = chain.extrema()
+        out = jnp.zeros(len(self.clean))
+        for direction in (+1, -1):
+            idx = [i for i, (s, _, _) in enumerate(self.clean) if self.cycle_stages[s][0] == direction]
+            if not idx:
+                continue
+            stages = sorted({self.clean[i][0] for i in idx})
+            starts = {s: start_state(chain, direction, jnp.asarray(self.cycle_stages[s][1])) for s in stages}
+            y0 = jnp.stack([starts[self.clean[i][0]] for i in idx])
+            winner = jnp.asarray([self.cycle_stages[self.clean[i][0]][2][self.clean[i][1]] for i in idx])
+            phase = jnp.asarray([[2 * int(b) for b in self.cycle_stages[self.clean[i][0]][3]] for i in idx])
+
+            def one(y, speed, w, ph, direction=direction):
+                _, y_end, ok, _ = complete_stage(chain, y, direction * speed, w, direction, self.solver)
+                d = region_distances(chain.phase_coordinates(y_end), ph, extrema)
+                return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == w, jnp.inf, d)), -1.0)
+
+            out = out.at[jnp.asarray(idx)].set(jax.vmap(one)(y0, jnp.asarray(speeds)[jnp.asarray(idx)], winner, phase))
+        return out
+
+    def clean_term(self, u, speeds, use):
+        """The cascade term: squared shortfalls of the used samples' margins below
+        `CLEAN_MARGIN` (at most `CLEAN_CAP`), in units of `MARGIN_SCALE`, averaged over
+        the samples of each interval and summed over intervals; and the margins."""
+        m = self.clean_margins(self.chain_of(u), speeds)
+        short = jnp.where(jnp.asarray(use), jnp.clip(CLEAN_MARGIN - m, 0.0, CLEAN_CAP), 0.0)
+        return jnp.sum(short**2) / MARGIN_SCALE**2 / len(CLEAN_AT), m
 
     def cycle_gaps(self, stages) -> list:
         """Winning-interval widths (mm/s) of every whole-cycle stage whose pairs all

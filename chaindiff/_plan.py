@@ -83,10 +83,18 @@ class Plan:
         }
 
 
+# The rate switches once the winner is this far (a fraction of its spinodal width)
+# inside its new phase, not exactly on the threshold: a switch on the threshold itself
+# leaves a motor reversal there to rounding (the replay may or may not see the element
+# arrive), while 1e-3 of the width (a few micrometres) is beyond any solver error and
+# far below what a motor could resolve.
+ENTERED = 1e-3
+
+
 @eqx.filter_jit
-def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver, ramp=None):
+def complete_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver, ramp=None):
     """Integrate at `rate` from `y0` until `element` (traced index) has entered its new
-    phase: crossed eps_min going up, or eps_max going down. With `ramp` = (v_from,
+    phase: crossed eps_min going up, or eps_max going down, by `ENTERED`. With `ramp` = (v_from,
     ramp time) the motor ramps from v_from to `rate` first."""
     ext = chain.extrema()
     width = ext.eps_min[element] - ext.eps_max[element]
@@ -94,8 +102,8 @@ def _run_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver, 
     def cond_fn(t, y, args, **kwargs):
         p = chain.phase_coordinates(y)[element]
         if direction == EXTEND:
-            return (ext.eps_min[element] - p) / width
-        return (p - ext.eps_max[element]) / width
+            return (ext.eps_min[element] - p) / width + ENTERED
+        return (p - ext.eps_max[element]) / width + ENTERED
 
     if ramp is None:
         term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
@@ -191,7 +199,7 @@ class StageRunner:
         with a motor ramp, ramping there from the rate `v_from` the motor had."""
         rate = direction * choose_rate(interval)
         ramp = None if self.ramp == 0 else (jnp.asarray(float(v_from)), jnp.asarray(self.ramp))
-        t, y, ok, result = _run_stage(
+        t, y, ok, result = complete_stage(
             self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, self.solver, ramp
         )
         state = state_string(start.phases)

@@ -4,11 +4,15 @@
 # 2 mm/s wide, verified at the end by an atlas (every cycle replayed).
 # The loss asks, from rest in every binary state, that the candidates win in order
 # of their index along |v|, each over at least 1.5 x 2 mm/s of the motor range
-# (the atlas's stages start from moving handoffs, whose intervals differ).
-# The laws move in the Bernstein basis, with L-BFGS steps. Measured: the rest-start
-# goal is met at step 46 (about 6 min on 2 cores with both atlases), and the atlas
-# gets 432 of 576 cycles, every achievable one with intervals of at least 2.22 mm/s
-# (README, demo 2). Adam in the monomial basis got 408 in 500 steps (20 min).
+# (the atlas's stages start from moving handoffs, whose intervals differ). Once those
+# intervals are there, it also asks that each winner snaps alone: when it has entered
+# its new phase, every other element is still 2 % of its spinodal width inside its own
+# (the snap of one element, with the motor still running, can drag a neighbour
+# across its threshold; the first crossing alone does not see that).
+# The laws move in the Bernstein basis, with L-BFGS steps. Measured (README, demo 2):
+# the intervals are there at step 46, the goal is met at step 116 (441 s; 559 s with
+# both atlases, 2 cores), and the atlas goes from 144 to 576 of 576 cycles, the
+# narrowest interval 2.47 mm/s.
 # Units: mm, N, s.
 name: four_element_design
 chain:

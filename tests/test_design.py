@@ -5,6 +5,7 @@ run through the command line writes a scene every other command accepts."""
 import json
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from conftest import central_difference
 import chaindiff as cd
 from chaindiff._cli import main
 from chaindiff._design import Designer
-from chaindiff._objective import Problem
+from chaindiff._objective import CLEAN_AT, Problem
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 POLY = CONFIGS / "paper_two_element_poly.yaml"
@@ -222,11 +223,9 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
 
 
-def test_whole_cycle_loss_gradient_matches_finite_differences():
-    """`cycles: all` on three quintics (the extrema of three_element.yaml): the loss
-    through every rest-start stage's critical rates (implicit-function gradients) and
-    the anchors of pairs without a root in range, against central differences along
-    two random directions (the brackets held fixed)."""
+@pytest.fixture(scope="module")
+def cycle_designer():
+    """`cycles: all` on three quintics (the extrema of three_element.yaml)."""
     laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
     scene = cd.parse_scene(
         {
@@ -237,9 +236,50 @@ def test_whole_cycle_loss_gradient_matches_finite_differences():
             "design": {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2},
         }
     )
-    designer = Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+
+
+def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_designer):
+    """The loss through every rest-start stage's critical rates (implicit-function
+    gradients) and the anchors of pairs without a root in range, against central
+    differences along two random directions (the brackets held fixed)."""
+    designer = cycle_designer
     u0 = jnp.asarray(np.random.default_rng(2).normal(0, 0.01, designer.problem.theta0.shape))
     brackets, anchors = designer.search(u0)
     assert len(brackets) + len(anchors) > 0 and len(designer.problem.cycle_stages) == 8
     terms = assert_directional_derivatives(designer, u0, brackets, anchors, seed=3)
     assert "cycles" in terms or "cycle_anchors" in terms
+
+
+def test_cascade_margins_gradient_matches_finite_differences(cycle_designer):
+    """The cascade margins (a whole-cycle winner must snap alone: when it has entered
+    its new phase, the smallest distance of every other element to the edge of its own
+    phase) against central differences, at fixed sample speeds inside each winner's
+    interval of the rest-start stages (from their critical rates at u = 0): a random
+    combination of the used samples' margins, so that every one is tested (the loss
+    term is a hinge of them). Solves at rtol 1e-8, differences at h = 1e-5: 1e-4
+    relative."""
+    problem = cycle_designer.problem
+    stage_roots = {}
+    for s, (direction, initial, cands, _) in enumerate(problem.cycle_stages):
+        rates = cd.critical_rates(problem.chain0, direction, np.asarray(initial), rates=problem.spec.motor)
+        ivs = [iv for iv in rates.intervals if iv.element - 1 in cands]
+        if [iv.element - 1 for iv in ivs] == list(cands):  # every candidate wins, in order
+            stage_roots[s] = [abs(iv.rates[1]) for iv in ivs[:-1]]
+    speeds, use = problem.clean_speeds(stage_roots)
+    assert use.sum() >= 3 * len(CLEAN_AT)
+    rng = np.random.default_rng(5)
+    weights = jnp.asarray(np.where(use, rng.normal(size=use.size), 0.0))
+
+    def combined(u):
+        return jnp.vdot(weights, problem.clean_margins(problem.chain_of(u), jnp.asarray(speeds)))
+
+    f = jax.jit(jax.value_and_grad(combined))
+    u0 = jnp.zeros(problem.theta0.shape)
+    _, grad = f(u0)
+    assert float(jnp.linalg.norm(grad)) > 0
+    for _ in range(2):
+        d = jnp.asarray(rng.normal(size=u0.shape))
+        h = 1e-5
+        fd = (float(f(u0 + h * d)[0]) - float(f(u0 - h * d)[0])) / (2 * h)
+        np.testing.assert_allclose(float(jnp.vdot(grad, d)), fd, rtol=1e-4)
