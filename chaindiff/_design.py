@@ -92,6 +92,16 @@ def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
     return eqx.filter_value_and_grad(speed)(chain)
 
 
+def _runtime_message(err: Exception) -> str:
+    """The message of an error raised inside compiled code (equinox wraps it in stack
+    traces)."""
+    lines = str(err).splitlines()
+    for line in lines:
+        if line.startswith("equinox.EquinoxRuntimeError: "):
+            return line.split(": ", 1)[1]
+    return lines[0] if lines else type(err).__name__
+
+
 def _optimizer(spec: DesignSpec):
     lr = spec.learning_rate
     if spec.optimizer == "sgd":
@@ -365,7 +375,7 @@ class Designer:
                 try:
                     value, terms, margins, roots, grad = self._step(u, brackets, anchors)
                 except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
-                    raise DesignError(f"{bad}: {str(err).splitlines()[0]}") from None
+                    raise DesignError(f"{bad}: {_runtime_message(err)}") from None
                 if not bool(jnp.isfinite(value)) or not all(
                     bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad)
                 ):

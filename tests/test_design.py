@@ -283,3 +283,19 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_designer):
         h = 1e-5
         fd = (float(f(u0 + h * d)[0]) - float(f(u0 - h * d)[0])) / (2 * h)
         np.testing.assert_allclose(float(jnp.vdot(grad, d)), fd, rtol=1e-4)
+
+
+def test_an_error_inside_compiled_code_is_reported_by_its_message():
+    """A NaN met inside a solve (equinox's runtime check) reaches the DesignError as
+    its own message, not as equinox's stack-trace preamble."""
+    import equinox as eqx
+
+    from chaindiff._design import _runtime_message
+
+    @eqx.filter_jit
+    def solve(x):
+        return eqx.error_if(x, x > 0, "A linear solver received non-finite input")
+
+    with pytest.raises(eqx.EquinoxRuntimeError) as err:
+        solve(jnp.asarray(1.0))
+    assert _runtime_message(err.value) == "A linear solver received non-finite input"
