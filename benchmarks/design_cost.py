@@ -1,14 +1,19 @@
 """What a design step costs: one loss evaluation, one gradient (reverse mode through
 the solves and the implicit-function critical rates), and the same gradient by
 central finite differences (2 P loss evaluations for P tuned coefficients), for
-chains of N = 2, 4, 8 quintic elements; and the wall time of demo 1.
+chains of N = 2, 4, 8 quintic elements; and the wall time of the shipped demos.
 
 Each chain gets two extension targets from rest: element 1 below its first critical
 rate and element N above its last one, with a gap around each, so the loss has
 margin and critical-rate terms. Times are minima of repeats after compilation
 (reported apart). Writes benchmarks/out/design_cost.csv.
 
-    python benchmarks/design_cost.py [--no-demo]
+Each demo named by --demos (default 1; demo 2 takes about 10 minutes) is run as
+`chaindiff design` runs it, verification included (its whole-cycle atlases, its
+Monte-Carlo check), and timed from start to end, compilation included. Writes
+benchmarks/out/design_demos.csv.
+
+    python benchmarks/design_cost.py [--demos 1,2,3 | --demos none]
 """
 
 from __future__ import annotations
@@ -94,22 +99,47 @@ def measure(n: int) -> dict:
     )
 
 
-def main(demo: bool):
+DEMOS = {
+    1: "configs/paper_two_element_poly_design.yaml",
+    2: "configs/four_element_design.yaml",
+    3: "configs/robust_two_element_design.yaml",
+}
+
+
+def time_demo(k: int) -> dict:
+    scene = cd.load_scene(ROOT / DEMOS[k])
+    t0 = time.perf_counter()
+    result = cd.design(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    seconds = time.perf_counter() - t0
+    v = result.verification
+    row = dict(demo=k, config=DEMOS[k], steps=result.steps, stop_reason=result.stop_reason)
+    row.update(verified=bool(v["met"]), seconds=seconds)
+    if "atlas" in v:
+        row["result"] = f"{v['atlas']['cycles_achievable']} of {v['atlas']['cycles_total']} cycles"
+    elif "monte_carlo" in v:
+        mc = v["monte_carlo"]
+        row["result"] = f"P(all targets) = {mc['probability']:.3f} +- {mc['stderr']:.3f}"
+    else:
+        row["result"] = f"critical rates {[s['critical_rates'] for s in v['stages']]}"
+    print(f"demo {k}: {row['stop_reason']}; verified {row['verified']}; {row['result']}; {seconds:.0f} s")
+    return row
+
+
+def main(demos: list[int]):
     OUT.mkdir(parents=True, exist_ok=True)
     rows = [measure(n) for n in (2, 4, 8)]
     with open(OUT / "design_cost.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    if demo:
-        scene = cd.load_scene(ROOT / "configs/paper_two_element_poly_design.yaml")
-        t0 = time.perf_counter()
-        result = cd.design(scene.chain, scene.design, scene.solver, log=lambda m: None)
-        print(
-            f"demo 1: {result.stop_reason}; {time.perf_counter() - t0:.0f} s including compilation "
-            f"(critical rates {[s['critical_rates'] for s in result.verification['stages']]})"
-        )
     print(f"wrote {OUT / 'design_cost.csv'}")
+    if demos:
+        rows = [time_demo(k) for k in demos]
+        with open(OUT / "design_demos.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+        print(f"wrote {OUT / 'design_demos.csv'}")
 
 
 def eqx_jit_loss(designer):
@@ -120,5 +150,6 @@ def eqx_jit_loss(designer):
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
-    parser.add_argument("--no-demo", action="store_true")
-    main(not parser.parse_args().no_demo)
+    parser.add_argument("--demos", default="1", help="comma-separated demo numbers (1, 2, 3), or none")
+    arg = parser.parse_args().demos
+    main([] if arg == "none" else [int(k) for k in arg.split(",")])

@@ -92,6 +92,14 @@ def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
     return eqx.filter_value_and_grad(speed)(chain)
 
 
+def _within(updates, radius: float):
+    """`updates` scaled down to a 2-norm of at most `radius`."""
+    norm = float(optax.global_norm(updates))
+    if norm <= radius:
+        return updates
+    return jax.tree.map(lambda x: x * (radius / norm), updates)
+
+
 def _runtime_message(err: Exception) -> str:
     """The message of an error raised inside compiled code (equinox wraps it in stack
     traces)."""
@@ -416,9 +424,7 @@ class Designer:
                     # a trust region: the cascade term makes the loss rougher (its
                     # samples move with the intervals), and a full step can snap
                     # the intervals shut
-                    norm = float(optax.global_norm(updates))
-                    if norm > CASCADE_STEP:
-                        updates = jax.tree.map(lambda x: x * (CASCADE_STEP / norm), updates)
+                    updates = _within(updates, CASCADE_STEP)
                 u = optax.apply_updates(u, updates)
                 step += 1
                 if checkpoint is not None and step % spec.checkpoint_every == 0:

@@ -299,3 +299,11 @@ def test_an_error_inside_compiled_code_is_reported_by_its_message():
     with pytest.raises(eqx.EquinoxRuntimeError) as err:
         solve(jnp.asarray(1.0))
     assert _runtime_message(err.value) == "A linear solver received non-finite input"
+
+
+def test_the_cascade_trust_region_only_shortens_long_steps():
+    from chaindiff._design import _within
+
+    long, short = jnp.asarray([3.0, 4.0]), jnp.asarray([0.03, 0.04])
+    np.testing.assert_allclose(np.asarray(_within(long, 0.5)), [0.3, 0.4], rtol=1e-15)
+    assert _within(short, 0.5) is short
