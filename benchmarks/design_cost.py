@@ -143,9 +143,24 @@ def main(demos: list[int]):
 
 
 def eqx_jit_loss(designer):
+    """The loss alone, no gradient: its margin and constraint terms (one compiled
+    call), and the critical-rate terms from each bracket's critical rate (one compiled
+    bisection shared by all pairs), as a design step assembles it."""
     import equinox as eqx
 
-    return eqx.filter_jit(lambda u, b: designer.problem.loss(u, b)[0])
+    problem = designer.problem
+    rest = eqx.filter_jit(lambda u: problem.rest_loss(u)[0])
+
+    def loss(u, brackets):
+        chain = problem.chain_of(u)
+        pairs = [pair for pair, _ in brackets]
+        roots = [
+            jnp.abs(cd.critical_rate(chain, bracket, p.a, p.b, p.direction, designer._initial(p), designer.solver))
+            for p, bracket in brackets
+        ]
+        return rest(u) + sum(problem.critical_terms(pairs, roots).values())
+
+    return loss
 
 
 if __name__ == "__main__":
