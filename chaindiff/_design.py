@@ -190,7 +190,7 @@ class Designer:
         # whole stage at the jump.
         wins = [("cycle_anchors", pair, speed, element, [pair.a, pair.b]) for pair, speed, element in anchors]
         wins += [
-            ("cycle_squeezed", pair, speed, pair.b, self.problem.cycle_stages[pair.stage][2])
+            ("cycle_squeezed", pair, speed, pair.b, self.problem.cycle_stages[pair.stage].candidates)
             for pair, speed in squeezed
         ]
         for key in ("cycle_anchors", "cycle_squeezed"):
@@ -233,7 +233,7 @@ class Designer:
         stage_roots: dict[int, list] = {}
         for pair, (lo, hi) in brackets:
             if pair.gap is None:
-                cands = self.problem.cycle_stages[pair.stage][2]
+                cands = self.problem.cycle_stages[pair.stage].candidates
                 roots = stage_roots.setdefault(pair.stage, [None] * (len(cands) - 1))
                 roots[cands.index(pair.a)] = float(np.sqrt(float(lo) * float(hi)))
         speeds, use = self.problem.clean_speeds(stage_roots)

@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from math import comb
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -100,6 +101,16 @@ class Group:
     initial: tuple[float, ...] | None
     targets: tuple[int, ...]  # indices into spec.targets
     mask: tuple[bool, ...]  # the stage's candidates
+
+
+class CycleStage(NamedTuple):
+    """A whole-cycle goal's stage: from rest in binary `state` ("0101", element 1
+    first), in `direction`, with its `candidates` (0-based, in index order)."""
+
+    direction: int
+    initial: tuple[float, ...]
+    candidates: tuple[int, ...]
+    state: str
 
 
 @dataclass(frozen=True)
@@ -204,7 +215,10 @@ class Problem:
             pairs += self._cycle_pairs()
         # cascade samples (stage, position of the winner among its candidates, where)
         self.clean = [
-            (s, k, f) for s, stage in enumerate(self.cycle_stages) for k in range(len(stage[2])) for f in CLEAN_AT
+            (s, k, f)
+            for s, stage in enumerate(self.cycle_stages)
+            for k in range(len(stage.candidates))
+            for f in CLEAN_AT
         ]
         # one loss term per pair: a label shared by two pairs (the same elements in two
         # stages, or twice in one) gets the pair's number
@@ -233,7 +247,7 @@ class Problem:
                     continue
                 initial = tuple(float(rest[i]) if bits[i] else 0.0 for i in range(n))
                 stage = len(self.cycle_stages)
-                self.cycle_stages.append((direction, initial, tuple(cands), "".join(map(str, bits))))
+                self.cycle_stages.append(CycleStage(direction, initial, tuple(cands), "".join(map(str, bits))))
                 for a, b in zip(cands, cands[1:]):
                     label = f"cycle_{''.join(map(str, bits))}_{'ext' if direction > 0 else 'con'}_{a + 1}_{b + 1}"
                     pairs.append(Pair(direction, initial, a, b, None, (0.5 * lo, 2.0 * hi), stage, label))
@@ -383,14 +397,14 @@ class Problem:
         extrema = chain.extrema()
         out = jnp.zeros(len(self.clean))
         for direction in (+1, -1):
-            idx = [i for i, (s, _, _) in enumerate(self.clean) if self.cycle_stages[s][0] == direction]
+            idx = [i for i, (s, _, _) in enumerate(self.clean) if self.cycle_stages[s].direction == direction]
             if not idx:
                 continue
-            stages = sorted({self.clean[i][0] for i in idx})
-            starts = {s: start_state(chain, direction, jnp.asarray(self.cycle_stages[s][1])) for s in stages}
-            y0 = jnp.stack([starts[self.clean[i][0]] for i in idx])
-            winner = jnp.asarray([self.cycle_stages[self.clean[i][0]][2][self.clean[i][1]] for i in idx])
-            phase = jnp.asarray([[2 * int(b) for b in self.cycle_stages[self.clean[i][0]][3]] for i in idx])
+            samples = [(self.cycle_stages[self.clean[i][0]], self.clean[i][1]) for i in idx]
+            starts = {st: start_state(chain, direction, jnp.asarray(st.initial)) for st, _ in samples}
+            y0 = jnp.stack([starts[st] for st, _ in samples])
+            winner = jnp.asarray([st.candidates[k] for st, k in samples])
+            phase = jnp.asarray([[2 * int(b) for b in st.state] for st, _ in samples])  # codes 0 / 2
 
             def one(y, speed, w, ph, direction=direction):
                 _, y_end, ok, _ = complete_stage(chain, y, direction * speed, w, direction, self.solver)
@@ -416,7 +430,7 @@ class Problem:
         out = []
         for s, found in stages.items():
             v = [r for _, r in sorted(found, key=lambda pr: pr[0].a)]
-            edges = [lo] + v + [hi] if len(found) == len(self.cycle_stages[s][2]) - 1 else v
+            edges = [lo] + v + [hi] if len(found) == len(self.cycle_stages[s].candidates) - 1 else v
             out += [edges[k + 1] - edges[k] for k in range(len(edges) - 1)]
         return out
 
