@@ -92,6 +92,16 @@ def _critical_value_and_grad(chain, initial, lo, hi, a, b, direction, solver):
     return eqx.filter_value_and_grad(speed)(chain)
 
 
+def _by_stage(brackets, values) -> dict[int, list]:
+    """Whole-cycle stage -> [(pair, value)] for the pairs of `brackets` whose value
+    (aligned with `brackets`) is known."""
+    out: dict[int, list] = {}
+    for (pair, _), v in zip(brackets, values):
+        if pair.gap is None and v is not None:
+            out.setdefault(pair.stage, []).append((pair, float(v)))
+    return out
+
+
 def _within(updates, radius: float):
     """`updates` scaled down to a 2-norm of at most `radius`."""
     norm = float(optax.global_norm(updates))
@@ -138,18 +148,19 @@ class Designer:
         self._clean = eqx.filter_jit(jax.value_and_grad(self.problem.clean_term, has_aux=True))
         self.roots: dict[int, float] = {}
         self.clean_worst: float | None = None  # the last step's smallest cascade margin
-        self.cascades = False  # whether the cascade term is on (it stays on once on)
 
     # -- one step ---------------------------------------------------------------------
 
-    def _step(self, u, brackets, anchors=()):
+    def _step(self, u, brackets, anchors=(), cascades=False):
         """Loss, its terms, the target margins, the critical rates of `brackets`, and
         the gradient in u. The critical rates are found one by one (each a compiled
         bisection shared by all pairs) with their gradients by the implicit function
         theorem, and chained into u with one vjp; the rest of the loss is one jitted
         value-and-gradient. `roots` is aligned with `brackets`, None where the bisection
         failed (that pair is left out of this step's loss). `anchors` are whole-cycle
-        pairs without a root in their search range (see `search`)."""
+        pairs without a root in their search range (see `search`). The cascade term is
+        added if `cascades` (it was on at an earlier step) or the whole-cycle intervals
+        are met now."""
         (value, (terms, margins)), grad = self._rest(u)
         self.clean_worst = None
         if not brackets and not anchors:
@@ -210,8 +221,7 @@ class Designer:
                 grads.append((-2.0 * short / MARGIN_SCALE**2, g))
             extra[key] = total
             values.append(total)
-        narrowest, missing = self.narrowest_cycle_interval(brackets, all_roots)
-        if self.cascades or (missing == 0 and narrowest is not None and narrowest >= 1.1 * self.spec.min_interval):
+        if cascades or self.intervals_met(brackets, all_roots):
             # every winning interval is as wide as asked (at this step or an earlier
             # one): now also ask that each winner snaps alone in it
             value, grad = self._cascades(u, brackets, value, extra, grad)
@@ -230,13 +240,8 @@ class Designer:
         always close to its threshold and its snap-through is no guide."""
         if not self.problem.clean:
             return value, grad
-        stage_roots: dict[int, list] = {}
-        for pair, (lo, hi) in brackets:
-            if pair.gap is None:
-                cands = self.problem.cycle_stages[pair.stage].candidates
-                roots = stage_roots.setdefault(pair.stage, [None] * (len(cands) - 1))
-                roots[cands.index(pair.a)] = float(np.sqrt(float(lo) * float(hi)))
-        speeds, use = self.problem.clean_speeds(stage_roots)
+        middles = [float(np.sqrt(float(lo) * float(hi))) for _, (lo, hi) in brackets]
+        speeds, use = self.problem.clean_speeds(_by_stage(brackets, middles))
         if not use.any():
             return value, grad
         (clean, m), g = self._clean(u, jnp.asarray(speeds), jnp.asarray(use))
@@ -315,25 +320,25 @@ class Designer:
         """The narrowest winning interval over the whole-cycle stages (from rest
         starts, mm/s; negative where a candidate is squeezed out; None if no stage has
         a critical rate yet), and how many of their critical rates are still missing."""
-        cycle_pairs = [p for p in self.problem.pairs if p.gap is None]
-        found = [(p, float(r)) for (p, _), r in zip(brackets, roots) if p.gap is None and r is not None]
-        stages: dict[int, list] = {}
-        for p, r in found:
-            stages.setdefault(p.stage, []).append((p, r))
+        stages = _by_stage(brackets, roots)
         gaps = self.problem.cycle_gaps(stages)
-        return (min(gaps) if gaps else None), len(cycle_pairs) - len(found)
+        found = sum(len(v) for v in stages.values())
+        missing = sum(1 for p in self.problem.pairs if p.gap is None) - found
+        return (min(gaps) if gaps else None), missing
+
+    def intervals_met(self, brackets, roots) -> bool:
+        """Every whole-cycle stage has all its critical rates, with every winning
+        interval at least 1.1 min_interval wide (from rest starts)."""
+        narrowest, missing = self.narrowest_cycle_interval(brackets, roots)
+        return missing == 0 and narrowest is not None and narrowest >= 1.1 * self.spec.min_interval
 
     def cycles_met(self, brackets, roots) -> bool:
-        """Every whole-cycle stage has all its critical rates, with every winning
-        interval at least 1.1 min_interval wide (from rest starts), and every winner
-        snaps alone, with half the cascade margin the loss asks."""
+        """`intervals_met`, and every winner snaps alone, with half the cascade margin
+        the loss asks."""
         if not self.problem.cycle_stages:
             return True
-        narrowest, missing = self.narrowest_cycle_interval(brackets, roots)
         return (
-            missing == 0
-            and narrowest is not None
-            and narrowest >= 1.1 * self.spec.min_interval
+            self.intervals_met(brackets, roots)
             and self.clean_worst is not None
             and self.clean_worst >= 0.5 * CLEAN_MARGIN
         )
@@ -353,7 +358,7 @@ class Designer:
         """Optimise from the starting laws (or from `checkpoint` if `resume`) for up to
         `steps` steps (default `spec.steps`)."""
         spec = self.spec if steps is None else dataclasses.replace(self.spec, steps=steps)
-        self.roots, self.cascades = {}, False
+        self.roots = {}
         u = jnp.zeros_like(jnp.asarray(self.problem.theta0))
         state = self.opt.init(u)
         history: list[dict] = []
@@ -362,8 +367,9 @@ class Designer:
             if checkpoint is None or not Path(checkpoint).exists():
                 raise DesignError(f"nothing to resume: no checkpoint at {checkpoint}")
             u, state, history, start, self.roots = self._load(checkpoint, u, state)
-            self.cascades = any("cycle_cascades" in h["terms"] for h in history)
             self.log(f"resumed from {checkpoint} at step {start}")
+        # the cascade term, once on, stays on (and a resumed run knows it from history)
+        cascades = any("cycle_cascades" in h["terms"] for h in history)
         before = self.evaluate(self.problem.chain0)
         reason, met = f"step limit ({spec.steps}) reached", False
         t0 = time.perf_counter()
@@ -381,7 +387,7 @@ class Designer:
                     "region, or a solve failed); the last checkpoint holds the last good design"
                 )
                 try:
-                    value, terms, margins, roots, grad = self._step(u, brackets, anchors)
+                    value, terms, margins, roots, grad = self._step(u, brackets, anchors, cascades)
                 except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
                     raise DesignError(f"{bad}: {_runtime_message(err)}") from None
                 if not bool(jnp.isfinite(value)) or not all(
@@ -414,13 +420,13 @@ class Designer:
                 if met:
                     reason = f"every target met with margin {spec.margin:g} at step {step}"
                     break
-                if "cycle_cascades" in terms and not self.cascades:
+                if "cycle_cascades" in terms and not cascades:
                     # the cascade term came in: the loss changed, so the optimiser's
                     # memory of its curvature no longer holds
-                    self.cascades = True
+                    cascades = True
                     state = self.opt.init(u)
                 updates, state = self.opt.update(grad, state, u)
-                if self.cascades:
+                if cascades:
                     # a trust region: the cascade term makes the loss rougher (its
                     # samples move with the intervals), and a full step can snap
                     # the intervals shut

@@ -371,21 +371,20 @@ class Problem:
             terms["cycles"] = self._cycle_gaps(stages)
         return terms
 
-    def clean_speeds(self, stage_roots: dict[int, list]) -> tuple[np.ndarray, np.ndarray]:
+    def clean_speeds(self, stages) -> tuple[np.ndarray, np.ndarray]:
         """Speeds |v| (mm/s) of the cascade samples (`self.clean`) and which are used:
-        the `CLEAN_AT` fractions (log |v|) of each winner's interval, whose edges are
-        the motor's low edge, the stage's critical rates (`stage_roots[s]`, one per
-        consecutive pair of candidates, None where unknown) and the motor's high edge.
-        Stages with an unknown critical rate, and empty intervals, are not sampled."""
+        the `CLEAN_AT` fractions (log |v|) of each winner's interval (`stage_edges` of
+        `stages`). Stages without all their critical rates, and empty intervals, are
+        not sampled."""
         lo, hi = self.spec.motor
+        edges = self.stage_edges(stages)
         speeds = np.full(len(self.clean), np.sqrt(lo * hi))
         use = np.zeros(len(self.clean), bool)
         for i, (s, k, f) in enumerate(self.clean):
-            roots = stage_roots.get(s, [None])
-            if any(r is None for r in roots):
+            e = edges.get(s, [])
+            if len(e) != len(self.cycle_stages[s].candidates) + 1:
                 continue
-            edges = [lo, *roots, hi]
-            a, b = edges[k], edges[k + 1]
+            a, b = e[k], e[k + 1]
             if b > a:
                 speeds[i], use[i] = a * (b / a) ** f, True
         return speeds, use
@@ -422,17 +421,22 @@ class Problem:
         short = jnp.where(jnp.asarray(use), jnp.clip(CLEAN_MARGIN - m, 0.0, CLEAN_CAP), 0.0)
         return jnp.sum(short**2) / MARGIN_SCALE**2 / len(CLEAN_AT), m
 
-    def cycle_gaps(self, stages) -> list:
-        """Winning-interval widths (mm/s) of every whole-cycle stage whose pairs all
-        have brackets: motor lo to the first critical rate, between consecutive ones,
-        the last to motor hi."""
+    def stage_edges(self, stages) -> dict[int, list]:
+        """Edges (mm/s) of the winning intervals of each whole-cycle stage in `stages`
+        (stage -> [(pair, critical rate |v|)]): the motor's low edge, the critical
+        rates in candidate order, the motor's high edge; only the critical rates where
+        some are missing."""
         lo, hi = self.spec.motor
-        out = []
+        out = {}
         for s, found in stages.items():
             v = [r for _, r in sorted(found, key=lambda pr: pr[0].a)]
-            edges = [lo] + v + [hi] if len(found) == len(self.cycle_stages[s].candidates) - 1 else v
-            out += [edges[k + 1] - edges[k] for k in range(len(edges) - 1)]
+            out[s] = [lo] + v + [hi] if len(found) == len(self.cycle_stages[s].candidates) - 1 else v
         return out
+
+    def cycle_gaps(self, stages) -> list:
+        """Winning-interval widths (mm/s) of every whole-cycle stage in `stages`
+        (between consecutive `stage_edges`)."""
+        return [e[k + 1] - e[k] for e in self.stage_edges(stages).values() for k in range(len(e) - 1)]
 
     def _cycle_gaps(self, stages):
         w = max(self.spec.min_interval, 1e-3)

@@ -260,13 +260,14 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_designer):
     term is a hinge of them). Solves at rtol 1e-8, differences at h = 1e-5: 1e-4
     relative."""
     problem = cycle_designer.problem
-    stage_roots = {}
+    stages = {}
     for s, (direction, initial, cands, _) in enumerate(problem.cycle_stages):
         rates = cd.critical_rates(problem.chain0, direction, np.asarray(initial), rates=problem.spec.motor)
         ivs = [iv for iv in rates.intervals if iv.element - 1 in cands]
         if [iv.element - 1 for iv in ivs] == list(cands):  # every candidate wins, in order
-            stage_roots[s] = [abs(iv.rates[1]) for iv in ivs[:-1]]
-    speeds, use = problem.clean_speeds(stage_roots)
+            pairs = sorted((p for p in problem.pairs if p.stage == s), key=lambda p: p.a)
+            stages[s] = [(p, abs(iv.rates[1])) for p, iv in zip(pairs, ivs[:-1])]
+    speeds, use = problem.clean_speeds(stages)
     assert use.sum() >= 3 * len(CLEAN_AT)
     rng = np.random.default_rng(5)
     weights = jnp.asarray(np.where(use, rng.normal(size=use.size), 0.0))
