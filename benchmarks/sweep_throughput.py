@@ -8,8 +8,11 @@ relative error of the crossing time against a tight chaindiff reference (rtol 1e
 on a common subset of rates; chaindiff's tolerance is tightened from 1e-7 until its
 error is no worse than DOP853's, so the ratios are quoted at equal accuracy. scipy is timed on a subset of rates (its
 per-rate cost does not depend on the batch); chaindiff's compile time is reported apart.
-chaindiff uses one XLA host device per CPU core (set here through XLA_FLAGS; pass
---one-device to measure a single device); scipy's loop uses one core.
+
+chaindiff runs two ways, both on every core: in worker processes (`chaindiff.Workers`,
+one per core, each pinned to its core: the headline number), and in this process with
+one XLA host device per core (set here through XLA_FLAGS; --one-device for a single
+device). scipy's loop uses one core, as a user's loop would.
 
     python benchmarks/sweep_throughput.py [--quick] [--one-device]
 
@@ -51,21 +54,37 @@ def graded_chain(n: int) -> cd.Chain:
     return cd.Chain([cd.polynomial_with_extrema(2.0, fi, 6.0, -fi) for fi in f], 0.015)
 
 
-def time_sweep(chain, rates, solver, chunk):
+def time_sweep(chain, rates, solver, chunk, workers=None):
+    """Best of two sweeps of `rates` (s), and the compile time: a first sweep of one
+    chunk per worker (or one chunk), less its share of the best time."""
+    warm = chunk * (workers.count if workers is not None else 1)
     t0 = time.perf_counter()
-    cd.sweep(chain, rates[:chunk], solver=solver, chunk=chunk, progress=False)  # compile + one chunk
+    cd.sweep(chain, rates[:warm], solver=solver, chunk=chunk, progress=False, workers=workers)
     first = time.perf_counter() - t0
     best, result = np.inf, None
     for _ in range(2):
         t0 = time.perf_counter()
-        result = cd.sweep(chain, rates, solver=solver, chunk=chunk, progress=False)
+        result = cd.sweep(chain, rates, solver=solver, chunk=chunk, progress=False, workers=workers)
         best = min(best, time.perf_counter() - t0)
-    one_chunk = best * min(chunk, rates.size) / rates.size
-    return result, best, max(first - one_chunk, 0.0)
+    share = best * min(warm, rates.size) / rates.size
+    return result, best, max(first - share, 0.0)
 
 
 def main(quick: bool = False):
     OUT.mkdir(parents=True, exist_ok=True)
+    with cd.Workers() as workers:
+        rows = measure(quick, workers)
+    with open(OUT / "sweep_throughput.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    print(
+        f"wrote {OUT / 'sweep_throughput.csv'} ({os.cpu_count()} CPUs, {jax.devices()[0].platform}, "
+        f"{len(jax.devices())} device(s) in process, {workers.count} workers, pinned: {workers.pinned})"
+    )
+
+
+def measure(quick, workers):
     sizes = (1000,) if quick else (1000, 10000)
     elements = (2, 4) if quick else (2, 4, 16)
     subset = 40 if quick else 120
@@ -91,10 +110,10 @@ def main(quick: bool = False):
                 break
         for m in sizes:
             rates = np.geomspace(1.0, 100.0, m)
-            result, run_s, compile_s = time_sweep(
-                chain, rates, solver, chunk=min(cd.default_chunk(chain.state_size, m), m)
-            )
-            assert result.ok.all()
+            chunk = min(cd.default_chunk(chain.state_size, m), m)
+            result, run_s, compile_s = time_sweep(chain, rates, solver, chunk, workers)
+            here, here_s, here_compile_s = time_sweep(chain, rates, solver, chunk)
+            assert result.ok.all() and np.array_equal(result.element, here.element)
             row = dict(
                 n=n,
                 rates=m,
@@ -102,6 +121,8 @@ def main(quick: bool = False):
                 chaindiff_s=run_s,
                 chaindiff_rates_per_s=m / run_s,
                 compile_s=compile_s,
+                in_process_rates_per_s=m / here_s,
+                in_process_compile_s=here_compile_s,
                 chaindiff_err=err_cd,
                 dop853_rates_per_s=1 / t_sp["DOP853"],
                 dop853_err=err_sp["DOP853"],
@@ -109,21 +130,17 @@ def main(quick: bool = False):
                 rk45_err=err_sp["RK45"],
                 speedup_vs_dop853=t_sp["DOP853"] * m / run_s,
                 speedup_vs_rk45=t_sp["RK45"] * m / run_s,
+                in_process_speedup_vs_dop853=t_sp["DOP853"] * m / here_s,
             )
             rows.append(row)
             print(
-                f"N={n:2d} rates={m:5d}: chaindiff {m / run_s:9.0f} rates/s (rtol {solver.rtol:.0e}, err {err_cd:.1e}, compile {compile_s:.1f} s) | "
+                f"N={n:2d} rates={m:5d}: chaindiff {m / run_s:9.0f} rates/s (rtol {solver.rtol:.0e}, err {err_cd:.1e}, "
+                f"compile {compile_s:.1f} s; in process {m / here_s:.0f}/s x{row['in_process_speedup_vs_dop853']:.0f}) | "
                 f"DOP853 {1 / t_sp['DOP853']:6.0f}/s (err {err_sp['DOP853']:.1e}) x{row['speedup_vs_dop853']:.0f} | "
                 f"RK45 {1 / t_sp['RK45']:6.0f}/s (err {err_sp['RK45']:.1e}) x{row['speedup_vs_rk45']:.0f}",
                 flush=True,
             )
-    with open(OUT / "sweep_throughput.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    print(
-        f"wrote {OUT / 'sweep_throughput.csv'} ({os.cpu_count()} CPUs, {jax.devices()[0].platform}, {len(jax.devices())} device(s))"
-    )
+    return rows
 
 
 if __name__ == "__main__":

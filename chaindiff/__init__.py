@@ -35,6 +35,7 @@ from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
 from ._sweep import Sweep, default_chunk, sweep
 from ._targets import Constraints, DesignSpec, Robust, Target
+from ._workers import Workers
 
 __all__ = [
     "Constraints",
@@ -45,6 +46,7 @@ __all__ = [
     "MonteCarlo",
     "Robust",
     "Target",
+    "Workers",
     "design",
     "initialize_distributed",
     "monte_carlo",

@@ -77,6 +77,13 @@ def _parser() -> argparse.ArgumentParser:
     swp = command("sweep", "classify a batch of rates: which element snaps first at each", direction=True, initial=True)
     swp.add_argument("--rates", required=True, help="LO:HI:COUNT of |v| in mm/s")
     swp.add_argument("--log", action="store_true", help="log-spaced rates (default linear)")
+    swp.add_argument(
+        "--workers",
+        type=int,
+        help="run the chunks in K worker processes, each pinned to one CPU core (0: one per core; "
+        "default: in this process). Pays a start-up and a compilation per worker (~10 s); "
+        "faster for long sweeps",
+    )
 
     eq = command("equilibria", "all equilibria at a total length, with their stability", accuracy=False)
     eq.add_argument("--length", type=float, required=True, help="total length L in mm")
@@ -368,7 +375,15 @@ def _sweep(args, scene, initial) -> int:
     speeds = np.geomspace(lo, hi, count) if args.log else np.linspace(lo, hi, count)
     t0 = time.perf_counter()
     _say(f"sweep of {scene.name}: {count} rates, {args.direction} ...")
-    result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None)
+    if args.workers is not None and args.workers < 0:
+        raise _UsageError("--workers must be 0 (one per core) or a positive count")
+    if args.workers is None:
+        result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None)
+    else:
+        from ._workers import Workers
+
+        with Workers(args.workers or None) as workers:
+            result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None, workers=workers)
     _say(f"done in {time.perf_counter() - t0:.1f} s ({count / (time.perf_counter() - t0):.0f} rates/s)")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)

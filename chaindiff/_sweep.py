@@ -23,6 +23,7 @@ from ._sharding import padded_size, sharded_map
 from ._solver import Solver, _resolvable
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
+from ._workers import Workers
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
 # is below AMBIGUITY x rtol. The distances' error is far smaller (critical rates come
@@ -78,6 +79,7 @@ def sweep(
     solver: Solver = Solver(),
     chunk: int | None = None,
     progress: bool | None = None,
+    workers: Workers | None = None,
 ) -> Sweep:
     """Which element wins the stage at each of `rates` (|v| in mm/s, shape `(m,)`).
 
@@ -90,6 +92,9 @@ def sweep(
       cost, and memory stays bounded; the last chunk is padded to the same shape, so
       one compilation serves all.
     - `progress`: a progress bar on stderr (default: when there is more than one chunk).
+    - `workers`: a `Workers` pool: each chunk runs in a worker process pinned to one
+      core (several times faster on a multi-core CPU than host devices in one
+      process; `_workers`). Default: in this process, split over its devices.
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
     """
@@ -106,29 +111,28 @@ def sweep(
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
     order = np.argsort(speeds)
-    size = padded_size(min(chunk, speeds.size))  # a multiple of the device count
-    n_chunks = -(-speeds.size // size)
-    show = n_chunks > 1 if progress is None else progress
+    # Workers have one device each; in process, a batch is split over every device.
+    size = min(chunk, speeds.size) if workers is not None else padded_size(min(chunk, speeds.size))
+    chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
+    batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
+    shared = (chain, y0, jnp.asarray(mask), d, solver)
+    if workers is not None:
+        results = workers.run(_classify, shared, batches)
+    else:
+        results = ((k, _classify(*shared, batch)) for k, batch in enumerate(batches))
+    show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
     time_ = np.empty(speeds.size)
     ok = np.empty(speeds.size, bool)
     code = np.empty(speeds.size, int)
     runner_up = np.empty(speeds.size)
-    bar = _Progress(n_chunks, speeds.size) if show else None
-    for k in range(n_chunks):
-        idx = order[k * size : (k + 1) * size]
-        batch = np.full(size, speeds[idx[-1]])
-        batch[: idx.size] = speeds[idx]
-        crossing = sharded_map(lambda b: _sweep_batch(chain, y0, jnp.asarray(mask), b, d, solver), batch)
-        m = idx.size
-        winner[idx] = np.asarray(crossing.winner)[:m]
-        time_[idx] = np.asarray(crossing.time)[:m]
-        ok[idx] = np.asarray(crossing.ok)[:m]
-        code[idx] = np.asarray(crossing.result._value)[:m]
-        dist = np.sort(np.asarray(crossing.distances), axis=1)
-        runner_up[idx] = (dist[:, 1] if dist.shape[1] > 1 else np.full(size, np.inf))[:m]
+    bar = _Progress(len(chunks), speeds.size) if show else None
+    for done, (k, out) in enumerate(results, 1):
+        idx = chunks[k]
+        for target, values in zip((winner, time_, ok, code, runner_up), out):
+            target[idx] = values[: idx.size]
         if bar is not None:
-            bar.update(k + 1)
+            bar.update(done)
     if bar is not None:
         bar.close()
     state0 = state_string(phases)
@@ -142,6 +146,16 @@ def sweep(
         result=[_result_text(c) for c in code],
         ambiguous=ok & (runner_up < AMBIGUITY * float(_resolvable(solver.rtol))),
     )
+
+
+def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
+    """Winner, crossing time, ok, result code and the runner-up's distance (numpy,
+    shape `(size,)`) for one batch of speeds, over every device of this process."""
+    crossing = sharded_map(lambda b: _sweep_batch(chain, y0, mask, b, direction, solver), batch)
+    dist = np.sort(np.asarray(crossing.distances), axis=1)
+    runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
+    winner, time_, ok = (np.asarray(x) for x in (crossing.winner, crossing.time, crossing.ok))
+    return winner, time_, ok, np.asarray(crossing.result._value), runner_up
 
 
 def default_chunk(state_size: int, count: int | None = None) -> int:

@@ -136,6 +136,14 @@ def test_sweep_json(capsys, tmp_path):
     assert doc["failed"] == 0 and Path(doc["files"]["csv"]).exists()
 
 
+def test_sweep_in_a_worker_process(capsys, tmp_path):
+    code, out, _ = run(capsys, "sweep", PAPER, "--rates", "20:30:11", "--json", "--workers", "1", "--out", tmp_path)
+    assert code == 0
+    assert json.loads(out)["element"] == [1] * 7 + [2] * 4  # as in process (test_sweep_json)
+    code, _, err = run(capsys, "sweep", PAPER, "--rates", "20:30:11", "--workers", "-1", "--out", tmp_path)
+    assert code == 2 and "--workers" in err
+
+
 def test_sweep_contraction_log(capsys, tmp_path):
     code, out, _ = run(
         capsys, "sweep", PAPER, "--rates", "1:100:5", "--log", "--direction", "contract", "--json", "--out", tmp_path

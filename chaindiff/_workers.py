@@ -1,0 +1,128 @@
+"""Worker processes for batched sweeps: one process per CPU core, each pinned to it.
+
+Why processes: XLA's CPU runtime hands the many small kernels of a vmapped solve
+between the threads of a pool that spans every core, and host devices of one process
+share that pool; a hand-over costs more than these kernels. A process pinned to one
+core never hands over. Measured on the 2-core CPU machine (N = 16 quintic chain of
+benchmarks/sweep_throughput.py, 1000 rates, Tsit5 rtol 1e-7, same session): one
+process with two host devices 2200-2800 rates/s, one process pinned to one core
+2860, two pinned processes side by side 3300 each (6600 together).
+
+    with Workers() as workers:                  # one process per available core
+        result = sweep(chain, rates, workers=workers)
+
+Every batch of a sweep is one task, handed to whichever worker is free, slowest
+(lowest |v|) first. A worker compiles each batch shape once and keeps it for the
+pool's lifetime, so keep one pool open across sweeps. Workers run on the CPU in the
+parent's float precision; results equal the in-process sweep's (tests/test_workers.py).
+Workers are started with "spawn", which re-imports the main script: as with any
+multiprocessing pool, keep a script's work under `if __name__ == "__main__":`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import os
+import pickle
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from ._errors import ChainDiffError
+
+
+def available_cores() -> list[int]:
+    """The CPU cores this process may run on (all of `os.cpu_count()` where the
+    platform cannot tell)."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+class Workers:
+    """A pool of `count` worker processes for `sweep(..., workers=...)` (default: one
+    per available core). Each worker is pinned to its own core where there are at
+    least `count` cores and the platform allows it. Use it as a context manager, or
+    call `close()`."""
+
+    def __init__(self, count: int | None = None):
+        import jax
+
+        cores = available_cores()
+        count = len(cores) if count is None else int(count)
+        if count < 1:
+            raise ChainDiffError("workers: the count must be at least 1")
+        pin = count <= len(cores) and hasattr(os, "sched_setaffinity")
+        ctx = multiprocessing.get_context("spawn")  # never fork a process that runs XLA
+        slots = ctx.Queue()
+        for k in range(count):
+            slots.put(cores[k] if pin else None)
+        x64 = bool(jax.config.jax_enable_x64)
+        self.count = count
+        self.pinned = pin
+        self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64))
+
+    def run(self, fn, shared, batches):
+        """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
+
+        `shared` (a tuple, pickled once) is unpickled once per worker and call."""
+        blob = pickle.dumps(shared)
+        key = hashlib.sha1(blob).hexdigest()
+        futures = {}
+        try:
+            for k, batch in enumerate(batches):
+                futures[self._pool.submit(_run_task, fn, key, blob, batch)] = k
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield futures[future], future.result()
+        except BrokenProcessPool as err:
+            raise ChainDiffError(
+                f"a sweep worker process died ({err}); it may have run out of memory: use fewer workers "
+                "or smaller chunks"
+            ) from err
+        finally:
+            for future in futures:
+                future.cancel()
+
+    def close(self) -> None:
+        """Stop the workers (pending tasks are cancelled)."""
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __enter__(self) -> Workers:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _start_worker(slots, x64: bool) -> None:
+    """Pin this worker to its core and configure JAX, before JAX makes its CPU client
+    (whose thread pool is sized by the cores the process may use)."""
+    core = slots.get()
+    if core is not None:
+        # Every thread of the process (sched_setaffinity(0) pins only the calling one),
+        # in case the parent's main module, re-imported here, already started some.
+        tasks = os.listdir("/proc/self/task") if os.path.isdir("/proc/self/task") else ["0"]
+        for tid in tasks:
+            try:
+                os.sched_setaffinity(int(tid), {core})
+            except OSError:
+                pass
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split() if "xla_force_host_platform_device_count" not in f]
+    os.environ["XLA_FLAGS"] = " ".join(flags)  # one device per worker
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    import jax
+
+    jax.config.update("jax_enable_x64", x64)
+
+
+_SHARED: dict[str, tuple] = {}
+
+
+def _run_task(fn, key: str, blob: bytes, batch):
+    if key not in _SHARED:
+        _SHARED.clear()
+        _SHARED[key] = pickle.loads(blob)
+    return fn(*_SHARED[key], batch)
