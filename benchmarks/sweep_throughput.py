@@ -6,8 +6,9 @@ strength; extension stages from rest; rates log-spaced over the default motor ra
 1-100 mm/s. scipy runs at rtol = 1e-8, atol = 1e-10. Accuracy is the largest
 relative error of the crossing time against a tight chaindiff reference (rtol 1e-12)
 on a common subset of rates; chaindiff's tolerance is tightened from 1e-7 until its
-error is no worse than DOP853's, so the ratios are quoted at equal accuracy. scipy is timed on a subset of rates (its
-per-rate cost does not depend on the batch); chaindiff's compile time is reported apart.
+error is no worse than either scipy method's, so every ratio is quoted at equal (or
+better) accuracy. scipy is timed on a subset of rates (its per-rate cost does not
+depend on the batch); chaindiff's compile time is reported apart.
 
 chaindiff runs two ways, both on every core: in worker processes (`chaindiff.Workers`,
 one per core, each pinned to its core: the headline number), and in this process with
@@ -106,7 +107,7 @@ def measure(quick, workers):
             solver = cd.Solver(name="tsit5", rtol=rtol, atol=rtol * 1e-2)
             check = cd.sweep(chain, probe, solver=solver, progress=False)
             err_cd = float(np.max(np.abs(check.time / reference.time - 1)))
-            if err_cd <= err_sp["DOP853"]:
+            if err_cd <= min(err_sp.values()):  # no worse than either scipy method
                 break
         for m in sizes:
             rates = np.geomspace(1.0, 100.0, m)
