@@ -60,12 +60,15 @@ class Workers:
         x64 = bool(jax.config.jax_enable_x64)
         self.count = count
         self.pinned = pin
+        self._closed = False
         self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64))
 
     def run(self, fn, shared, batches):
         """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
 
         `shared` (a tuple, pickled once) is unpickled once per worker and call."""
+        if self._closed:
+            raise ChainDiffError("this Workers pool is closed; open a new one")
         blob = pickle.dumps(shared)
         key = hashlib.sha1(blob).hexdigest()
         futures = {}
@@ -88,6 +91,7 @@ class Workers:
 
     def close(self) -> None:
         """Stop the workers (pending tasks are cancelled)."""
+        self._closed = True
         self._pool.shutdown(wait=True, cancel_futures=True)
 
     def __enter__(self) -> Workers:

@@ -22,6 +22,8 @@ def test_worker_sweep_equals_the_in_process_sweep(quintic_pair):
             np.testing.assert_allclose(there.time, here.time, rtol=1e-12)
             np.testing.assert_array_equal(there.ambiguous, here.ambiguous)
             assert len(set(here.element)) == 2  # the range crosses the critical rate
+    with pytest.raises(cd.ChainDiffError, match="closed"):
+        cd.sweep(quintic_pair, rates, workers=workers)
 
 
 def test_workers_need_a_positive_count():
