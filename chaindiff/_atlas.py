@@ -22,6 +22,7 @@ from ._schedule import DEFAULT_MOTOR
 from ._solver import Solver
 from ._stage import CONTRACT, EXTEND
 from ._start import Handoff
+from ._workers import Workers
 
 
 @dataclass(frozen=True)
@@ -112,45 +113,69 @@ def atlas(
     motor: tuple[float, float] = DEFAULT_MOTOR,
     solver: Solver = Solver(),
     progress: bool = False,
+    workers: Workers | None = None,
 ) -> Atlas:
     """Explore every extension and contraction order of `chain` within `motor` (|v|
-    range, mm/s) and replay every cycle found. Progress on stderr if `progress`."""
+    range, mm/s) and replay every cycle found. Progress on stderr if `progress`.
+
+    With `workers` (a `Workers` pool), the contractions after each extension order,
+    and their replays, run in the worker processes: the same atlas, in a fraction of
+    the time for a chain with many orders (each worker compiles once)."""
     runner = StageRunner(chain, motor, solver)
     n = chain.n
     start = Handoff(chain.rest_state(), [0] * n)
     extensions = _explore(runner, start, 0.0, EXTEND, tuple(range(1, n + 1)))
-    cycles: list[Cycle] = []
-    edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
-    t0 = time.perf_counter()
-    done, total = 0, factorial(n) ** 2
     contract_orders = list(itertools.permutations(range(1, n + 1)))
+    cycles: list[Cycle] = []
+    reached = []
     for ext_order, ext_result in extensions.items():
         if isinstance(ext_result, str):
             cycles += [Cycle(ext_order, c, False, ext_result) for c in contract_orders]
-            done += len(contract_orders)
-            _report(progress, done, total, t0)
-            continue
-        ext_stages, handoff = ext_result
-        contractions = _explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
-        for con_order, con_result in contractions.items():
-            if isinstance(con_result, str):
-                cycles.append(Cycle(ext_order, con_order, False, con_result))
-            else:
-                stages = ext_stages + con_result[0]
-                try:
-                    plan = verify(chain, stages, solver)
-                except PlanError as err:
-                    cycles.append(Cycle(ext_order, con_order, False, str(err)))
-                else:
-                    cycles.append(Cycle(ext_order, con_order, True, plan=plan))
-                    for s in stages:
-                        edges.setdefault((s.state, s.next_state), []).append(s.rates)
-            done += 1
-            _report(progress, done, total, t0)
+        else:
+            reached.append((ext_order, *ext_result))
+    shared = (chain, runner.motor, solver)
+    if workers is not None:
+        results = workers.run(_contract_cycles, shared, reached)
+    else:
+        results = ((k, _contract_cycles(*shared, item)) for k, item in enumerate(reached))
+    t0 = time.perf_counter()
+    done, total = len(cycles), factorial(n) ** 2
+    found: list[list[Cycle] | None] = [None] * len(reached)
+    for k, part in results:
+        found[k] = part
+        done += len(part)
+        _report(progress, done, total, t0)
     if progress:
         sys.stderr.write("\n")
+    edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
+    for part in found:  # in extension order, whatever order the workers finished in
+        cycles += part
+        for c in part:
+            for s in c.plan.stages if c.plan else ():
+                edges.setdefault((s.state, s.next_state), []).append(s.rates)
     cycles.sort(key=lambda c: (c.extend, c.contract))
     return Atlas(n, runner.motor, cycles, edges)
+
+
+def _contract_cycles(chain: Chain, motor, solver: Solver, reached) -> list[Cycle]:
+    """Every contraction order after one extension order (`reached` = the order, its
+    stages and the handoff it ends in), each cycle found replayed."""
+    ext_order, ext_stages, handoff = reached
+    runner = StageRunner(chain, motor, solver)
+    n = chain.n
+    contractions = _explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
+    cycles = []
+    for con_order, con_result in contractions.items():
+        if isinstance(con_result, str):
+            cycles.append(Cycle(ext_order, con_order, False, con_result))
+            continue
+        try:
+            plan = verify(chain, ext_stages + con_result[0], solver)
+        except PlanError as err:
+            cycles.append(Cycle(ext_order, con_order, False, str(err)))
+        else:
+            cycles.append(Cycle(ext_order, con_order, True, plan=plan))
+    return cycles
 
 
 def _explore(runner: StageRunner, start: Handoff, t0: float, direction: int, remaining: tuple[int, ...]):

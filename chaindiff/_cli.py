@@ -77,13 +77,7 @@ def _parser() -> argparse.ArgumentParser:
     swp = command("sweep", "classify a batch of rates: which element snaps first at each", direction=True, initial=True)
     swp.add_argument("--rates", required=True, help="LO:HI:COUNT of |v| in mm/s")
     swp.add_argument("--log", action="store_true", help="log-spaced rates (default linear)")
-    swp.add_argument(
-        "--workers",
-        type=int,
-        help="run the chunks in K worker processes, each pinned to one CPU core (0: one per core; "
-        "default: in this process). Pays a start-up and a compilation per worker (~10 s); "
-        "faster for long sweeps",
-    )
+    _workers_option(swp, "the chunks", "long sweeps")
 
     eq = command("equilibria", "all equilibria at a total length, with their stability", accuracy=False)
     eq.add_argument("--length", type=float, required=True, help="total length L in mm")
@@ -96,6 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     atl = command("atlas", "every extension and contraction order: which of the (N!)^2 cycles one motor can drive")
     atl.add_argument("--rates", help="motor range of |v| as LO:HI in mm/s (default from the scene, else 1:100)")
     atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
+    _workers_option(atl, "the contractions after each extension order", "chains of four or more elements")
 
     mech = command("mechanism", "complete cycles at given rates with the three-link mechanism's joint angles")
     mech.add_argument("--rates", required=True, help="|v| of each cycle in mm/s, e.g. 20,32 (slow and fast)")
@@ -163,6 +158,29 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         _say("chaindiff: interrupted; nothing written")
         return 130
+
+
+def _workers_option(parser, what: str, worth: str) -> None:
+    parser.add_argument(
+        "--workers",
+        type=int,
+        help=f"run {what} in K worker processes, each pinned to one CPU core (0: one per core; "
+        f"default: in this process). Pays a start-up and a compilation per worker (~10-20 s); "
+        f"worth it for {worth}",
+    )
+
+
+def _workers(args):
+    """A `Workers` pool for `--workers K` (a context manager), or a null context."""
+    import contextlib
+
+    if args.workers is None:
+        return contextlib.nullcontext()
+    if args.workers < 0:
+        raise _UsageError("--workers must be 0 (one per core) or a positive count")
+    from ._workers import Workers
+
+    return Workers(args.workers or None)
 
 
 class _UsageError(Exception):
@@ -375,15 +393,8 @@ def _sweep(args, scene, initial) -> int:
     speeds = np.geomspace(lo, hi, count) if args.log else np.linspace(lo, hi, count)
     t0 = time.perf_counter()
     _say(f"sweep of {scene.name}: {count} rates, {args.direction} ...")
-    if args.workers is not None and args.workers < 0:
-        raise _UsageError("--workers must be 0 (one per core) or a positive count")
-    if args.workers is None:
-        result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None)
-    else:
-        from ._workers import Workers
-
-        with Workers(args.workers or None) as workers:
-            result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None, workers=workers)
+    with _workers(args) as workers:
+        result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None, workers=workers)
     _say(f"done in {time.perf_counter() - t0:.1f} s ({count / (time.perf_counter() - t0):.0f} rates/s)")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
@@ -579,7 +590,8 @@ def _atlas(args, scene, initial) -> int:
     _say(
         f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
     )
-    result = atlas(scene.chain, motor, scene.solver, progress=True)
+    with _workers(args) as workers:
+        result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers)
     _say(f"done in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)

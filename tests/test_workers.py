@@ -1,31 +1,53 @@
-"""Sweeps in worker processes (one per core, pinned) equal the in-process sweep."""
+"""Sweeps and atlases in worker processes (one per core, pinned) equal the same work
+done in process."""
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import chaindiff as cd
 
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
-def test_worker_sweep_equals_the_in_process_sweep(quintic_pair):
+
+@pytest.fixture(scope="module")
+def workers():
+    with cd.Workers(2) as pool:
+        yield pool
+
+
+def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers):
     # Both directions, 41 rates in chunks of 8 (six chunks, the last one padded), two
     # workers: every chunk is a task, so both workers and the padding are exercised.
     rates = np.geomspace(5.0, 100.0, 41)
-    with cd.Workers(2) as workers:
-        for direction in ("extend", "contract"):
-            here = cd.sweep(quintic_pair, rates, direction, chunk=8, progress=False)
-            there = cd.sweep(quintic_pair, rates, direction, chunk=8, progress=False, workers=workers)
-            np.testing.assert_array_equal(there.element, here.element)
-            assert there.next_state == here.next_state
-            assert there.ok.all() and there.result == here.result
-            # The same compiled solve on one CPU device: equal up to the vectorisation
-            # of a different batch split (last bits).
-            np.testing.assert_allclose(there.time, here.time, rtol=1e-12)
-            np.testing.assert_array_equal(there.ambiguous, here.ambiguous)
-            assert len(set(here.element)) == 2  # the range crosses the critical rate
-    with pytest.raises(cd.ChainDiffError, match="closed"):
-        cd.sweep(quintic_pair, rates, workers=workers)
+    for direction in ("extend", "contract"):
+        here = cd.sweep(quintic_pair, rates, direction, chunk=8, progress=False)
+        there = cd.sweep(quintic_pair, rates, direction, chunk=8, progress=False, workers=workers)
+        np.testing.assert_array_equal(there.element, here.element)
+        assert there.next_state == here.next_state
+        assert there.ok.all() and there.result == here.result
+        # The same compiled solve on one CPU device: equal up to the vectorisation
+        # of a different batch split (last bits).
+        np.testing.assert_allclose(there.time, here.time, rtol=1e-12)
+        np.testing.assert_array_equal(there.ambiguous, here.ambiguous)
+        assert len(set(here.element)) == 2  # the range crosses the critical rate
 
 
-def test_workers_need_a_positive_count():
+def test_worker_atlas_equals_the_in_process_atlas(workers):
+    # Six extension orders, so six tasks over the two workers.
+    three = cd.load_scene(CONFIGS / "three_element.yaml").chain
+    here = cd.atlas(three).to_dict()
+    there = cd.atlas(three, workers=workers).to_dict()
+    assert there["cycles_achievable"] == here["cycles_achievable"] == 36
+    assert json.dumps(there) == json.dumps(here)  # every interval, rate and reason
+
+
+def test_a_closed_pool_or_no_workers_is_refused(quintic_pair):
     with pytest.raises(cd.ChainDiffError, match="at least 1"):
         cd.Workers(0)
+    pool = cd.Workers(1)
+    pool.close()
+    with pytest.raises(cd.ChainDiffError, match="closed"):
+        cd.sweep(quintic_pair, [10.0, 20.0], workers=pool)
