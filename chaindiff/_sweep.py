@@ -93,8 +93,8 @@ def sweep(
       one compilation serves all.
     - `progress`: a progress bar on stderr (default: when there is more than one chunk).
     - `workers`: a `Workers` pool: each chunk runs in a worker process pinned to one
-      core (several times faster on a multi-core CPU than host devices in one
-      process; `_workers`). Default: in this process, split over its devices.
+      core (2-2.3 times the throughput of two host devices in one process on 2 CPU
+      cores; `_workers`). Default: in this process, split over its devices.
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
     """

@@ -1,4 +1,4 @@
-"""Worker processes for batched sweeps: one process per CPU core, each pinned to it.
+"""Worker processes for sweeps and atlases: one process per CPU core, each pinned to it.
 
 Why processes: XLA's CPU runtime hands the many small kernels of a vmapped solve
 between the threads of a pool that spans every core, and host devices of one process
@@ -12,7 +12,8 @@ process with two host devices 2200-2800 rates/s, one process pinned to one core
         result = sweep(chain, rates, workers=workers)
 
 Every batch of a sweep is one task, handed to whichever worker is free, slowest
-(lowest |v|) first. A worker compiles each batch shape once and keeps it for the
+(lowest |v|) first; in an atlas, the contractions after each extension order are one
+task (`atlas(..., workers=...)`). A worker compiles each batch shape once and keeps it for the
 pool's lifetime, so keep one pool open across sweeps. Workers run on the CPU in the
 parent's float precision; results equal the in-process sweep's (tests/test_workers.py).
 Workers are started with "spawn", which re-imports the main script: as with any
