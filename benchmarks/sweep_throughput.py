@@ -13,7 +13,8 @@ depend on the batch); chaindiff's compile time is reported apart.
 chaindiff runs two ways, both on every core: in worker processes (`chaindiff.Workers`,
 one per core, each pinned to its core: the headline number), and in this process with
 one XLA host device per core (set here through XLA_FLAGS; --one-device for a single
-device). scipy's loop uses one core, as a user's loop would.
+device). On a GPU (or any non-CPU default backend) there are no workers and the
+in-process path is the headline. scipy's loop uses one core, as a user's loop would.
 
     python benchmarks/sweep_throughput.py [--quick] [--one-device]
 
@@ -23,6 +24,7 @@ Writes benchmarks/out/sweep_throughput.csv.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import os
 import sys
@@ -73,7 +75,9 @@ def time_sweep(chain, rates, solver, chunk, workers=None):
 
 def main(quick: bool = False):
     OUT.mkdir(parents=True, exist_ok=True)
-    with cd.Workers() as workers:
+    # Workers are a CPU device's answer; on a GPU the in-process path is the headline.
+    cpu = jax.default_backend() == "cpu"
+    with cd.Workers() if cpu else contextlib.nullcontext() as workers:
         rows = measure(quick, workers)
     with open(OUT / "sweep_throughput.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -81,7 +85,8 @@ def main(quick: bool = False):
         w.writerows(rows)
     print(
         f"wrote {OUT / 'sweep_throughput.csv'} ({os.cpu_count()} CPUs, {jax.devices()[0].platform}, "
-        f"{len(jax.devices())} device(s) in process, {workers.count} workers, pinned: {workers.pinned})"
+        f"{len(jax.devices())} device(s) in process"
+        + (f", {workers.count} workers, pinned: {workers.pinned})" if workers else ", no workers)")
     )
 
 
@@ -112,8 +117,11 @@ def measure(quick, workers):
         for m in sizes:
             rates = np.geomspace(1.0, 100.0, m)
             chunk = min(cd.default_chunk(chain.state_size, m), m)
-            result, run_s, compile_s = time_sweep(chain, rates, solver, chunk, workers)
+            if workers is not None:
+                result, run_s, compile_s = time_sweep(chain, rates, solver, chunk, workers)
             here, here_s, here_compile_s = time_sweep(chain, rates, solver, chunk)
+            if workers is None:
+                result, run_s, compile_s = here, here_s, here_compile_s
             assert result.ok.all() and np.array_equal(result.element, here.element)
             row = dict(
                 n=n,
