@@ -127,19 +127,17 @@ def time_demo(k: int) -> dict:
 
 def main(demos: list[int]):
     OUT.mkdir(parents=True, exist_ok=True)
-    rows = [measure(n) for n in (2, 4, 8)]
-    with open(OUT / "design_cost.csv", "w", newline="") as f:
+    write_csv(OUT / "design_cost.csv", [measure(n) for n in (2, 4, 8)])
+    if demos:
+        write_csv(OUT / "design_demos.csv", [time_demo(k) for k in demos])
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    print(f"wrote {OUT / 'design_cost.csv'}")
-    if demos:
-        rows = [time_demo(k) for k in demos]
-        with open(OUT / "design_demos.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
-        print(f"wrote {OUT / 'design_demos.csv'}")
+    print(f"wrote {path}")
 
 
 def eqx_jit_loss(designer):

@@ -117,11 +117,9 @@ def measure(quick, workers):
         for m in sizes:
             rates = np.geomspace(1.0, 100.0, m)
             chunk = min(cd.default_chunk(chain.state_size, m), m)
-            if workers is not None:
-                result, run_s, compile_s = time_sweep(chain, rates, solver, chunk, workers)
+            timed = time_sweep(chain, rates, solver, chunk, workers) if workers else None
             here, here_s, here_compile_s = time_sweep(chain, rates, solver, chunk)
-            if workers is None:
-                result, run_s, compile_s = here, here_s, here_compile_s
+            result, run_s, compile_s = timed or (here, here_s, here_compile_s)
             assert result.ok.all() and np.array_equal(result.element, here.element)
             row = dict(
                 n=n,

@@ -22,7 +22,7 @@ from ._schedule import DEFAULT_MOTOR
 from ._solver import Solver
 from ._stage import CONTRACT, EXTEND
 from ._start import Handoff
-from ._workers import Workers
+from ._workers import Workers, run_tasks
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,7 @@ def atlas(
             cycles += [Cycle(ext_order, c, False, ext_result) for c in contract_orders]
         else:
             reached.append((ext_order, *ext_result))
-    shared = (chain, runner.motor, solver)
-    if workers is not None:
-        results = workers.run(_contract_cycles, shared, reached)
-    else:
-        results = ((k, _contract_cycles(*shared, item)) for k, item in enumerate(reached))
+    results = run_tasks(workers, _contract_cycles, (chain, runner.motor, solver), reached)
     t0 = time.perf_counter()
     done, total = len(cycles), factorial(n) ** 2
     found: list[list[Cycle] | None] = [None] * len(reached)

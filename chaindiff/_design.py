@@ -38,6 +38,8 @@ from ._targets import DesignSpec, Target
 
 CHECKPOINT_VERSION = 1
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
+# the trust region that enforces it: updates scaled down to that norm when longer
+TRUST_REGION = optax.clip_by_global_norm(CASCADE_STEP)
 
 
 class DesignError(ChainDiffError):
@@ -100,14 +102,6 @@ def _by_stage(brackets, values) -> dict[int, list]:
         if pair.gap is None and v is not None:
             out.setdefault(pair.stage, []).append((pair, float(v)))
     return out
-
-
-def _within(updates, radius: float):
-    """`updates` scaled down to a 2-norm of at most `radius`."""
-    norm = float(optax.global_norm(updates))
-    if norm <= radius:
-        return updates
-    return jax.tree.map(lambda x: x * (radius / norm), updates)
 
 
 def _runtime_message(err: Exception) -> str:
@@ -430,7 +424,7 @@ class Designer:
                     # a trust region: the cascade term makes the loss rougher (its
                     # samples move with the intervals), and a full step can snap
                     # the intervals shut
-                    updates = _within(updates, CASCADE_STEP)
+                    updates, _ = TRUST_REGION.update(updates, TRUST_REGION.init(u))
                 u = optax.apply_updates(u, updates)
                 step += 1
                 if checkpoint is not None and step % spec.checkpoint_every == 0:

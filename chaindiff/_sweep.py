@@ -23,7 +23,7 @@ from ._sharding import padded_size, sharded_map
 from ._solver import Solver, _resolvable
 from ._stage import Crossing, first_crossing
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
-from ._workers import Workers
+from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
 # is below AMBIGUITY x rtol. The distances' error is far smaller (critical rates come
@@ -115,11 +115,7 @@ def sweep(
     size = min(chunk, speeds.size) if workers is not None else padded_size(min(chunk, speeds.size))
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
-    shared = (chain, y0, jnp.asarray(mask), d, solver)
-    if workers is not None:
-        results = workers.run(_classify, shared, batches)
-    else:
-        results = ((k, _classify(*shared, batch)) for k, batch in enumerate(batches))
+    results = run_tasks(workers, _classify, (chain, y0, jnp.asarray(mask), d, solver), batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
     time_ = np.empty(speeds.size)

@@ -67,7 +67,8 @@ class Workers:
     def run(self, fn, shared, batches):
         """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
 
-        `shared` (a tuple, pickled once) is unpickled once per worker and call."""
+        `shared` (a tuple) is pickled once per call and unpickled once per worker
+        while it stays the same."""
         if self._closed:
             raise ChainDiffError("this Workers pool is closed; open a new one")
         blob = pickle.dumps(shared)
@@ -83,8 +84,7 @@ class Workers:
                     yield futures[future], future.result()
         except BrokenProcessPool as err:
             raise ChainDiffError(
-                f"a sweep worker process died ({err}); it may have run out of memory: use fewer workers "
-                "or smaller chunks"
+                f"a worker process died ({err}); it may have run out of memory: use fewer workers or smaller chunks"
             ) from err
         finally:
             for future in futures:
@@ -100,6 +100,16 @@ class Workers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def run_tasks(workers: Workers | None, fn, shared: tuple, items):
+    """Yield `(k, fn(*shared, items[k]))` for every item: in `workers` as the tasks
+    finish, or one by one in this process where `workers` is None."""
+    if workers is not None:
+        yield from workers.run(fn, shared, items)
+    else:
+        for k, item in enumerate(items):
+            yield k, fn(*shared, item)
 
 
 def _start_worker(slots, x64: bool) -> None:

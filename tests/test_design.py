@@ -303,8 +303,11 @@ def test_an_error_inside_compiled_code_is_reported_by_its_message():
 
 
 def test_the_cascade_trust_region_only_shortens_long_steps():
-    from chaindiff._design import _within
+    from chaindiff._design import CASCADE_STEP, TRUST_REGION
 
-    long, short = jnp.asarray([3.0, 4.0]), jnp.asarray([0.03, 0.04])
-    np.testing.assert_allclose(np.asarray(_within(long, 0.5)), [0.3, 0.4], rtol=1e-15)
-    assert _within(short, 0.5) is short
+    def step(updates):
+        return np.asarray(TRUST_REGION.update(jnp.asarray(updates), TRUST_REGION.init(None))[0])
+
+    long, short = [30 * CASCADE_STEP, 40 * CASCADE_STEP], [0.3 * CASCADE_STEP, 0.4 * CASCADE_STEP]
+    np.testing.assert_allclose(step(long), [0.6 * CASCADE_STEP, 0.8 * CASCADE_STEP], rtol=1e-15)  # norm 50 -> 1
+    np.testing.assert_array_equal(step(short), short)  # norm 0.5: untouched
