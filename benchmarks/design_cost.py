@@ -1,168 +1,176 @@
-"""What a design step costs: one loss evaluation, one gradient (reverse mode through
-the solves and the implicit-function critical rates), and the same gradient by
-central finite differences (2 P loss evaluations for P tuned coefficients), for
-chains of N = 2, 4, 8 quintic elements; and the wall time of the shipped demos.
+"""What a design costs: each shipped demo run as a user runs it (`chaindiff design`, a
+whole process: import, compilation, the loop, the verification, the files), cold (an
+empty compilation cache) and warm (a second run, the cache filled), against a baseline
+checkout of chaindiff (another commit, checked out beside this one) in the same run.
 
-Each chain gets two extension targets from rest: element 1 below its first critical
-rate and element N above its last one, with a gap around each, so the loss has
-margin and critical-rate terms. Times are minima of repeats after compilation
-(reported apart). Writes benchmarks/out/design_cost.csv.
+Each run is split by the time its progress lines reach this script: from the start of
+the process to step 0 (import, the verification before the loop, and the first step
+with its tracing and compilation), the loop, and what comes after it (the
+verification and the files). The step cost is the median step (this checkout's report
+times every step; the baseline's is its loop over its steps). Also the peak memory
+(resident set) of the process and what the run reached.
 
-Each demo named by --demos (default 1; demo 2 takes about 10 minutes) is run as
-`chaindiff design` runs it, verification included (its whole-cycle atlases, its
-Monte-Carlo check), and timed from start to end, compilation included. Writes
-benchmarks/out/design_demos.csv.
+    git worktree add ../baseline <commit>      # the commit to compare against
+    python benchmarks/design_cost.py --baseline ../baseline [--demos 1,2,3]
 
-    python benchmarks/design_cost.py [--demos 1,2,3 | --demos none]
+Writes benchmarks/out/design_cost.csv and design_cost.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
+import os
+import re
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from sweep_throughput import graded_chain  # noqa: E402
-
-import chaindiff as cd  # noqa: E402
-from chaindiff._design import Designer  # noqa: E402
-
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "out"
-
-
-def timed(fn, repeats=3):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    best = first
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return best, max(first - best, 0.0)
-
-
-def measure(n: int) -> dict:
-    chain = graded_chain(n)
-    crit = cd.critical_rates(chain, rates=(0.5, 300.0)).critical_rates
-    targets = (
-        cd.Target(+1, 1, (1.0, 0.95 * crit[0])),
-        cd.Target(+1, n, (1.05 * crit[-1], 2.0 * crit[-1])),
-    )
-    spec = cd.DesignSpec(tune=tuple(range(1, n + 1)), targets=targets, samples=4, margin=1e-3)
-    designer = Designer(chain, spec, log=lambda m: None)
-    u = jnp.zeros_like(jnp.asarray(designer.problem.theta0))
-    brackets = designer.brackets(u)
-    loss = eqx_jit_loss(designer)
-    t_loss, c_loss = timed(lambda: loss(u, brackets))
-    t_grad, c_grad = timed(lambda: designer._step(u, brackets)[-1])
-    flat = np.asarray(u).ravel()
-
-    def fd(h=1e-6):
-        out = []
-        for k in range(flat.size):
-            e = np.zeros_like(flat)
-            e[k] = h
-            plus = float(loss(jnp.asarray(flat + e).reshape(u.shape), brackets))
-            minus = float(loss(jnp.asarray(flat - e).reshape(u.shape), brackets))
-            out.append((plus - minus) / (2 * h))
-        return jnp.asarray(out)
-
-    t_fd, _ = timed(fd, repeats=1)
-    print(
-        f"N={n}: {flat.size} coefficients, {len(brackets)} critical terms: loss {t_loss * 1e3:.1f} ms, "
-        f"gradient {t_grad * 1e3:.1f} ms, finite differences {t_fd * 1e3:.0f} ms ({t_fd / t_grad:.0f}x); "
-        f"compile {c_loss:.1f} s + {c_grad:.1f} s",
-        flush=True,
-    )
-    return dict(
-        n=n,
-        params=flat.size,
-        critical_terms=len(brackets),
-        loss_s=t_loss,
-        grad_s=t_grad,
-        fd_grad_s=t_fd,
-        fd_over_grad=t_fd / t_grad,
-        compile_loss_s=c_loss,
-        compile_grad_s=c_grad,
-    )
-
-
 DEMOS = {
     1: "configs/paper_two_element_poly_design.yaml",
     2: "configs/four_element_design.yaml",
     3: "configs/robust_two_element_design.yaml",
 }
 
+# Runs `chaindiff design` in this process and prints its peak resident set (kB) last.
+RUNNER = """
+import resource, sys
+sys.path.insert(0, sys.argv[1])
+from chaindiff._cli import main
+code = main(sys.argv[2:])
+print("PEAK_KB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "EXIT", code, file=sys.stderr)
+"""
 
-def time_demo(k: int) -> dict:
-    scene = cd.load_scene(ROOT / DEMOS[k])
-    t0 = time.perf_counter()
-    result = cd.design(scene.chain, scene.design, scene.solver, log=lambda m: None)
-    seconds = time.perf_counter() - t0
-    v = result.verification
-    row = dict(demo=k, config=DEMOS[k], steps=result.steps, stop_reason=result.stop_reason)
-    row.update(verified=bool(v["met"]), seconds=seconds)
-    if "atlas" in v:
-        row["result"] = f"{v['atlas']['cycles_achievable']} of {v['atlas']['cycles_total']} cycles"
-    elif "monte_carlo" in v:
-        mc = v["monte_carlo"]
-        row["result"] = f"P(all targets) = {mc['probability']:.3f} +- {mc['stderr']:.3f}"
+
+def run_demo(code_root: Path, demo: int, out: Path, cache: Path | None) -> dict:
+    """One whole-process design run of `demo` with the chaindiff at `code_root`."""
+    env = dict(os.environ)
+    env.pop("EQX_ON_ERROR", None)
+    if cache is None:
+        env["CHAINDIFF_CACHE_DIR"] = "off"
     else:
-        row["result"] = f"critical rates {[s['critical_rates'] for s in v['stages']]}"
-    print(f"demo {k}: {row['stop_reason']}; verified {row['verified']}; {row['result']}; {seconds:.0f} s")
+        env["CHAINDIFF_CACHE_DIR"] = str(cache)
+    env["PYTHONPATH"] = str(code_root)
+    scene = code_root / DEMOS[demo]
+    cmd = [sys.executable, "-c", RUNNER, str(code_root), "design", str(scene), "--out", str(out), "--json"]
+    stamps = []  # (seconds since the start, line) of every line of progress
+    with tempfile.TemporaryFile("w+") as stdout:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, env=env, stdout=stdout, stderr=subprocess.PIPE, text=True, cwd=code_root)
+        for line in proc.stderr:
+            stamps.append((time.perf_counter() - t0, line.rstrip("\n")))
+        proc.wait()
+        wall = time.perf_counter() - t0
+        stdout.seek(0)
+        text = stdout.read()
+    log = "\n".join(line for _, line in stamps)
+    peak = re.search(r"PEAK_KB (\d+) EXIT (\d+)", log)
+    if peak is None:
+        raise RuntimeError(f"demo {demo} failed under {code_root}:\n{log[-3000:]}")
+    doc = json.loads(text.strip().splitlines()[-1])
+    steps = [t for t, line in stamps if re.match(r"step +\d+ ", line)]
+    row = {
+        "wall_s": wall,
+        "peak_mb": int(peak.group(1)) / 1024,
+        "exit": int(peak.group(2)),
+        "steps": doc["steps"],
+        "verified": doc["verified"],
+        "result": _result(doc),
+        # from the start of the process to step 0's progress line, and the steps after it
+        "before_step_0_s": steps[0] if steps else float("nan"),
+        "loop_s": steps[-1] - steps[0] if steps else float("nan"),
+        "after_loop_s": wall - steps[-1] if steps else float("nan"),
+    }
+    t = doc.get("timings")
+    row["step_median_s"] = t["step_median_s"] if t else row["loop_s"] / max(len(steps) - 1, 1)
+    # this checkout's own breakdown (the baseline has none): the checks before the loop
+    # (the first step compiles beside them), what was left of that compilation, the
+    # verification after it
+    for key in ("verification_before_s", "first_step_wait_s", "verification_after_s"):
+        row[key] = t[key] if t else float("nan")
     return row
 
 
-def main(demos: list[int]):
+def _result(doc: dict) -> str:
+    after = doc["after"]
+    if "atlas" in after:
+        a = after["atlas"]
+        width = (a["narrowest_interval"] or {}).get("width", 0.0)
+        return f"{a['cycles_achievable']} of {a['cycles_total']} cycles, narrowest {width:.2f} mm/s"
+    if "monte_carlo" in after:
+        mc = after["monte_carlo"]
+        return f"P(all targets) {mc['probability']:.3f} +- {mc['stderr']:.3f}"
+    rates = [s["critical_rates"] for s in after["stages"]]
+    return "critical rates " + " / ".join(", ".join(f"{r:.4f}" for r in rs) for rs in rates)
+
+
+def main(demos: list[int], baseline: Path | None) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
-    write_csv(OUT / "design_cost.csv", [measure(n) for n in (2, 4, 8)])
-    if demos:
-        write_csv(OUT / "design_demos.csv", [time_demo(k) for k in demos])
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+    rows = []
+    work = Path(tempfile.mkdtemp(prefix="design_cost_"))
+    try:
+        for demo in demos:
+            cache = work / f"cache{demo}"
+            for label in ("cold", "warm"):
+                row = run_demo(ROOT, demo, work / f"new{demo}{label}" / "out.yaml", cache)
+                rows.append({"demo": demo, "code": "this checkout", "cache": label, **row})
+                _say(rows[-1])
+            if baseline is not None:
+                row = run_demo(baseline, demo, work / f"old{demo}" / "out.yaml", None)
+                rows.append({"demo": demo, "code": f"baseline {_commit(baseline)}", "cache": "none", **row})
+                _say(rows[-1])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+    with open(OUT / "design_cost.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    print(f"wrote {path}")
+    lines = [
+        f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores; this checkout {_commit(ROOT)}.",
+        "",
+        "| demo | code | cache | wall (s) | to step 0 (s) | of it: checks / compile left (s) | loop (s) "
+        "| after it (s) | of it: verification (s) | step (ms) | steps | peak (MB) | result |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['demo']} | {r['code']} | {r['cache']} | {r['wall_s']:.1f} | {r['before_step_0_s']:.1f} | "
+            f"{r['verification_before_s']:.1f} / {r['first_step_wait_s']:.1f} | {r['loop_s']:.1f} | "
+            f"{r['after_loop_s']:.1f} | {r['verification_after_s']:.1f} | {1e3 * r['step_median_s']:.0f} | "
+            f"{r['steps']} | {r['peak_mb']:.0f} | {r['result']} |"
+        )
+    (OUT / "design_cost.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(f"wrote {OUT / 'design_cost.csv'} and {OUT / 'design_cost.md'}")
 
 
-def eqx_jit_loss(designer):
-    """The loss alone, no gradient: its margin and constraint terms (one compiled
-    call), and the critical-rate terms from each bracket's critical rate (one compiled
-    bisection shared by all pairs), as a design step assembles it."""
-    import equinox as eqx
+def _commit(root: Path) -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
 
-    problem = designer.problem
-    rest = eqx.filter_jit(lambda u: problem.rest_loss(u)[0])
 
-    def loss(u, brackets):
-        chain = problem.chain_of(u)
-        pairs = [pair for pair, _ in brackets]
-        roots = [
-            jnp.abs(cd.critical_rate(chain, bracket, p.a, p.b, p.direction, designer._initial(p), designer.solver))
-            for p, bracket in brackets
-        ]
-        return rest(u) + sum(problem.critical_terms(pairs, roots).values())
-
-    return loss
+def _say(row: dict) -> None:
+    print(
+        f"demo {row['demo']} ({row['code']}, cache {row['cache']}): {row['wall_s']:.1f} s, "
+        f"peak {row['peak_mb']:.0f} MB, {row['steps']} steps, {row['result']}",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--demos", default="1", help="comma-separated demo numbers (1, 2, 3), or none")
-    arg = parser.parse_args().demos
-    main([] if arg == "none" else [int(k) for k in arg.split(",")])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demos", default="1,2,3", help="comma-separated demo numbers (1, 2, 3)")
+    parser.add_argument("--baseline", type=Path, help="a checkout of another commit to compare against")
+    args = parser.parse_args()
+    main([int(k) for k in args.demos.split(",")], args.baseline)

@@ -7,9 +7,25 @@ float64 is not switched on here; entry points (the CLI, the tests) do it with
 
 from ._analytic import two_element_closed_form, two_element_linear
 from ._atlas import Atlas, Cycle, atlas
+from ._cache import enable_compilation_cache
 from ._chain import Chain, Element
 from ._critical import CriticalRates, Interval, critical_rate, critical_rates
-from ._design import Designer, DesignError, DesignResult, design
+from ._design import (
+    Constraints,
+    DesignError,
+    DesignProblem,
+    DesignResult,
+    DesignSpec,
+    DesignState,
+    MonteCarlo,
+    Robust,
+    Target,
+    design,
+    monte_carlo,
+    perturbed,
+)
+from ._design import run as design_run
+from ._design import step as design_step
 from ._equilibria import (
     Branch,
     Equilibrium,
@@ -25,16 +41,14 @@ from ._errors import ChainDiffError, LawError, SceneError, SolverError
 from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
 from ._plan import Plan, PlanError, Stage, plan_cycle
-from ._robust import MonteCarlo, monte_carlo, perturbed
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._sharding import initialize_distributed
 from ._simulate import Simulation, Transition, default_duration, simulate
-from ._solver import ACCURACY, Solver
+from ._solver import ACCURACY, RESULTS, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
 from ._sweep import Sweep, default_chunk, sweep
-from ._targets import Constraints, DesignSpec, Robust, Target
 from ._workers import Workers
 
 __all__ = [
@@ -42,16 +56,21 @@ __all__ = [
     "DesignError",
     "DesignResult",
     "DesignSpec",
-    "Designer",
+    "DesignProblem",
+    "DesignState",
+    "enable_compilation_cache",
     "MonteCarlo",
     "Robust",
     "Target",
     "Workers",
     "design",
+    "design_run",
+    "design_step",
     "initialize_distributed",
     "monte_carlo",
     "perturbed",
     "ACCURACY",
+    "RESULTS",
     "Atlas",
     "Branch",
     "Cycle",

@@ -42,7 +42,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ._errors import LawError
-from ._laws import AbstractLaw, Extrema, phase_of
+from ._laws import NEVER, AbstractLaw, Extrema, phase_of
 
 # Default internal damping of a folding series spring, as a fraction of the smallest
 # node damping: fast enough that the internal node is slaved to the quasi-static
@@ -238,6 +238,23 @@ class Chain(eqx.Module):
             fields.append(out)
         return Extrema(*fields)
 
+    def law_range(self, extrema: Extrema | None = None) -> tuple[Float[Array, " n"], Float[Array, " n"]] | None:
+        """Per element, the bistable-part elongations (mm) between which its law is
+        valid (`AbstractLaw.valid_range`: it turns over beyond them), or None where no
+        law of the chain can turn over (tri-linear laws), so that solves of such a
+        chain carry no guard at all. `extrema` may be passed in when computed."""
+        if not any(laws.can_turn_over for laws in self.laws):
+            return None
+        extrema = self.extrema() if extrema is None else extrema
+        lo, hi = jnp.full(self.n, -NEVER), jnp.full(self.n, NEVER)
+        for laws, idx in zip(self.laws, self.law_index):
+            if laws.can_turn_over:
+                idx = np.asarray(idx)
+                part = jax.tree.map(lambda x, idx=idx: x[idx], extrema)
+                a, b = jax.vmap(lambda law, e: law.valid_range(e))(laws, part)
+                lo, hi = lo.at[idx].set(a), hi.at[idx].set(b)
+        return lo, hi
+
     @eqx.filter_jit
     def rest_phase1(self) -> Float[Array, " n"]:
         """Bistable-part elongation (mm) of each element at rest in phase 1 under zero
@@ -427,6 +444,16 @@ class Chain(eqx.Module):
         """Per element, the bistable part's elongation (mm) where its law turns over
         past eps_min (`Polynomial.turnover`), inf where it does not (concrete)."""
         return np.asarray([getattr(self.law(i), "turnover", lambda: np.inf)() for i in range(self.n)])
+
+    def turnover_points(self) -> np.ndarray:
+        """`(N, 2)`: per element, where its law turns over in compression (below 0) and
+        past eps_min (mm, concrete; -inf / inf where it does not)."""
+        out = np.tile([-np.inf, np.inf], (self.n, 1))
+        for i in range(self.n):
+            law = self.law(i)
+            if hasattr(law, "turnover_points"):
+                out[i] = law.turnover_points()
+        return out
 
     def relaxation_time(self) -> float:
         """A characteristic relaxation time c/k (s) from the phase-0 slopes, concrete."""

@@ -103,6 +103,11 @@ def _parser() -> argparse.ArgumentParser:
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     des.add_argument("--steps", type=int, help="override design.steps")
+    _workers_option(
+        des,
+        "the verification's atlases (whole-cycle goals)",
+        "whole-cycle goals, where it is the default: one per core on a machine with several",
+    )
     return p
 
 
@@ -111,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from ._cache import enable_compilation_cache
+
+    enable_compilation_cache()
     from ._design import DesignError
     from ._errors import ChainDiffError, SceneError, SolverError
     from ._plan import PlanError
@@ -737,9 +745,10 @@ def _compare(args, scene, initial) -> int:
 def _design(args, scene, initial) -> int:
     import dataclasses
 
-    from ._design import Designer
+    from ._design import design
     from ._plots import plot_design_laws, plot_loss, save
     from ._scene import scene_dict, write_scene
+    from ._workers import available_cores
 
     if scene.design is None:
         raise _UsageError(f"{scene.source}: the scene has no design section")
@@ -756,14 +765,18 @@ def _design(args, scene, initial) -> int:
     if args.resume and not checkpoint.exists():
         raise _UsageError(f"--resume: no checkpoint at {checkpoint}")
     out.parent.mkdir(parents=True, exist_ok=True)
-    _say(
-        f"designing {scene.name}: {len(spec.targets)} targets, tuning elements {list(spec.tune)}, up to {spec.steps} steps ..."
-    )
-    designer = Designer(scene.chain, spec, scene.solver, log=_say)
+    goals = f"{len(spec.targets)} targets" if spec.targets else "every cycle"
+    _say(f"designing {scene.name}: {goals}, tuning elements {list(spec.tune)}, up to {spec.steps} steps ...")
+    if args.workers is None and spec.cycles and len(available_cores()) > 1:
+        args.workers = 0  # the atlases of a whole-cycle goal take most of the time
     t0 = time.perf_counter()
     try:
-        result = designer.run(checkpoint, resume=args.resume)
+        with _workers(args) as workers:
+            result = design(
+                scene.chain, spec, scene.solver, checkpoint, args.resume, _say, rates=scene.rates, workers=workers
+            )
     except KeyboardInterrupt:
+        _say(f"interrupted: checkpoint saved to {checkpoint}; continue with --resume")
         return 130
     seconds = time.perf_counter() - t0
     last = result.history[-1] if result.history else {}
@@ -786,7 +799,7 @@ def _design(args, scene, initial) -> int:
         "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
         "checkpoint": str(checkpoint),
     }
-    margins = _target_margins(designer, result)
+    margins = _target_margins(result)
     doc = {
         "scene": scene.name,
         "steps": result.steps,
@@ -794,6 +807,7 @@ def _design(args, scene, initial) -> int:
         "met_in_loss": result.met,
         "verified": result.verification["met"],
         "seconds": seconds,
+        "timings": result.timings,
         "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(result.verification["targets"], margins)],
         "before": result.before,
         "after": result.verification,
@@ -807,6 +821,12 @@ def _design(args, scene, initial) -> int:
         print(json.dumps(doc))
     else:
         print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
+        t = result.timings
+        print(
+            f"  time: {t['verification_before_s']:.1f} s checks before (the first step compiling beside them), "
+            f"{t['loop_s']:.1f} s loop ({1e3 * t['step_median_s']:.0f} ms a step), "
+            f"{t['verification_after_s']:.1f} s verification"
+        )
         print("independent verification (fresh sweeps):")
         for t in doc["targets"]:
             print(
@@ -831,25 +851,36 @@ def _design(args, scene, initial) -> int:
                 f"{100 * a['model']['f_min']:g} %, motor +-{a['model']['motor']:g} mm/s): P(all targets met) "
                 f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
             )
+        if "safety" in result.verification:
+            print(f"  {_safety_text(result.verification['safety'])}")
         for name, path in doc["files"].items():
             print(f"wrote {path}  ({name})")
     return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _safety_text(safety: dict) -> str:
+    cycles = safety["cycles"]
+    done = sum(c["complete"] for c in cycles)
+    span = safety["elongation_range"]
+    where = f", elongations {span[0]:.2f} to {span[1]:.2f} mm" if span else ""
+    crit = ", ".join(f"{d} {'answers' if c['ok'] else 'FAILS'}" for d, c in safety["critical"].items())
+    bad = next((c for c in cycles if not c["complete"]), None)
+    text = f"safe to use: {done} of {len(cycles)} complete cycles over the motor range{where}; critical: {crit}"
+    return text + (f"; first failure at {bad['rate']:.4g} mm/s: {bad['reason']}" if bad else "")
 
 
 def _fmt(rates):
     return "[" + ", ".join(f"{r:.4f}" for r in rates) + "]"
 
 
-def _target_margins(designer, result):
-    import jax.numpy as jnp
+def _target_margins(result):
+    """Each target's smallest margin in the loss at the designed parameters (over its
+    sample rates and, for a robust design, the drawn chains)."""
     import numpy as np
 
-    chain = designer.problem.chain_of(jnp.asarray(result.u))
-    margins = designer.problem.margins(chain)
-    out = []
-    for g, m in zip(designer.problem.groups, margins):
-        # rows: each target's sample rates (times the drawn chains of a robust design)
-        out += [float(x) for x in np.asarray(m).reshape(len(g.targets), -1).min(axis=1)]
-    order = [t for g in designer.problem.groups for t in g.targets]
-    by_target = dict(zip(order, out))
-    return [by_target[i] for i in range(len(designer.spec.targets))]
+    from ._design import step
+
+    _, report = step(result.problem, result.state)
+    m = np.asarray(report.margins)
+    owner = np.asarray(result.problem.sample_target)
+    return [float(m[owner == k].min()) for k in range(len(result.problem.spec.targets))]

@@ -1,31 +1,34 @@
 """Critical rates: where the winner of a stage changes (MODEL.md sections 4-5).
 
 `critical_rate` is the differentiable core: the root in |v| of the smooth margin
-between two candidates (`pair_margin`), found by optimistix bisection inside a
-bracket, and differentiated by the implicit function theorem,
-dv_c/dθ = -(∂m/∂θ)/(∂m/∂v), with one reverse pass through the solve at the root (not
-by backpropagating through the bisection).
+between two candidates (`pair_margin`), found by safeguarded Newton inside a bracket
+(`_root`: a few solves with the margin's derivative in v, by forward-mode
+differentiation through the solve), and differentiated by the implicit function
+theorem, dv_c/dθ = -(∂m/∂θ)/(∂m/∂v), with one reverse pass through the solve at the
+root (not by differentiating the iteration).
 
 `critical_rates` is the Python entry point: a vmapped sweep brackets every change of
-winner in a rate range, each bracket is refined by `critical_rate`, and each root is
-checked by classifying rates just below and above it.
+winner in a rate range, every bracket is refined in one vmapped call, and each root is
+checked by classifying rates just below and above it (one more sweep for all).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float
 
 from ._analytic import two_element_closed_form
 from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
-from ._solver import Solver
+from ._programs import program
+from ._root import newton_root
+from ._solver import Solver, _resolvable
 from ._stage import CONTRACT, pair_margin
 from ._start import (
     Handoff,
@@ -36,59 +39,66 @@ from ._start import (
     start_phases,
     start_state,
 )
-from ._sweep import sweep
+from ._sweep import bucket, sweep
 
-# Bisection runs on x = (|v| - lo)/(hi - lo) in [0, 1] and stops when the bracket is
-# narrower than X_TOL; margins below MARGIN_TOL count as zero (they are at the noise
-# level of the default ODE tolerances), so only the bracket width decides. In a
-# lower precision both are raised to what it resolves (float32: 1.2e-6 and 1.2e-5).
+# Newton stops when a step is shorter than X_TOL of the speed, or when the margin is
+# below its noise level: MARGIN_TOL, or 100 rtol for looser solver tolerances (the
+# distances are accurate to about the solver's rtol), and the step computed there is
+# still taken. In a lower precision both are raised to what it resolves.
 X_TOL = 1e-12
 MARGIN_TOL = 1e-8
 
 
-def _tolerances(dtype) -> tuple[float, float]:
+def tolerances(solver: Solver, dtype) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """(x_tol, m_tol) of the Newton iteration for `solver`'s tolerances (traced)."""
     eps = float(jnp.finfo(dtype).eps)
-    return max(X_TOL, 10 * eps), max(MARGIN_TOL, 100 * eps)
-
-
-def _margin_at(chain, initial, speed, a, b, direction, solver):
-    y0 = start_state(chain, direction, initial)
-    return pair_margin(chain, y0, direction * speed, a, b, direction, solver)
-
-
-def _bisect(chain, initial, lo, hi, a, b, direction, solver):
-    x_tol, margin_tol = _tolerances(lo.dtype)
-
-    def fn(x, _):
-        speed = lo + x * (hi - lo)
-        return _margin_at(chain, initial, speed, a, b, direction, solver) * (x_tol / margin_tol)
-
-    bisection = optx.Bisection(rtol=0.0, atol=x_tol, flip=True)
-    sol = optx.root_find(
-        fn, bisection, jnp.asarray(0.5, lo.dtype), options=dict(lower=0.0, upper=1.0), max_steps=128, throw=False
+    return jnp.asarray(max(X_TOL, 10 * eps), dtype), jnp.maximum(
+        max(MARGIN_TOL, 100 * eps), 100 * _resolvable(solver.rtol)
     )
-    ok = sol.result == optx.RESULTS.successful
-    return jnp.where(ok, lo + sol.value * (hi - lo), jnp.nan)
+
+
+def _margin_at(chain, initial, speed, a, b, direction, solver, adjoint=None):
+    y0 = start_state(chain, direction, initial)
+    return pair_margin(chain, y0, direction * speed, a, b, direction, solver, adjoint)
+
+
+def refine(chain, y0, lo, hi, guess, a, b, direction, solver):
+    """The critical speed (|v|, mm/s) of candidates `a`, `b` of the stage from `y0` in
+    [`lo`, `hi`], from `guess` where it is inside (see `newton_root`): the `Root` it
+    ended with. `direction` may be traced. Not differentiable itself (see
+    `critical_rate`)."""
+    chain, y0 = jax.lax.stop_gradient((chain, y0))
+    x_tol, m_tol = tolerances(solver, lo.dtype)
+
+    def margin(speed):
+        return pair_margin(chain, y0, direction * speed, a, b, direction, solver, dfx.ForwardMode())
+
+    return newton_root(margin, lo, hi, guess, x_tol, m_tol)
+
+
+def _solve(chain, initial, lo, hi, guess, a, b, direction, solver):
+    root = refine(chain, start_state(chain, direction, initial), lo, hi, guess, a, b, direction, solver)
+    return jnp.where(root.converged, root.speed, jnp.nan)
 
 
 @eqx.filter_custom_vjp
-def _critical_speed(chain, initial, lo, hi, a, b, direction, solver):
-    return _bisect(chain, initial, lo, hi, a, b, direction, solver)
+def _critical_speed(chain, initial, lo, hi, guess, a, b, direction, solver):
+    return _solve(chain, initial, lo, hi, guess, a, b, direction, solver)
 
 
 @_critical_speed.def_fwd
-def _critical_speed_fwd(perturbed, chain, initial, lo, hi, a, b, direction, solver):
-    speed = _bisect(chain, initial, lo, hi, a, b, direction, solver)
+def _critical_speed_fwd(perturbed, chain, initial, lo, hi, guess, a, b, direction, solver):
+    speed = _solve(chain, initial, lo, hi, guess, a, b, direction, solver)
     return speed, speed
 
 
 @_critical_speed.def_bwd
-def _critical_speed_bwd(speed, g, perturbed, chain, initial, lo, hi, a, b, direction, solver):
+def _critical_speed_bwd(speed, g, perturbed, chain, initial, lo, hi, guess, a, b, direction, solver):
     def margin(chain, speed):
         return _margin_at(chain, initial, speed, a, b, direction, solver)
 
-    # A failed bisection (NaN) gives NaN gradients, but the reverse pass itself runs at
-    # a finite speed: NaN cotangents would trip optimistix's and lineax's checks.
+    # A failed root (NaN) gives NaN gradients, but the reverse pass itself runs at a
+    # finite speed: NaN cotangents would trip optimistix's and lineax's checks.
     failed = jnp.isnan(speed)
     _, vjp = eqx.filter_vjp(margin, chain, jnp.where(failed, lo, speed))
     d_chain, d_speed = vjp(jnp.ones_like(speed))
@@ -104,6 +114,7 @@ def critical_rate(
     direction: int,
     initial: Float[Array, " n"] | None = None,
     solver: Solver = Solver(),
+    guess: Float[Array, ""] | None = None,
 ) -> Float[Array, ""]:
     """Signed critical rate (mm/s) between candidates `a` and `b` (0-based) of a stage.
 
@@ -112,19 +123,34 @@ def critical_rate(
     - `direction`: +1 extend, -1 contract; `initial`: start configuration at rest
       (mm, shape `(N,)`) or `None` for the default start (which then moves with the
       laws under differentiation).
+    - `guess`: a speed inside the bracket to start from (a warm start), or `None`
+      for its geometric middle.
 
     Differentiable in every parameter of `chain` (implicit function theorem).
-    NaN if the bisection did not converge.
+    NaN if the iteration did not converge.
     """
     lo, hi = (jnp.asarray(x, dtype=float) for x in bracket)
+    guess = jnp.asarray(jnp.nan if guess is None else guess, dtype=float)
     # The candidates are traced indices, so every pair shares one compilation.
     a, b = jnp.asarray(a, dtype=int), jnp.asarray(b, dtype=int)
-    return _critical_rate_jit(chain, initial, lo, hi, a, b, direction, solver)
+    return _critical_rate_jit(chain, initial, lo, hi, guess, a, b, direction, solver)
 
 
-@eqx.filter_jit
-def _critical_rate_jit(chain, initial, lo, hi, a, b, direction, solver):
-    return direction * _critical_speed(chain, initial, lo, hi, a, b, direction, solver)
+@program
+def _critical_rate_jit(chain, initial, lo, hi, guess, a, b, direction, solver):
+    return direction * _critical_speed(chain, initial, lo, hi, guess, a, b, direction, solver)
+
+
+@program
+def _refine_batch(chain, y0, lo, hi, a, b, direction, solver):
+    """Critical speeds (NaN where unconverged) of a batch of brackets of the stage from
+    `y0`; `direction` traced, so both directions share each batch shape's compilation."""
+
+    def one(lo, hi, a, b):
+        root = refine(chain, y0, lo, hi, jnp.nan, a, b, direction, solver)
+        return jnp.where(root.converged, root.speed, jnp.nan)
+
+    return jax.vmap(one)(lo, hi, a, b)
 
 
 @dataclass(frozen=True)
@@ -232,32 +258,46 @@ def _as_start(initial):
 def _raise_failed(result) -> None:
     if not result.ok.all():
         bad = np.flatnonzero(~result.ok)
-        why = result.result[bad[0]]
-        if why == "successful":
-            why = "no candidate reached its threshold within the stage horizon"
         raise SolverError(
             f"stage solve failed at {bad.size} of {result.ok.size} swept rates "
-            f"(first at |v| = {abs(result.rates[bad[0]]):.6g} mm/s: {why}); "
-            "raise solver.max_steps or check that some element can reach its threshold"
+            f"(first at |v| = {abs(result.rates[bad[0]]):.6g} mm/s): {result.reason[bad[0]]}"
         )
 
 
 def _resolve(chain, initial, d, solver, rates, element, roots, depth):
-    """Refine every change of winner between consecutive swept rates into `roots`."""
+    """Refine every change of winner between consecutive swept rates into `roots`: all
+    brackets in one vmapped call, all checks in one sweep; brackets that hide a third
+    winner are swept finer, all together."""
     speeds = np.abs(rates)
-    for k in np.flatnonzero(element[1:] != element[:-1]):
-        lo, hi = speeds[k], speeds[k + 1]
-        a, b = int(element[k]) - 1, int(element[k + 1]) - 1
-        root = float(jnp.abs(critical_rate(chain, (lo, hi), a, b, d, initial, solver)))
-        if not np.isfinite(root):
-            raise SolverError(f"the critical-rate bisection between {lo:.6g} and {hi:.6g} mm/s did not converge")
-        check = sweep(chain, [root * (1 - 1e-6), root * (1 + 1e-6)], d, initial, solver)
-        _raise_failed(check)
-        if list(check.element) == [a + 1, b + 1]:
-            roots.append((root, a + 1, b + 1))
-            continue
-        if depth >= 4:
-            raise SolverError(f"could not separate the winners between {lo:.6g} and {hi:.6g} mm/s")
-        fine = sweep(chain, np.geomspace(lo, hi, 9), d, initial, solver)
-        _raise_failed(fine)
-        _resolve(chain, initial, d, solver, fine.rates, fine.element, roots, depth + 1)
+    ks = np.flatnonzero(element[1:] != element[:-1])
+    if ks.size == 0:
+        return
+    lo, hi = speeds[ks], speeds[ks + 1]
+    a, b = element[ks] - 1, element[ks + 1] - 1
+    size = bucket(ks.size, least=4)  # each member a Newton iteration: few padded
+    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - x.size)])  # noqa: E731
+    y0 = start_state(chain, d, initial)
+    found = _refine_batch(chain, y0, *(jnp.asarray(pad(x)) for x in (lo, hi, a, b)), jnp.asarray(d), solver)
+    found = np.asarray(found)[: ks.size]
+    bad = ~np.isfinite(found)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise SolverError(f"the critical-rate iteration between {lo[k]:.6g} and {hi[k]:.6g} mm/s did not converge")
+    check = sweep(chain, np.concatenate([found * (1 - 1e-6), found * (1 + 1e-6)]), d, initial, solver, progress=False)
+    _raise_failed(check)
+    below, above = check.element[: ks.size], check.element[ks.size :]
+    fine = []
+    for k in range(ks.size):
+        if below[k] == a[k] + 1 and above[k] == b[k] + 1:
+            roots.append((float(found[k]), int(a[k]) + 1, int(b[k]) + 1))
+        elif depth >= 4:
+            raise SolverError(f"could not separate the winners between {lo[k]:.6g} and {hi[k]:.6g} mm/s")
+        else:
+            fine.append(np.geomspace(lo[k], hi[k], 9))
+    if fine:
+        result = sweep(chain, np.concatenate(fine), d, initial, solver, progress=False)
+        _raise_failed(result)
+        # each group of 9 is its own sweep; changes between groups are not brackets
+        for g in range(len(fine)):
+            part = slice(9 * g, 9 * g + 9)
+            _resolve(chain, initial, d, solver, result.rates[part], result.element[part], roots, depth + 1)

@@ -25,6 +25,11 @@ from ._errors import LawError
 
 PHASE_LABELS = ("0", "s", "1")
 _GRID = 512  # grid points used to bracket the critical points of a polynomial
+_RANGE_GRID = 256  # grid points per side used to find where a polynomial turns over
+# The bound (mm) of a law's valid range where it never turns over: finite, so that
+# distances to it and their derivatives stay finite (an infinite bound gives NaN
+# gradients, 0 * inf), and far beyond anything a chain reaches.
+NEVER = 1e9
 _NEWTON = optx.Newton(rtol=1e-13, atol=1e-13)
 
 
@@ -69,6 +74,17 @@ class AbstractLaw(eqx.Module):
     @abc.abstractmethod
     def spinodal_stiffness(self) -> float:
         """max |dF/deps| on the spinodal branch, in N/mm (concrete, for validation)."""
+
+    # Whether the law can turn over outside its spinodal branch (a polynomial can, a
+    # tri-linear law cannot): only then do solves guard its valid range.
+    can_turn_over = False
+
+    def valid_range(self, extrema: Extrema) -> tuple[Float[Array, ""], Float[Array, ""]]:
+        """Elongations (mm) between which the law is a bistable element's: the stiffness
+        is positive from the lower bound up to eps_max and from eps_min up to the
+        upper bound. (-NEVER, NEVER) for a law that never turns over."""
+        del extrema
+        return jnp.asarray(-NEVER), jnp.asarray(NEVER)
 
     def branch_force(self, eps: ArrayLike, branch: Int[Array, ""]) -> Float[Array, "..."]:
         """F on the smooth extension of branch `branch` (0 or 2; -1: the law itself).
@@ -175,6 +191,7 @@ class Polynomial(AbstractLaw):
 
     coeffs: Float[Array, " degree_plus_1"]
     span: Float[Array, ""]
+    can_turn_over = True
 
     def __init__(self, coeffs, span=None):
         coeffs = jnp.asarray(coeffs, dtype=float)
@@ -246,17 +263,37 @@ class Polynomial(AbstractLaw):
         good = (ext.f_min < 0) & (sol.result == optx.RESULTS.successful)
         return jnp.where(good, sol.value, jnp.nan)
 
+    def valid_range(self, extrema: Extrema) -> tuple[Float[Array, ""], Float[Array, ""]]:
+        """Where the law turns over outside its spinodal branch: the last grid point
+        before F' first falls to zero going down from 0 (compression) and going up from
+        eps_min, searched over [-span, 0] and [eps_min, eps_min + 2 span] (`span` is
+        twice the eps_min found at construction), to within one grid cell (inside).
+        -NEVER / NEVER where it does not turn over in that window. Not differentiated: it
+        bounds where solves may go, it is not a design quantity."""
+        extrema = jax.lax.stop_gradient(extrema)
+        law = jax.lax.stop_gradient(self)
+        steps = jnp.linspace(0.0, 1.0, _RANGE_GRID + 1)[1:]
+        below = -law.span * steps
+        above = extrema.eps_min + 2 * law.span * steps
+        return _first_good(below, law.stiffness(below), 0.0), _first_good(above, law.stiffness(above), extrema.eps_min)
+
     def turnover(self) -> float:
         """The first critical point past eps_min (mm, concrete), where the phase-1
         branch turns over and the law stops describing a bistable element (a quintic
         fit beyond its data); inf if it never does."""
-        coeffs = np.asarray(self.coeffs)
+        return self.turnover_points()[1]
+
+    def turnover_points(self) -> tuple[float, float]:
+        """Where the law turns over (mm, concrete, from the roots of F'): the last
+        critical point below 0 (in compression) and the first past eps_min; -inf / inf
+        where there is none."""
+        coeffs = np.trim_zeros(np.asarray(self.coeffs), "b")
         _, eps_min = polynomial_critical_points(coeffs)
         P = np.polynomial.polynomial
         roots = P.polyroots(P.polyder(coeffs))
         real = np.sort(roots[np.abs(roots.imag) <= 1e-9 * max(1.0, float(np.max(np.abs(roots))))].real)
-        beyond = real[real > eps_min * (1 + 1e-9)]
-        return float(beyond[0]) if beyond.size else float("inf")
+        below, beyond = real[real < 0], real[real > eps_min * (1 + 1e-9)]
+        return (float(below[-1]) if below.size else -np.inf), (float(beyond[0]) if beyond.size else np.inf)
 
     def spinodal_stiffness(self):
         eps_max, eps_min = polynomial_critical_points(np.asarray(self.coeffs))
@@ -266,6 +303,15 @@ class Polynomial(AbstractLaw):
                 np.abs(np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyder(np.asarray(self.coeffs))))
             )
         )
+
+
+def _first_good(x, stiffness, start):
+    """The last point of the walk `x` (away from `start`) before the stiffness first
+    falls to zero or below, or +-NEVER where it never does."""
+    bad = stiffness <= 0
+    k = jnp.argmax(bad)
+    last = jnp.where(k > 0, x[jnp.maximum(k - 1, 0)], start)
+    return jnp.where(jnp.any(bad), last, jnp.sign(x[-1] - start) * NEVER)
 
 
 def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:

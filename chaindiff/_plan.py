@@ -16,17 +16,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import diffrax as dfx
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
 from ._chain import Chain
 from ._critical import critical_rates
 from ._errors import ChainDiffError
+from ._programs import program
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, ramp_term, simulate
-from ._solver import Solver, result_message
-from ._stage import CONTRACT, EXTEND, horizon
+from ._solver import RESULTS, Solver, result_message
+from ._stage import CONTRACT, EXTEND, horizon, law_range_message, range_distances
 from ._start import Handoff, next_state, stage_candidates, state_string
 
 
@@ -91,19 +91,31 @@ class Plan:
 ENTERED = 1e-3
 
 
-@eqx.filter_jit
-def complete_stage(chain: Chain, y0, rate, element, direction: int, solver: Solver, ramp=None):
+@program
+def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, ramp=None, adjoint=None):
     """Integrate at `rate` from `y0` until `element` (traced index) has entered its new
     phase: crossed eps_min going up, or eps_max going down, by `ENTERED`. With `ramp` = (v_from,
-    ramp time) the motor ramps from v_from to `rate` first."""
+    ramp time) the motor ramps from v_from to `rate` first. `direction` (+1 / -1) may be
+    traced; `adjoint` is diffrax's (`ForwardMode` for jvp). Where a law can turn over,
+    an element leaving the range where it is valid stops the solve too: the result is
+    then `RESULTS.law_range_left` and the event flag False."""
     ext = chain.extrema()
+    bounds = chain.law_range(ext)
     width = ext.eps_min[element] - ext.eps_max[element]
 
-    def cond_fn(t, y, args, **kwargs):
+    def entered(y):
         p = chain.phase_coordinates(y)[element]
-        if direction == EXTEND:
-            return (ext.eps_min[element] - p) / width + ENTERED
-        return (p - ext.eps_max[element]) / width + ENTERED
+        up = (ext.eps_min[element] - p) / width + ENTERED
+        down = (p - ext.eps_max[element]) / width + ENTERED
+        if isinstance(direction, int):
+            return up if direction == EXTEND else down
+        return jnp.where(direction > 0, up, down)
+
+    def cond_fn(t, y, args, **kwargs):
+        d = entered(y)
+        if bounds is not None:
+            d = jnp.minimum(d, jnp.min(range_distances(chain.phase_coordinates(y), bounds, ext)))
+        return d
 
     if ramp is None:
         term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
@@ -116,7 +128,7 @@ def complete_stage(chain: Chain, y0, rate, element, direction: int, solver: Solv
         solver.diffrax_solver(),
         t0=0.0,
         t1=t1,
-        dt0=None,
+        dt0=jnp.minimum(solver.initial_step(term.vf, 0.0, y0, args), t1),
         y0=y0,
         args=args,
         saveat=dfx.SaveAt(t1=True),
@@ -124,8 +136,17 @@ def complete_stage(chain: Chain, y0, rate, element, direction: int, solver: Solv
         event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
         max_steps=solver.max_steps,
         throw=False,
+        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
-    return sol.ts[0], sol.ys[0], sol.result == dfx.RESULTS.event_occurred, sol.result
+    y = sol.ys[0]
+    finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(sol.ts[0])
+    event = (sol.result == dfx.RESULTS.event_occurred) & finite
+    result = RESULTS.where(finite, RESULTS.promote(sol.result), RESULTS.nonfinite)
+    if bounds is not None:
+        left = event & (jnp.min(range_distances(chain.phase_coordinates(y), bounds, ext)) < entered(y))
+        result = RESULTS.where(left, RESULTS.law_range_left, result)
+        event = event & ~left
+    return sol.ts[0], y, event, result
 
 
 def choose_rate(interval: tuple[float, float]) -> float:
@@ -204,7 +225,12 @@ class StageRunner:
         )
         state = state_string(start.phases)
         if not bool(ok):
-            raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {result_message(result)}")
+            why = (
+                law_range_message(self.chain, np.asarray(self.chain.phase_coordinates(y)), rate, float(t))
+                if result == RESULTS.law_range_left
+                else result_message(result)
+            )
+            raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")
         phases = [int(x) for x in np.asarray(start.phases)]
         phases[element - 1] = 2 if direction == EXTEND else 0
         actual = np.asarray(self.chain.phases(y))

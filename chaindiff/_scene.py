@@ -38,13 +38,13 @@ import numpy as np
 import yaml
 
 from ._chain import Chain, Element
+from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
 from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
 from ._mechanism import ThreeLink
 from ._schedule import DEFAULT_MOTOR, Schedule
 from ._solver import SOLVERS, Solver
-from ._targets import DesignSpec, parse_design
 
 _TOP = {"name", "description", "chain", "input", "solver", "critical", "motor", "design", "mechanism"}
 _CHAIN = {"damping", "elements", "masses"}

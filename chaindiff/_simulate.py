@@ -24,9 +24,10 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
 from ._laws import PHASE_LABELS, Extrema, phase_of
+from ._programs import program
 from ._schedule import Schedule
-from ._solver import Solver, result_message
-from ._stage import edge_offset
+from ._solver import RESULTS, Solver, result_message
+from ._stage import edge_offset, law_range_message, range_distances
 from ._start import check_default_contraction_start, state_string
 
 MAX_TRANSITIONS = 10_000
@@ -53,15 +54,25 @@ def ramp_term(chain: Chain) -> dfx.ODETerm:
     return dfx.ODETerm(field)
 
 
-@eqx.filter_jit
+@program
 def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ramp=None):
     """One piece from t0 to t1 (or the first phase change): at constant `rate`, or with
     `ramp` = (v_from, t_start, ramp time) under the ramped rate."""
     extrema = chain.extrema()
-    offset = edge_offset(region_distances(chain.phase_coordinates(y0), phase, extrema))
+    bounds = chain.law_range(extrema)
+    p0 = chain.phase_coordinates(y0)
+    offset = edge_offset(region_distances(p0, phase, extrema))
+    if bounds is not None:  # the range where each law is valid bounds every region
+        range_offset = edge_offset(range_distances(p0, bounds, extrema))
+
+    def inside(y):
+        return range_distances(chain.phase_coordinates(y), bounds, extrema) + range_offset
 
     def cond_fn(t, y, args, **kwargs):
-        return jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset)
+        d = region_distances(chain.phase_coordinates(y), phase, extrema) + offset
+        if bounds is not None:
+            d = jnp.minimum(d, inside(y))
+        return jnp.min(d)
 
     ts = jnp.clip(grid, t0, t1)
     if ramp is None:
@@ -74,7 +85,7 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
         solver.diffrax_solver(),
         t0=t0,
         t1=t1,
-        dt0=None,
+        dt0=jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, jnp.maximum(t1 - t0, 1e-12)),
         y0=y0,
         args=args,
         saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)]),
@@ -86,9 +97,16 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     (ts_out, t_end), (ys_out, y_end) = sol.ts, sol.ys
     t_end, y_end = t_end[0], y_end[0]
     dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
-    event = sol.result == dfx.RESULTS.event_occurred
-    ok = event | (sol.result == dfx.RESULTS.successful)
-    return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, sol.result
+    finite = jnp.all(jnp.isfinite(y_end)) & jnp.isfinite(t_end)
+    event = (sol.result == dfx.RESULTS.event_occurred) & finite
+    result = RESULTS.promote(sol.result)
+    if bounds is not None:
+        left = event & (jnp.min(inside(y_end)) < jnp.min(dist))
+        result = RESULTS.where(left, RESULTS.law_range_left, result)
+        event = event & ~left
+    ok = event | ((result == RESULTS.successful) & finite)
+    result = RESULTS.where(finite, result, RESULTS.nonfinite)
+    return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, result
 
 
 @dataclass(frozen=True)
@@ -194,6 +212,11 @@ def simulate(
             )
             ts, ys = np.asarray(ts), np.asarray(ys)
             if not bool(ok):
+                if result == RESULTS.law_range_left:
+                    p_end = np.asarray(chain.phase_coordinates(y_end))
+                    raise SolverError(
+                        f"simulation stopped: {law_range_message(chain, p_end, piece.rate, float(t_end))}"
+                    )
                 raise SolverError(_failure(chain, np.concatenate([ys, np.asarray(y_end)[None]]), t, piece.rate, result))
             keep = (grid_np > t) & (grid_np < float(t_end))
             out_t.append(ts[keep])

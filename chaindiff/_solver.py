@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import diffrax as dfx
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -20,6 +21,19 @@ SOLVERS = {
     "dopri8": dfx.Dopri8,
     "kvaerno5": dfx.Kvaerno5,
 }
+
+
+# The order of each solver's local error estimate, as diffrax's step control uses it.
+ERROR_ORDER = {"tsit5": 5, "dopri5": 5, "dopri8": 8, "kvaerno5": 5}
+
+
+class RESULTS(dfx.RESULTS):
+    """diffrax's result codes, and the outcomes chaindiff adds to them."""
+
+    law_range_left = (
+        "an element left the range where its force law is valid (beyond it the law turns over: its stiffness "
+        "is negative again outside the spinodal branch, and the element would run away)"
+    )
 
 
 def _scalar(x) -> np.ndarray:
@@ -75,6 +89,30 @@ class Solver(eqx.Module):
         # the same error (benchmarks/sweep_throughput.py).
         return dfx.PIDController(rtol=_resolvable(self.rtol), atol=_resolvable(self.atol), pcoeff=0.4, icoeff=0.3)
 
+    def initial_step(self, field, t0, y0, args) -> Float[np.ndarray, ""]:
+        """The first step (s) to try from `y0`, by Hairer's rule (Hairer, Norsett &
+        Wanner, Solving ODEs I, II.4): an Euler probe of `field(t, y, args)` 1 % of
+        the way by the state's own scale, and the step at which the local error
+        estimate would be `rtol`. diffrax's own selection (`dt0=None`) is skipped for
+        the wrapped terms its solves use, and starts every solve at 0.01 s: a stiff
+        start (a steep law far out on its branch) then overflows on its first step and
+        never recovers (every step rejected, to max_steps)."""
+        rtol, atol = _resolvable(self.rtol), _resolvable(self.atol)
+        scale = atol + jnp.abs(y0) * rtol
+
+        def rms(x):
+            return jnp.sqrt(jnp.mean((x / scale) ** 2))
+
+        f0 = field(t0, y0, args)
+        d0, d1 = rms(y0), rms(f0)
+        small = (d0 < 1e-5) | (d1 < 1e-5)
+        h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
+        d2 = rms(field(t0 + h0, y0 + h0 * f0, args) - f0) / h0
+        d = jnp.maximum(d1, d2)
+        order = ERROR_ORDER[self.name]
+        h1 = jnp.where(d <= 1e-15, jnp.maximum(1e-6, 1e-3 * h0), (0.01 / jnp.where(d <= 1e-15, 1.0, d)) ** (1 / order))
+        return jax.lax.stop_gradient(jnp.minimum(100 * h0, h1))
+
     def root_finder(self) -> optx.AbstractRootFinder:
         tol = _resolvable(self.event_tol)
         return optx.Newton(rtol=tol, atol=tol)
@@ -88,19 +126,20 @@ def _resolvable(tol):
 
 
 def result_message(result) -> str:
-    """A readable sentence for a diffrax result code."""
-    if result == dfx.RESULTS.max_steps_reached:
+    """A readable sentence for a diffrax or chaindiff result code."""
+    result = result if isinstance(result, RESULTS) else RESULTS.promote(result)
+    if result == RESULTS.max_steps_reached:
         return "the solver reached max_steps before the end; raise solver.max_steps or loosen rtol/atol"
-    if result == dfx.RESULTS.nonlinear_max_steps_reached:
+    if result == RESULTS.nonlinear_max_steps_reached:
         return (
             "a nonlinear solve did not converge (the event root find locating a threshold crossing, "
             "or an implicit solver's Newton iteration); loosen solver.event_tol or rtol/atol"
         )
-    if result == dfx.RESULTS.singular:
+    if result == RESULTS.singular:
         return "the implicit solver met a singular Jacobian"
-    if result == dfx.RESULTS.breakdown:
-        return "the solver broke down (non-finite values): the chain may have left the laws' working range"
-    return str(result)
+    if result == RESULTS.breakdown or result == RESULTS.nonfinite:
+        return "the solve met non-finite values: the chain may have left the laws' working range"
+    return RESULTS[result]
 
 
 # Accuracy presets of the command line (`--accuracy`), chosen from the measured

@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import diffrax as dfx
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._chain import Chain
 from ._laws import Extrema
-from ._solver import Solver
+from ._solver import RESULTS, Solver
 
 EXTEND, CONTRACT = 1, -1
 
@@ -41,12 +43,49 @@ def edge_offset(d0: Float[Array, " n"]) -> Float[Array, " n"]:
     return jnp.maximum(0.0, EDGE - d0)
 
 
-def distances(p: Float[Array, " n"], extrema: Extrema, direction: int) -> Float[Array, " n"]:
-    """Normalised distance of each element's bistable part to its stage threshold."""
+def distances(p: Float[Array, " n"], extrema: Extrema, direction) -> Float[Array, " n"]:
+    """Normalised distance of each element's bistable part to its stage threshold.
+    `direction` is +1 / -1, as a Python int or a traced array (a batch may mix both
+    directions)."""
     width = extrema.eps_min - extrema.eps_max
-    if direction == EXTEND:
-        return (extrema.eps_max - p) / width
-    return (p - extrema.eps_min) / width
+    up, down = (extrema.eps_max - p) / width, (p - extrema.eps_min) / width
+    if isinstance(direction, int):
+        return up if direction == EXTEND else down
+    return jnp.where(direction > 0, up, down)
+
+
+def range_distances(p: Float[Array, " n"], bounds, extrema: Extrema) -> Float[Array, " n"]:
+    """Normalised distance of each element's bistable part to the edge of the range
+    where its law is valid (`Chain.law_range`), positive inside it."""
+    lo, hi = bounds
+    return jnp.minimum(p - lo, hi - p) / (extrema.eps_min - extrema.eps_max)
+
+
+def branch_codes(mask: Bool[Array, " n"], direction) -> Int[Array, " n"]:
+    """The branch each element stays on during a stage (`Chain.stage_vector_field`):
+    candidates on their current phase's (0 extending, 2 contracting), others -1."""
+    if isinstance(direction, int):
+        return jnp.where(mask, 0 if direction == EXTEND else 2, -1)
+    return jnp.where(mask, jnp.where(direction > 0, 0, 2), -1)
+
+
+def law_range_message(chain: Chain, p: np.ndarray, rate: float, t: float) -> str:
+    """The element whose elongation `p` (mm, per element) is nearest to, or past, the
+    edge of the range where its law is valid, said with its elongation, the rate and
+    the time (s), and where its law turns over."""
+    turn = chain.turnover_points()
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    width = ext.eps_min - ext.eps_max
+    inside = np.minimum(p - turn[:, 0], turn[:, 1] - p) / width
+    i = int(np.argmin(inside))
+    side = "in compression" if p[i] - turn[i, 0] < turn[i, 1] - p[i] else "past eps_min"
+    edge = turn[i, 0] if side == "in compression" else turn[i, 1]
+    return (
+        f"element {i + 1} left the range where its force law is valid: e = {p[i]:.4g} mm at t = {t:.6g} s "
+        f"(rate {rate:g} mm/s), where its law turns over {side} (at e = {edge:.4g} mm; beyond it the stiffness "
+        "is negative outside the spinodal branch and the element would run away); the law is not a bistable "
+        "element's there: redesign or refit it over the range the chain reaches, or keep the input within it"
+    )
 
 
 def horizon(chain: Chain, y0: Float[Array, " state"], speed: Float[Array, ""], extrema: Extrema) -> Float[Array, ""]:
@@ -67,14 +106,16 @@ class Crossing(eqx.Module):
     - `y`: state at the crossing.
     - `distances`: normalised distances of all candidates at the crossing (inf for
       non-candidates); the winner's is 0.
-    - `result`: diffrax result code; `ok` is True where a crossing was found.
+    - `result`: chaindiff result code (`RESULTS`): `event_occurred` where a candidate
+      crossed, `law_range_left` where an element left the range where its law is
+      valid first (`y` is then where it left it); `ok` is True where a crossing was found.
     """
 
     winner: Int[Array, ""]
     time: Float[Array, ""]
     y: Float[Array, " state"]
     distances: Float[Array, " n"]
-    result: dfx.RESULTS
+    result: RESULTS
     ok: Bool[Array, ""]
 
 
@@ -83,44 +124,91 @@ def first_crossing(
     y0: Float[Array, " state"],
     rate: Float[Array, ""],
     mask: Bool[Array, " n"],
-    direction: int,
+    direction,
     solver: Solver,
     extrema: Extrema | None = None,
+    adjoint: dfx.AbstractAdjoint | None = None,
 ) -> Crossing:
-    """Integrate at constant `rate` (mm/s, sign must match `direction`) from `y0` until
-    the first element in `mask` reaches its threshold. `extrema` may be passed in when
-    already computed (it is `chain.extrema()`)."""
+    """Integrate at constant `rate` (mm/s, sign must match `direction`, +1 / -1 as an
+    int or a traced array) from `y0` until the first element in `mask` reaches its
+    threshold. `extrema` may be passed in when already computed (it is
+    `chain.extrema()`). `adjoint`: diffrax's (default `RecursiveCheckpointAdjoint`, for
+    reverse mode; `ForwardMode` for jvp).
+
+    Where a law of the chain can turn over (`Chain.law_range`), the same event also
+    stops the solve when an element leaves the range where its law is valid: the
+    result is then `RESULTS.law_range_left`, not a runaway to max_steps."""
     extrema = chain.extrema() if extrema is None else extrema
-    offset = edge_offset(distances(chain.phase_coordinates(y0), extrema, direction))
+    bounds = chain.law_range(extrema)
+    p0 = chain.phase_coordinates(y0)
+    offset = edge_offset(distances(p0, extrema, direction))
+    if bounds is not None:
+        range_offset = edge_offset(range_distances(p0, bounds, extrema))
 
     def stage_distances(y):
         d = distances(chain.phase_coordinates(y), extrema, direction) + offset
         return jnp.where(mask, d, jnp.inf)
 
+    def inside(y):
+        return range_distances(chain.phase_coordinates(y), bounds, extrema) + range_offset
+
     def cond_fn(t, y, args, **kwargs):
-        return jnp.min(stage_distances(y))
+        d = stage_distances(y)
+        if bounds is not None:
+            d = jnp.minimum(d, inside(y))
+        return jnp.min(d)
 
     t1 = horizon(chain, y0, jnp.abs(rate), extrema)
-    branch = jnp.where(mask, 0 if direction == EXTEND else 2, -1)
+    args = (rate, branch_codes(mask, direction))
     sol = dfx.diffeqsolve(
         dfx.ODETerm(chain.stage_vector_field),
         solver.diffrax_solver(),
         t0=0.0,
         t1=t1,
-        dt0=None,
+        dt0=jnp.minimum(solver.initial_step(chain.stage_vector_field, 0.0, y0, args), t1),
         y0=y0,
-        args=(rate, branch),
+        args=args,
         saveat=dfx.SaveAt(t1=True),
         stepsize_controller=solver.controller(),
         event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
         max_steps=solver.max_steps,
         throw=False,
+        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
     y = sol.ys[0]
     d = stage_distances(y)
-    ok = sol.result == dfx.RESULTS.event_occurred
+    result = RESULTS.promote(sol.result)
+    # (a non-finite end state is a failure too: with equinox's checks returning NaN,
+    # see `_cache`, that is how a failed inner solve shows)
+    finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(sol.ts[0])
+    result = RESULTS.where(finite, result, RESULTS.nonfinite)
+    ok = (sol.result == dfx.RESULTS.event_occurred) & finite
+    if bounds is not None:
+        left = ok & (jnp.min(inside(y)) < jnp.min(d))
+        result = RESULTS.where(left, RESULTS.law_range_left, result)
+        ok = ok & ~left
     winner = jnp.where(ok, jnp.argmin(d), -1)
-    return Crossing(winner, sol.ts[0], y, d, sol.result, ok)
+    return Crossing(winner, sol.ts[0], y, d, result, ok)
+
+
+def stage_margin(
+    chain: Chain,
+    y0: Float[Array, " state"],
+    rate: Float[Array, ""],
+    mask: Bool[Array, " n"],
+    element: Int[Array, ""] | int,
+    direction,
+    solver: Solver,
+    extrema: Extrema | None = None,
+    adjoint: dfx.AbstractAdjoint | None = None,
+) -> Float[Array, ""]:
+    """How clearly `element` (0-based) wins the stage over the candidates `mask`: the
+    smallest distance of a rival minus its own at the first crossing. Positive iff
+    `element` wins, zero where it ties with a rival; NaN where the solve failed."""
+    crossing = first_crossing(chain, y0, rate, mask, direction, solver, extrema, adjoint)
+    d = crossing.distances
+    rival = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
+    return jnp.where(crossing.ok, rival - d[element], jnp.nan)
 
 
 def pair_margin(
@@ -129,8 +217,9 @@ def pair_margin(
     rate: Float[Array, ""],
     a: Int[Array, ""] | int,
     b: Int[Array, ""] | int,
-    direction: int,
+    direction,
     solver: Solver,
+    adjoint: dfx.AbstractAdjoint | None = None,
 ) -> Float[Array, ""]:
     """Smooth margin between candidates `a` and `b` (0-based): d_b - d_a at the first
     time either reaches its threshold. Positive where `a` wins, negative where `b`
@@ -141,6 +230,4 @@ def pair_margin(
     gives the critical rate's exact derivative.
     """
     mask = jnp.zeros(chain.n, bool).at[a].set(True).at[b].set(True)
-    crossing = first_crossing(chain, y0, rate, mask, direction, solver)
-    margin = crossing.distances[b] - crossing.distances[a]
-    return jnp.where(crossing.ok, margin, jnp.nan)
+    return stage_margin(chain, y0, rate, mask, a, direction, solver, adjoint=adjoint)

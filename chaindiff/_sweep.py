@@ -7,11 +7,11 @@ chunk's batch axis is split over all of them (`_sharding`).
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,9 +19,10 @@ from jaxtyping import Array, ArrayLike, Float
 
 from ._chain import Chain
 from ._errors import ChainDiffError
+from ._programs import program
 from ._sharding import padded_size, sharded_map
-from ._solver import Solver, _resolvable
-from ._stage import Crossing, first_crossing
+from ._solver import RESULTS, Solver, _resolvable, result_message
+from ._stage import Crossing, first_crossing, law_range_message
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
 from ._workers import Workers, run_tasks
 
@@ -32,10 +33,13 @@ from ._workers import Workers, run_tasks
 AMBIGUITY = 10.0
 
 
-@eqx.filter_jit
+@program
 def _sweep_batch(
-    chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction: int, solver: Solver
+    chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction, solver: Solver
 ) -> Crossing:
+    """The stage at every speed. `direction` is a traced +1 / -1, so that extension
+    and contraction sweeps share one compilation per batch shape."""
+
     def one(s):
         return first_crossing(chain, y0, direction * s, mask, direction, solver)
 
@@ -55,6 +59,9 @@ class Sweep:
     - `next_state`: state after the winner snaps ("" where failed).
     - `time`: crossing time (s).
     - `ok`: whether a crossing was found; `result`: diffrax result message per rate.
+    - `reason`: why the solve failed, a sentence per rate ("" where it did not); where
+      an element left the range where its law is valid, it names the element, its
+      elongation, the rate and the time.
     - `ambiguous`: the runner-up was within `AMBIGUITY` x rtol (normalised distance)
       of its own threshold when the winner crossed: a near tie that the solver's
       error could decide either way (the rate is within about that of a critical
@@ -69,6 +76,7 @@ class Sweep:
     ok: np.ndarray
     result: list[str]
     ambiguous: np.ndarray
+    reason: list[str] = field(default_factory=list)
 
 
 def sweep(
@@ -87,7 +95,8 @@ def sweep(
     - `direction`: "extend" or "contract"; the sign of `rates` is ignored.
     - `initial`: start configuration at rest (mm, `(N,)`), a `Handoff` state, or
       `None` for the direction's default start.
-    - `chunk`: rates per compiled call (default `default_chunk(state size, m)`). The rates are
+    - `chunk`: rates per compiled call (default `default_chunk(state size, m)`, rounded
+      up to a power of two, `bucket`: a few batch shapes serve every sweep). The rates are
       sorted before chunking, so each lock-step vmapped batch holds rates of similar
       cost, and memory stays bounded; the last chunk is padded to the same shape, so
       one compilation serves all.
@@ -102,8 +111,7 @@ def sweep(
     speeds = np.abs(np.asarray(rates, dtype=float)).ravel()
     if speeds.size == 0 or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ChainDiffError("sweep rates must be finite and non-zero")
-    chunk = default_chunk(chain.state_size, speeds.size) if chunk is None else chunk
-    if chunk < 1:
+    if chunk is not None and chunk < 1:
         raise ChainDiffError("chunk must be a positive number of rates")
     y0 = start_state(chain, d, initial)
     phases = start_phases(chain, d, initial)
@@ -111,21 +119,28 @@ def sweep(
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
     order = np.argsort(speeds)
-    # Workers have one device each; in process, a batch is split over every device.
-    size = min(chunk, speeds.size) if workers is not None else padded_size(min(chunk, speeds.size))
+    # By default batches come in a few shapes only (`bucket`), so that sweeps of any
+    # length share their compilations. Workers have one device each; in process a
+    # batch is split over every device.
+    if chunk is None:
+        size = bucket(min(default_chunk(chain.state_size, speeds.size), speeds.size))
+    else:
+        size = min(chunk, speeds.size)
+    size = size if workers is not None else padded_size(size)
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
-    results = run_tasks(workers, _classify, (chain, y0, jnp.asarray(mask), d, solver), batches)
+    results = run_tasks(workers, _classify, (chain, y0, jnp.asarray(mask), jnp.asarray(d), solver), batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
     time_ = np.empty(speeds.size)
     ok = np.empty(speeds.size, bool)
     code = np.empty(speeds.size, int)
     runner_up = np.empty(speeds.size)
+    p_end = np.empty((speeds.size, chain.n))
     bar = _Progress(len(chunks), speeds.size) if show else None
     for done, (k, out) in enumerate(results, 1):
         idx = chunks[k]
-        for target, values in zip((winner, time_, ok, code, runner_up), out):
+        for target, values in zip((winner, time_, ok, code, runner_up, p_end), out):
             target[idx] = values[: idx.size]
         if bar is not None:
             bar.update(done)
@@ -141,7 +156,22 @@ def sweep(
         ok=ok,
         result=[_result_text(c) for c in code],
         ambiguous=ok & (runner_up < AMBIGUITY * float(_resolvable(solver.rtol))),
+        reason=[
+            "" if good else failure_reason(chain, int(c), p, d * v, t)
+            for good, c, p, v, t in zip(ok, code, p_end, speeds, time_)
+        ],
     )
+
+
+def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float) -> str:
+    """Why a stage solve at `rate` (mm/s) failed, from its result `code` and the
+    bistable-part elongations `p` (mm) where it stopped at time `t` (s)."""
+    name = _result_text(code)
+    if name == "law_range_left":
+        return law_range_message(chain, p, rate, t)
+    if name == "successful":
+        return "no candidate reached its threshold within the stage horizon (the chain never snaps)"
+    return f"{_result_messages()[name]} (|v| = {abs(rate):.6g} mm/s)"
 
 
 def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
@@ -151,7 +181,15 @@ def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
     dist = np.sort(np.asarray(crossing.distances), axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
     winner, time_, ok = (np.asarray(x) for x in (crossing.winner, crossing.time, crossing.ok))
-    return winner, time_, ok, np.asarray(crossing.result._value), runner_up
+    p_end = np.asarray(jax.vmap(chain.phase_coordinates)(crossing.y))
+    return winner, time_, ok, np.asarray(crossing.result._value), runner_up, p_end
+
+
+def bucket(size: int, least: int = 64) -> int:
+    """The batch shape `size` rates run in: the next power of two, at least `least`.
+    A sweep of 2, 9, 24 or 41 rates pays some padded members (a few milliseconds), not
+    a compilation (seconds): every small sweep shares one shape."""
+    return max(least, 1 << (int(size) - 1).bit_length())
 
 
 def default_chunk(state_size: int, count: int | None = None) -> int:
@@ -195,9 +233,15 @@ def _result_text(code: int) -> str:
 
 
 def _result_names() -> dict[int, str]:
-    import diffrax as dfx
+    return {int(item._value): name for name, item in RESULTS._name_to_item.items()}
 
-    return {int(item._value): name for name, item in dfx.RESULTS._name_to_item.items()}
+
+@functools.cache
+def _result_messages() -> dict[str, str]:
+    """Each result's message, by name (built on first use: comparing results runs a
+    JAX computation, which must not happen at import, before
+    `jax.distributed.initialize` may be called)."""
+    return {name: result_message(item) for name, item in RESULTS._name_to_item.items()}
 
 
 _RESULT_NAMES = _result_names()

@@ -59,10 +59,11 @@ class Workers:
         for k in range(count):
             slots.put(cores[k] if pin else None)
         x64 = bool(jax.config.jax_enable_x64)
+        cache = bool(jax.config.jax_compilation_cache_dir)  # workers keep the parent's choice
         self.count = count
         self.pinned = pin
         self._closed = False
-        self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64))
+        self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64, cache))
 
     def run(self, fn, shared, batches):
         """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
@@ -112,7 +113,7 @@ def run_tasks(workers: Workers | None, fn, shared: tuple, items):
             yield k, fn(*shared, item)
 
 
-def _start_worker(slots, x64: bool) -> None:
+def _start_worker(slots, x64: bool, cache: bool = False) -> None:
     """Pin this worker to its core and configure JAX, before JAX makes its CPU client
     (whose thread pool is sized by the cores the process may use)."""
     core = slots.get()
@@ -131,6 +132,10 @@ def _start_worker(slots, x64: bool) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", x64)
+    if cache:  # the compiled and traced programs the parent uses, from the same cache
+        from ._cache import enable_compilation_cache
+
+        enable_compilation_cache()
 
 
 _SHARED: dict[str, tuple] = {}

@@ -30,4 +30,4 @@ design:
   basis: bernstein
   optimizer: lbfgs
   learning_rate: 0.3
-  steps: 300
+  steps: 600

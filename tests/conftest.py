@@ -1,11 +1,24 @@
-"""Test set-up: float64 on (as every entry point does), matplotlib on Agg, and the
-chains most tests share, built once so their compiled solves are reused."""
+"""Test set-up: float64 on, matplotlib on Agg, and the chains most tests share, built
+once so their compiled solves are reused.
+
+The compilation cache (`chaindiff._cache`) is on only where `CHAINDIFF_CACHE_DIR` is
+set (a developer's warm reruns); otherwise it is set to "off" here, for this process
+and the command-line entry points the tests call in it. One pytest process gains
+nothing from it on a clean machine (CI), where exporting every program would only add
+time. `test_programs` checks the cache itself, in processes of its own."""
+
+import os
 
 import jax
 import matplotlib
 
 jax.config.update("jax_enable_x64", True)
 matplotlib.use("Agg")
+
+import chaindiff  # noqa: E402
+
+os.environ.setdefault("CHAINDIFF_CACHE_DIR", "off")
+chaindiff.enable_compilation_cache()
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

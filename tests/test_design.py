@@ -1,7 +1,9 @@
-"""Design: the loss gradient against finite differences, interrupt and resume give
-the same result as an uninterrupted run, bad design sections are refused, and a short
-run through the command line writes a scene every other command accepts."""
+"""Design: the step's gradient against finite differences of its loss, the step
+compiles once, interrupt and resume give the same result as an uninterrupted run, bad
+design sections are refused, and a short run through the command line writes a scene
+every other command accepts."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,12 +12,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import yaml
-from conftest import central_difference
 
 import chaindiff as cd
 from chaindiff._cli import main
-from chaindiff._design import Designer
-from chaindiff._objective import CLEAN_AT, Problem
+from chaindiff._design import DesignProblem, DesignState, run, step
+from chaindiff._design import _loop as loop
+from chaindiff._design._loss import clean_margins
+from chaindiff._design._problem import CLEAN_AT
+from chaindiff._design._state import ROOT, load
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 POLY = CONFIGS / "paper_two_element_poly.yaml"
@@ -31,90 +35,126 @@ DESIGN = {
     "constraints": {"extrema_tolerance": 0.05},
     "steps": 6,
     "checkpoint_every": 2,
+    # the loop's solves as tight as the scene's, so that finite differences of the
+    # loss resolve its gradient (the default loop tolerance, 1e-8, is for speed)
+    "rtol": 1.0e-11,
 }
 
 
-def scene_with(design):
-    data = yaml.safe_load(POLY.read_text())
+def scene_with(design, base=POLY):
+    data = yaml.safe_load(base.read_text())
     data["design"] = design
     return cd.parse_scene(data, source="design_test")
 
 
-@pytest.fixture(scope="module")
-def designer():
-    scene = scene_with(DESIGN)
-    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+def problem_of(design, base=POLY):
+    scene = scene_with(design, base)
+    return DesignProblem(scene.chain, scene.design, scene.solver)
 
 
 @pytest.fixture(scope="module")
-def bernstein_designer():
+def problem():
+    return problem_of(DESIGN)
+
+
+@pytest.fixture(scope="module")
+def bernstein_problem():
     """Degree-7 laws moved in the Bernstein basis by L-BFGS (demo 1's settings)."""
-    scene = scene_with({**DESIGN, "degree": 7, "basis": "bernstein", "optimizer": "lbfgs", "learning_rate": 0.3})
-    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    return problem_of({**DESIGN, "degree": 7, "basis": "bernstein", "optimizer": "lbfgs", "learning_rate": 0.3})
 
 
-def test_loss_gradient_matches_finite_differences(designer):
-    problem: Problem = designer.problem
-    u0 = jnp.asarray(np.random.default_rng(0).normal(0, 0.01, problem.theta0.shape))
-    brackets = designer.brackets(u0)
-    assert len(brackets) == 1  # the critical rate between elements 1 and 2 is placed
-    value, terms, margins, roots, grad = designer._step(u0, brackets)
-    assert np.all(np.isfinite(np.asarray(grad)))
-    assert float(terms["targets"]) > 0 and float(terms[next(k for k in terms if k.startswith("critical"))]) > 0
-
-    def f(x):
-        return float(designer._step(jnp.asarray(x).reshape(u0.shape), brackets)[0])
-
-    fd = central_difference(f, np.asarray(u0).ravel(), rel=1e-6).reshape(u0.shape)
-    # Margins and the critical rate come from tight default solves; agreement to 1e-4
-    # relative of the largest component (finite differences of a sum of hinges).
-    scale = float(np.max(np.abs(fd)))
-    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-4 * scale)
+def warm_state(problem, u):
+    """The state at parameters u with every critical rate found (a step from u = 0
+    searches; its roots then start the warm Newton iterations at u)."""
+    state = DesignState.init(problem)
+    _, report = step(problem, state)
+    roots = jnp.where(report.found, report.roots, jnp.nan)
+    status = jnp.where(report.found, ROOT, state.status)
+    return dataclasses.replace(state, u=jnp.asarray(u), roots=roots, status=status)
 
 
-def interrupt_and_resume(designer, tmp_path):
-    """An uninterrupted 6-step run, and one interrupted at step 3 then resumed."""
-    full = designer.run(tmp_path / "full.json", steps=6)
+def assert_directional_derivatives(problem, state, seed, rtol=1e-4):
+    """The step's gradient at `state` against central differences of its loss along two
+    random directions (the statuses held: every root found again by warm Newton). The
+    loss is a sum of squared hinges of margins and critical rates from tight solves
+    (rtol 1e-11): 1e-4 relative. Returns the report at `state`."""
+    _, report = step(problem, state)
+    grad = np.asarray(report.grad)
+    assert np.all(np.isfinite(grad)) and np.linalg.norm(grad) > 0
+    rng = np.random.default_rng(seed)
+    h = 1e-5
+    for _ in range(2):
+        d = rng.normal(size=grad.shape)
 
-    def interrupt_at_step_3(message):
-        if message.startswith("step    3"):
-            raise KeyboardInterrupt
+        def loss(x, d=d):
+            return float(step(problem, dataclasses.replace(state, u=state.u + x * jnp.asarray(d)))[1].loss)
 
-    designer.log = interrupt_at_step_3
+        np.testing.assert_allclose(float(np.vdot(grad, d)), (loss(h) - loss(-h)) / (2 * h), rtol=rtol)
+    return report
+
+
+def test_loss_gradient_matches_finite_differences(problem):
+    state = warm_state(problem, np.random.default_rng(0).normal(0, 0.01, problem.shape))
+    report = assert_directional_derivatives(problem, state, seed=1)
+    assert bool(report.found.all())  # the critical rate between elements 1 and 2 is placed
+    terms = {k: float(v) for k, v in report.terms.items()}
+    assert terms["targets"] > 0 and terms["critical_ext_1_2"] > 0  # both terms are live
+
+
+def test_bernstein_loss_gradient_matches_finite_differences(bernstein_problem):
+    state = warm_state(bernstein_problem, np.random.default_rng(1).normal(0, 0.01, bernstein_problem.shape))
+    assert_directional_derivatives(bernstein_problem, state, seed=4)
+
+
+def test_a_step_compiles_once():
+    """A second step, from new parameters, and a step of a second problem of the same
+    scene, run the same compiled program: the step is traced at most once (not at all
+    where this process loaded it from the program cache)."""
+    problem = problem_of({**DESIGN, "samples": 2})
+    state = DesignState.init(problem)
+    new, _ = step(problem, state)
+    traced = loop.TRACES["step"]
+    step(problem, new)
+    step(problem_of({**DESIGN, "samples": 2}), dataclasses.replace(state, u=state.u + 0.01))
+    assert loop.TRACES["step"] == traced
+
+
+def interrupt_and_resume(problem, tmp_path):
+    """An uninterrupted 6-step run, and one interrupted after step 3 (its callback asks
+    to stop, as Ctrl-C does) then resumed from its checkpoint."""
+    full, _, _ = run(problem, steps=6, checkpoint=tmp_path / "full.json")
+
+    def stop_at_3(state, report):
+        return state.steps_taken == 3
+
     with pytest.raises(KeyboardInterrupt):
-        designer.run(tmp_path / "part.json", steps=6)
-    designer.log = lambda m: None
+        run(problem, steps=6, callback=stop_at_3, checkpoint=tmp_path / "part.json")
     saved = json.loads((tmp_path / "part.json").read_text())
-    assert saved["step"] == 3  # saved on interrupt, before the fourth update
-    resumed = designer.run(tmp_path / "part.json", resume=True, steps=6)
+    assert saved["step"] == 3  # saved at the start of the interrupted step
+    resumed, _, _ = run(problem, load(tmp_path / "part.json", problem), steps=6, checkpoint=tmp_path / "part.json")
     return full, resumed
 
 
-def test_interrupt_and_resume_reproduce_the_uninterrupted_run(designer, tmp_path):
-    full, resumed = interrupt_and_resume(designer, tmp_path)
-    np.testing.assert_array_equal(resumed.u, full.u)
+def test_interrupt_and_resume_reproduce_the_uninterrupted_run(problem, tmp_path):
+    full, resumed = interrupt_and_resume(problem, tmp_path)
+    np.testing.assert_array_equal(np.asarray(resumed.u), np.asarray(full.u))
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
-    assert resumed.steps == full.steps
+    assert resumed.steps_taken == full.steps_taken == 6
 
 
-def test_lbfgs_in_the_bernstein_basis_resumes_exactly(bernstein_designer, tmp_path):
+def test_lbfgs_in_the_bernstein_basis_resumes_exactly(bernstein_problem, tmp_path):
     """The L-BFGS state (its memory of past steps) is checkpointed too."""
-    full, resumed = interrupt_and_resume(bernstein_designer, tmp_path)
-    np.testing.assert_array_equal(resumed.u, full.u)
+    full, resumed = interrupt_and_resume(bernstein_problem, tmp_path)
+    np.testing.assert_array_equal(np.asarray(resumed.u), np.asarray(full.u))
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
 
 
-def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
-    designer.run(tmp_path / "a.json", steps=2)
-    other = scene_with({**DESIGN, "margin": 2.0e-6})
-    d2 = Designer(other.chain, other.design, other.solver, log=lambda m: None)
+def test_resume_refuses_a_checkpoint_of_another_design(problem, tmp_path):
+    run(problem, steps=2, checkpoint=tmp_path / "a.json")
     with pytest.raises(cd.ChainDiffError, match="another scene"):
-        d2.run(tmp_path / "a.json", resume=True)
+        load(tmp_path / "a.json", problem_of({**DESIGN, "margin": 2.0e-6}))
     # a larger step limit (`--steps`) is the same design, continued
-    longer = scene_with({**DESIGN, "steps": 9})
-    d3 = Designer(longer.chain, longer.design, longer.solver, log=lambda m: None)
-    u0 = jnp.zeros_like(jnp.asarray(d3.problem.theta0))
-    assert d3._load(tmp_path / "a.json", u0, d3.opt.init(u0))[3] == 2
+    assert load(tmp_path / "a.json", problem_of({**DESIGN, "steps": 9})).steps_taken == 2
 
 
 @pytest.mark.parametrize(
@@ -129,9 +169,11 @@ def test_resume_refuses_a_checkpoint_of_another_design(designer, tmp_path):
         ({"steps": 0}, "design.steps", "positive integer"),
         ({"optimizer": "newton"}, "design.optimizer", "adam"),
         ({"constraints": {"intermediates": "maybe"}}, "design.constraints.intermediates", "stable"),
+        ({"constraints": {"reach": -1.0}}, "design.constraints.reach", "positive"),
         ({"learning": 0.1}, "design.learning", "unknown key"),
         ({"basis": "chebyshev"}, "design.basis", "monomial"),
         ({"degree": 2}, "design.degree", "integer from 3"),
+        ({"rtol": 0.0}, "design.rtol", "positive"),
     ],
 )
 def test_bad_design_sections_name_the_key_path(change, path, fragment):
@@ -141,9 +183,8 @@ def test_bad_design_sections_name_the_key_path(change, path, fragment):
 
 
 def test_a_degree_below_the_laws_is_refused():
-    scene = scene_with({**DESIGN, "degree": 4})
     with pytest.raises(cd.DesignError, match="below the laws' degree 5"):
-        Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+        problem_of({**DESIGN, "degree": 4})
 
 
 def test_bernstein_basis_moves_each_law_by_its_bernstein_polynomials():
@@ -153,8 +194,8 @@ def test_bernstein_basis_moves_each_law_by_its_bernstein_polynomials():
     from math import comb
 
     scene = scene_with({**DESIGN, "degree": 7, "basis": "bernstein"})
-    problem = Problem(scene.chain, scene.design, scene.solver)
-    assert problem.theta0.shape == (2, 7)
+    problem = DesignProblem(scene.chain, scene.design, scene.solver)
+    assert problem.shape == (2, 7)
     x = np.linspace(0.0, 8.4, 50)
     for element in range(2):
         law0 = scene.chain.law(element)
@@ -173,26 +214,29 @@ def test_bernstein_basis_moves_each_law_by_its_bernstein_polynomials():
             np.testing.assert_allclose(moved, expected, atol=1e-12)
 
 
-def assert_directional_derivatives(designer, u0, *args, seed):
-    """The loss gradient at u0 against central differences along two random directions
-    (brackets and anchors `args` held fixed). The loss is a sum of squared hinges of
-    critical rates (bisection to 1e-12) and margins from tight solves: 1e-4 relative.
-    Returns the loss terms at u0."""
-    _, terms, _, _, grad = designer._step(u0, *args)
-    assert np.all(np.isfinite(np.asarray(grad)))
-    rng = np.random.default_rng(seed)
-    for _ in range(2):
-        d = jnp.asarray(rng.normal(size=u0.shape))
-        h = 1e-5
-        plus = float(designer._step(u0 + h * d, *args)[0])
-        minus = float(designer._step(u0 - h * d, *args)[0])
-        np.testing.assert_allclose(float(jnp.vdot(grad, d)), (plus - minus) / (2 * h), rtol=1e-4)
-    return terms
+def test_the_bistability_check_covers_compression_and_the_whole_cycle():
+    """The laws are checked from -2 eps_max (compression) up to the whole chain's length
+    at the end of the default cycle: a law that turns over in compression, as the
+    degree-7 design of demo 1 once did (F(-1 mm) > F(0)), costs the `bistable` term; the
+    starting laws (stiff everywhere outside the spinodal branch) cost nothing."""
+    import equinox as eqx
 
+    from chaindiff._design._loss import constraint_terms
 
-def test_bernstein_loss_gradient_matches_finite_differences(bernstein_designer):
-    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, bernstein_designer.problem.theta0.shape))
-    assert_directional_derivatives(bernstein_designer, u0, bernstein_designer.brackets(u0), seed=4)
+    problem = problem_of({**DESIGN, "degree": 7})
+    ext = problem.chain0.extrema()
+    rest = np.asarray(problem.chain0.rest_phase1())
+    # 1.5 times the open length, and the other element's compression margin
+    other = 2.0 * np.asarray(ext.eps_max)[::-1]
+    np.testing.assert_allclose(np.asarray(problem.reach), 1.5 * rest.sum() + other, rtol=1e-12)
+    u = jnp.zeros(problem.shape)
+    assert float(constraint_terms(problem, problem.chain0, u)["bistable"]) == 0.0
+    # the earlier design's laws (tests/test_hard_cases.py), element 2 turning over at -0.3 mm
+    from test_hard_cases import TURNING_IN_COMPRESSION
+
+    turned = eqx.tree_at(lambda c: c.laws[0].coeffs, problem.chain0, jnp.asarray(TURNING_IN_COMPRESSION))
+    assert float(turned.law(1).stiffness(-1.0)) < 0 < float(turned.law(1).stiffness(0.0))
+    assert float(constraint_terms(problem, turned, u)["bistable"]) > 1.0
 
 
 def test_tuning_a_trilinear_element_is_refused():
@@ -205,7 +249,7 @@ def test_tuning_a_trilinear_element_is_refused():
 def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     scene = tmp_path / "d.yaml"
     data = yaml.safe_load(POLY.read_text())
-    data["design"] = {**DESIGN, "steps": 2}
+    data["design"] = {**DESIGN, "steps": 2, "rtol": 1.0e-8}
     scene.write_text(yaml.safe_dump(data))
     out = tmp_path / "out" / "designed.yaml"
     code = main(["design", str(scene), "--out", str(out), "--json"])
@@ -213,7 +257,8 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     assert code in (0, 1)  # 1: not all targets met in 2 steps, said so
     assert doc["steps"] <= 2 and len(doc["targets"]) == 2
     assert {"met", "margin", "fraction_won"} <= set(doc["targets"][0])
-    assert doc["verified"] == all(t["met"] for t in doc["targets"])
+    assert doc["verified"] == (all(t["met"] for t in doc["targets"]) and doc["after"]["safety"]["met"])
+    assert {"cycles", "critical", "elongation_range"} <= set(doc["after"]["safety"])
     for key in ("scene", "laws", "loss", "report", "checkpoint"):
         assert Path(doc["files"][key]).exists()
     designed = cd.load_scene(out)
@@ -224,7 +269,7 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def cycle_designer():
+def cycle_problem():
     """`cycles: all` on three quintics (the extrema of three_element.yaml)."""
     laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
     scene = cd.parse_scene(
@@ -233,65 +278,74 @@ def cycle_designer():
                 "damping": 0.015,
                 "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
             },
-            "design": {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2},
+            "design": {
+                "cycles": "all",
+                "motor": {"rates": [5.0, 60.0]},
+                "min_interval": 2.0,
+                "steps": 2,
+                "rtol": 1.0e-11,
+            },
         }
     )
-    return Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    return DesignProblem(scene.chain, scene.design, scene.solver)
 
 
-def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_designer):
+def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_problem):
     """The loss through every rest-start stage's critical rates (implicit-function
     gradients) and the anchors of pairs without a root in range, against central
-    differences along two random directions (the brackets held fixed)."""
-    designer = cycle_designer
-    u0 = jnp.asarray(np.random.default_rng(2).normal(0, 0.01, designer.problem.theta0.shape))
-    brackets, anchors = designer.search(u0)
-    assert len(brackets) + len(anchors) > 0 and len(designer.problem.cycle_stages) == 8
-    terms = assert_directional_derivatives(designer, u0, brackets, anchors, seed=3)
-    assert "cycles" in terms or "cycle_anchors" in terms
+    differences along two random directions."""
+    problem = cycle_problem
+    assert len(problem.stages) == 8
+    state = warm_state(problem, np.random.default_rng(2).normal(0, 0.01, problem.shape))
+    report = assert_directional_derivatives(problem, state, seed=3)
+    terms = {k: float(v) for k, v in report.terms.items()}
+    assert terms["cycles"] > 0 or terms["cycle_anchors"] > 0
 
 
-def test_cascade_margins_gradient_matches_finite_differences(cycle_designer):
+def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     """The cascade margins (a whole-cycle winner must snap alone: when it has entered
     its new phase, the smallest distance of every other element to the edge of its own
     phase) against central differences, at fixed sample speeds inside each winner's
     interval of the rest-start stages (from their critical rates at u = 0): a random
     combination of the used samples' margins, so that every one is tested (the loss
-    term is a hinge of them). Solves at rtol 1e-8, differences at h = 1e-5: 1e-4
+    term is a hinge of them). Solves at rtol 1e-11, differences at h = 1e-5: 1e-4
     relative."""
-    problem = cycle_designer.problem
-    stages = {}
-    for s, (direction, initial, cands, _) in enumerate(problem.cycle_stages):
-        rates = cd.critical_rates(problem.chain0, direction, np.asarray(initial), rates=problem.spec.motor)
-        ivs = [iv for iv in rates.intervals if iv.element - 1 in cands]
-        if [iv.element - 1 for iv in ivs] == list(cands):  # every candidate wins, in order
-            pairs = sorted((p for p in problem.pairs if p.stage == s), key=lambda p: p.a)
-            stages[s] = [(p, abs(iv.rates[1])) for p, iv in zip(pairs, ivs[:-1])]
-    speeds, use = problem.clean_speeds(stages)
+    from chaindiff._design._loss import cascade_speeds
+
+    problem = cycle_problem
+    _, report = step(problem, DesignState.init(problem))
+    speeds, use = (np.asarray(x) for x in cascade_speeds(problem, report.roots, report.found))
     assert use.sum() >= 3 * len(CLEAN_AT)
     rng = np.random.default_rng(5)
     weights = jnp.asarray(np.where(use, rng.normal(size=use.size), 0.0))
 
     def combined(u):
-        return jnp.vdot(weights, problem.clean_margins(problem.chain_of(u), jnp.asarray(speeds)))
+        return jnp.vdot(weights, clean_margins(problem, problem.chain_of(u), jnp.asarray(speeds)))
 
-    f = jax.jit(jax.value_and_grad(combined))
-    u0 = jnp.zeros(problem.theta0.shape)
+    import diffrax as dfx
+
+    f = jax.jit(jax.value_and_grad(lambda u: combined(u)))
+    u0 = jnp.zeros(problem.shape)
     _, grad = f(u0)
+    fwd = jax.jit(lambda u, d: jax.jvp(lambda u: jnp.vdot(weights, clean_margins(
+        problem, problem.chain_of(u), jnp.asarray(speeds), dfx.ForwardMode())), (u,), (d,))[1])  # fmt: skip
     assert float(jnp.linalg.norm(grad)) > 0
     for _ in range(2):
         d = jnp.asarray(rng.normal(size=u0.shape))
         h = 1e-5
         fd = (float(f(u0 + h * d)[0]) - float(f(u0 - h * d)[0])) / (2 * h)
         np.testing.assert_allclose(float(jnp.vdot(grad, d)), fd, rtol=1e-4)
+        np.testing.assert_allclose(float(fwd(u0, d)), fd, rtol=1e-4)  # forward mode, as the step uses it
 
 
-def test_an_error_inside_compiled_code_is_reported_by_its_message():
-    """A NaN met inside a solve (equinox's runtime check) reaches the DesignError as
-    its own message, not as equinox's stack-trace preamble."""
+def test_an_error_inside_compiled_code_is_reported_by_its_message(monkeypatch):
+    """A NaN met inside a solve (equinox's runtime check, where it raises: with the
+    compilation cache on it returns NaN instead, see `_cache`) reaches the DesignError
+    as its own message, not as equinox's stack-trace preamble."""
     import equinox as eqx
+    import equinox._errors
 
-    from chaindiff._design import _runtime_message
+    monkeypatch.setattr(equinox._errors, "EQX_ON_ERROR", "raise")
 
     @eqx.filter_jit
     def solve(x):
@@ -299,15 +353,14 @@ def test_an_error_inside_compiled_code_is_reported_by_its_message():
 
     with pytest.raises(eqx.EquinoxRuntimeError) as err:
         solve(jnp.asarray(1.0))
-    assert _runtime_message(err.value) == "A linear solver received non-finite input"
+    assert loop._runtime_message(err.value) == "A linear solver received non-finite input"
 
 
 def test_the_cascade_trust_region_only_shortens_long_steps():
-    from chaindiff._design import CASCADE_STEP, TRUST_REGION
+    def shorten(updates):
+        return np.asarray(loop.TRUST_REGION.update(jnp.asarray(updates), loop.TRUST_REGION.init(None))[0])
 
-    def step(updates):
-        return np.asarray(TRUST_REGION.update(jnp.asarray(updates), TRUST_REGION.init(None))[0])
-
-    long, short = [30 * CASCADE_STEP, 40 * CASCADE_STEP], [0.3 * CASCADE_STEP, 0.4 * CASCADE_STEP]
-    np.testing.assert_allclose(step(long), [0.6 * CASCADE_STEP, 0.8 * CASCADE_STEP], rtol=1e-15)  # norm 50 -> 1
-    np.testing.assert_array_equal(step(short), short)  # norm 0.5: untouched
+    step_ = loop.CASCADE_STEP
+    long, short = [30 * step_, 40 * step_], [0.3 * step_, 0.4 * step_]
+    np.testing.assert_allclose(shorten(long), [0.6 * step_, 0.8 * step_], rtol=1e-15)  # norm 50 -> 1
+    np.testing.assert_array_equal(shorten(short), short)  # norm 0.5: untouched

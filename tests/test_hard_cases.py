@@ -15,7 +15,9 @@ reported (`ok` False, `SolverError`, NaN where documented), never a silent wrong
    through at 1e-3 mm/s; the implicit solver on such slow stiff stages.
 5. Rates from 1e-3 to 1e4 times the characteristic rate f_max/c: winners and crossing
    times against the closed-form linear solution, failure reported further out.
-6. A quintic that turns over past its working range: what chaindiff does with it.
+6. A quintic that turns over past its working range, and a law that turns over in
+   compression: the solve stops where the element leaves the range where its law is
+   valid, naming it, never at max_steps.
 7. Gradients of `critical_rate` with a bracket hugging the root, through folding series
    springs and through stiff (non-folding) series springs near the fold threshold.
 8. float32 (in a subprocess: x64 cannot be switched off once on) and float64, with the
@@ -394,6 +396,50 @@ def test_missing_contraction_start_names_the_real_reason():
     assert "f_min" not in str(err.value) and "turns over" in str(err.value)
 
 
+# The pair an earlier design run wrote (degree 7, Table 1 row 3): element 2's law turns
+# over in compression, at e = -0.298 mm (F(-1 mm) = +0.46 N while F(0) = 0). When
+# element 1 snaps through, element 2 is pushed below zero, into that region.
+TURNING_IN_COMPRESSION = [
+    [0.0, 0.4212604855773092, -0.24510490869485513, 0.11492528650096717, -0.039641892789994575,
+     0.006932039918824001, -0.0005643100322637158, 1.75780915812501e-05],
+    [0.0, 0.2898688235554973, 0.3323310925069667, -0.30445688055113196, 0.09390571606401703,
+     -0.014984476395529732, 0.001206428495915898, -3.576025419682402e-05],
+]  # fmt: skip
+
+
+def test_a_law_turning_over_in_compression_stops_with_its_element_not_max_steps():
+    """Where the polynomial turns over (numpy's roots of F'), the solve stops as the
+    element leaves the range where its law is valid, and says which element, at what
+    elongation, rate and time; it used to run away to max_steps (at +5 mm/s: t = 1.05 s)."""
+    chain = cd.Chain([cd.Polynomial(c) for c in TURNING_IN_COMPRESSION], PAPER_C)
+    lo, hi = chain.turnover_points()[1]
+    np.testing.assert_allclose(lo, -0.2981, atol=1e-4)  # the root of F' below zero
+    assert float(chain.law(1).force(-1.0)) > 0.4
+    with pytest.raises(cd.SolverError) as err:
+        cd.simulate(chain, cd.Schedule.constant(5.0, cd.default_duration(chain, 5.0)))
+    text = str(err.value)
+    assert "max_steps" not in text and "element 2 left the range where its force law is valid" in text
+    assert "rate 5 mm/s" in text and "in compression" in text and "t = 1.0" in text
+    e = float(text.split("e = ")[1].split(" mm")[0])
+    assert lo < e < 0 and e - lo < 0.05  # stopped where it leaves the range (grid cell 0.047 mm)
+    # A stage from element 1 just past eps_min (carrying f_min < 0) and element 2 at
+    # rest: element 1 pulls element 2 into compression before either crosses, unless
+    # the motor outruns it. Failed rates are masked, each with the same reason.
+    swept = cd.sweep(chain, [1.0, 5.0, 27.6, 200.0], "extend", initial=[6.1, 0.0])
+    np.testing.assert_array_equal(swept.ok, [False, False, True, True])
+    assert all("element 2 left the range where its force law is valid" in r for r in swept.reason[:2])
+    assert swept.reason[2:] == ["", ""] and list(swept.element) == [0, 0, 2, 2]
+
+
+def test_laws_that_never_turn_over_carry_no_guard():
+    """Tri-linear laws cannot turn over: their chains' solves compile without the range
+    guard (`Chain.law_range` is None), and a quintic that does not turn over has the
+    whole searched window as its range."""
+    assert paper_pair().law_range() is None
+    lo, hi = cd.Chain([cd.polynomial_with_extrema(2.0, 0.33, 6.0, -0.35)] * 2, PAPER_C).law_range()
+    assert np.all(np.asarray(lo) < -10) and np.all(np.asarray(hi) > 20)
+
+
 # -- 7. gradients near critical rates and near folds ------------------------------------
 
 
@@ -446,7 +492,9 @@ K_STAR = abs((PAPER_F_MIN[0] - PAPER_F_MAX[0]) / 4.0)  # element 1's spinodal st
 
 def test_gradient_through_a_folding_spring_near_the_fold_threshold():
     """k_s = 0.99 k*: folds (internal state). Gradients w.r.t. f_max and k_s against
-    central differences of critical_rate (step 1e-5; measured 3e-7, asserted 3e-6).
+    central differences of critical_rate (step 1e-4: the root is accurate to ~1e-10
+    mm/s, its noise at the margin's, which a step of 1e-5 amplifies to ~5e-6; measured
+    9e-7, asserted 3e-6).
     Just across the threshold the exact stiff-spring model (k_s = 1.01 k*, which
     matches its closed form to 6e-13) differs by O(eta/c): measured 0.5 %."""
     chain = _one_spring_pair(0.99 * K_STAR)
@@ -455,7 +503,7 @@ def test_gradient_through_a_folding_spring_near_the_fold_threshold():
     grad = eqx.filter_grad(f)(chain)
     for get in (lambda c: c.laws[0].f_max, lambda c: c.fold_stiffness):
         fd = central_difference(
-            lambda x, get=get: float(f(eqx.tree_at(get, chain, jnp.asarray(x)))), np.asarray(get(chain)), rel=1e-5
+            lambda x, get=get: float(f(eqx.tree_at(get, chain, jnp.asarray(x)))), np.asarray(get(chain)), rel=1e-4
         )
         assert np.all(np.isfinite(np.asarray(get(grad))))
         np.testing.assert_allclose(np.asarray(get(grad)), fd, rtol=3e-6)
@@ -543,6 +591,8 @@ def test_float32_with_the_default_tolerances_is_right_or_flagged(float32_run):
 
 def test_float32_critical_rate(float32_run):
     for d in (+1, -1):
-        # measured 5.2e-8 (extend) and 3.3e-8 (contract) with the dtype-scaled
-        # bisection tolerances; asserted 10 x
-        np.testing.assert_allclose(float32_run[f"critical{d}"], d * PAPER_VC[d], rtol=5e-7)
+        # In float32 the contraction margin is exactly 0 over +-5e-7 of v_c (measured:
+        # a flat band of quantised distances), so no method places the root closer than
+        # that; Newton stops at a step shorter than x_tol = 10 eps = 1.2e-6 of the speed.
+        # Measured 4.8e-7 (extend) and 6.5e-7 (contract); asserted at 2 x_tol.
+        np.testing.assert_allclose(float32_run[f"critical{d}"], d * PAPER_VC[d], rtol=2.4e-6)

@@ -2,16 +2,14 @@
 Monte-Carlo probability matches a closed form, and the robust loss has the gradient
 finite differences give."""
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import central_difference
 from test_design import scene_with
 
 import chaindiff as cd
-from chaindiff._design import Designer
-from chaindiff._robust import fabrication_errors, monte_carlo, perturbed
+from chaindiff._design import DesignProblem
+from chaindiff._design._robust import fabrication_errors, monte_carlo, perturbed
 
 DELTA = np.asarray([[0.05, -0.03], [-0.04, 0.02]])
 
@@ -68,19 +66,14 @@ ROBUST = {
 
 
 def test_robust_loss_gradient_matches_finite_differences():
-    scene = scene_with(ROBUST)
-    designer = Designer(scene.chain, scene.design, scene.solver, log=lambda m: None)
-    u0 = jnp.asarray(np.random.default_rng(1).normal(0, 0.01, designer.problem.theta0.shape))
-    (value, (terms, margins)), grad = designer._rest(u0)
-    assert margins[0].shape == (4, 2)  # (targets x sample rates, drawn chains)
-    assert float(terms["targets"]) > 0  # the drawn chains miss the margin: the term is live
+    """The robust loss (every target sample on every drawn chain) through the step,
+    against central differences along two random directions (tight loop solves)."""
+    from test_design import assert_directional_derivatives, warm_state
 
-    loss = eqx.filter_jit(designer.problem.rest_loss)
-
-    def f(x):
-        return float(loss(jnp.asarray(x).reshape(u0.shape))[0])
-
-    fd = central_difference(f, np.asarray(u0).ravel(), rel=1e-6).reshape(u0.shape)
-    # A sum of squared hinges of margins from tight solves: 1e-4 of the largest component.
-    scale = float(np.max(np.abs(fd)))
-    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-4 * scale)
+    scene = scene_with({**ROBUST, "rtol": 1.0e-11})
+    problem = DesignProblem(scene.chain, scene.design, scene.solver)
+    # (targets x sample rates) x drawn chains
+    assert len(problem.samples) == 2 * 2 * 2 and problem.samples.delta.shape == (8, 2, 2)
+    state = warm_state(problem, np.random.default_rng(1).normal(0, 0.01, problem.shape))
+    report = assert_directional_derivatives(problem, state, seed=6)
+    assert float(report.terms["targets"]) > 0  # the drawn chains miss the margin: the term is live

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 import chaindiff as cd
-from chaindiff._robust import monte_carlo
+from chaindiff._design._robust import monte_carlo
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "configs" / "four_element.yaml"
@@ -25,7 +25,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import chaindiff as cd
 from chaindiff import Robust, Target
-from chaindiff._robust import monte_carlo
+from chaindiff._design._robust import monte_carlo
 assert len(jax.devices()) == 4, jax.devices()
 chain = cd.load_scene({str(SCENE)!r}).chain
 s = cd.sweep(chain, {RATES!r}, "extend", progress=False, chunk=16)

@@ -27,14 +27,15 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._chain import Chain
-from ._errors import ChainDiffError
-from ._laws import Polynomial, Trilinear
-from ._sharding import padded_size, sharded_map
-from ._solver import Solver
-from ._stage import first_crossing
-from ._start import stage_candidates, start_phases, start_state
-from ._targets import Robust, Target
+from .._chain import Chain
+from .._errors import ChainDiffError
+from .._laws import Polynomial, Trilinear
+from .._programs import program
+from .._sharding import padded_size, sharded_map
+from .._solver import Solver
+from .._stage import first_crossing
+from .._start import stage_candidates, start_phases, start_state
+from ._spec import Robust, Target
 
 
 def fabrication_errors(robust: Robust, n: int, count: int, seed: int) -> np.ndarray:
@@ -109,7 +110,7 @@ class MonteCarlo:
         }
 
 
-@eqx.filter_jit
+@program
 def _winners(chain, deltas, offsets, speeds, initial, mask, direction, solver):
     """Winner (0-based, -1 on failure) of every drawn chain at every commanded speed:
     shape (draws, speeds)."""

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._errors import SceneError
+from .._errors import SceneError
 
 
 @dataclass(frozen=True)
@@ -37,18 +37,26 @@ class Target:
 class Constraints:
     """Constraints every design step keeps (each can be switched off).
 
-    - `bistable`: positive stiffness on phase 0 (0 .. eps_max) and on phase 1 up to
-      `working_range` times eps_min, negative curvature at eps_max and positive at
-      eps_min (penalised with a floor `stiffness_floor`, N/mm).
+    - `bistable`: stiffness above `stiffness_floor` (N/mm) wherever a chain takes the
+      element outside its spinodal branch, negative curvature at eps_max and positive
+      at eps_min. Phase 0 is checked from `compression` times eps_max below zero (a
+      snapping neighbour and a fast contraction push an element into compression) up
+      to 0.9 eps_max; phase 1 from 1.1 eps_min up to `reach` (mm), by default the
+      length of the whole chain at the end of the default complete cycle (extended
+      to 1.5 times its zero-force open length, plus every other element's
+      compression margin): no element of such a cycle is longer than that.
     - `ordered`: f_max,i < f_max,i+1 and f_min,i > f_min,i+1 (MODEL.md Eq. 1).
-    - `intermediates`: "stable" or "unstable" (K_eq criterion, see `_objective`), or None.
+    - `intermediates`: "stable" or "unstable" (K_eq criterion, see `_loss`), or None.
     - `extrema_tolerance`: relative drift allowed for eps_max, f_max, eps_min, f_min
       of each tuned element from the starting laws, or None.
     - `f_max_bounds`, `eps_min_max`: printable bounds (N, mm), or None.
     - `regularization`: weight of the squared relative change of the coefficients.
+    - `working_range`: the span of the Bernstein basis, in units of eps_min.
     """
 
     bistable: bool = True
+    compression: float = 2.0
+    reach: float | None = None
     ordered: bool = True
     intermediates: str | None = None
     extrema_tolerance: float | None = None
@@ -73,7 +81,7 @@ class Robust:
     seed: int = 0
 
 
-# How the design moves each tuned law (see `_objective.Problem`): "monomial", relative
+# How the design moves each tuned law (see `_problem.DesignProblem`): "monomial", relative
 # changes of the coefficients a_1 .. a_d; "bernstein", changes of the law's Bernstein
 # coefficients on [0, working_range x eps_min] in units of its f_max: well conditioned
 # for degrees above 5, where monomial terms cancel each other by orders of magnitude.
@@ -87,6 +95,10 @@ class DesignSpec:
     `basis` is how the tuned laws move (`BASES`); `degree` raises every polynomial law
     to that degree before tuning (zero leading coefficients: the starting laws are
     unchanged), giving the design more shape to work with than the extrema fix.
+    `rtol` is the relative tolerance of the solves inside the loop (at most the
+    scene's; see `chaindiff._design._problem.loop_solver`): the loss needs margins and
+    critical rates to ~1e-9, not the scene's 1e-11, and a looser tolerance takes 3-4
+    times fewer steps. The verification always uses the scene's solver.
     """
 
     tune: tuple[int, ...]
@@ -104,17 +116,19 @@ class DesignSpec:
     robust: Robust | None = None
     basis: str = "monomial"
     degree: int | None = None
+    rtol: float = 1e-8
 
 
 # -- parsing -------------------------------------------------------------------------
 
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
-    "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree",
+    "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree", "rtol",
 }  # fmt: skip
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
     "bistable", "ordered", "intermediates", "extrema_tolerance", "bounds", "regularization", "working_range",
+    "compression", "reach",
 }  # fmt: skip
 _ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
 
@@ -174,7 +188,7 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         if not 0 < motor[0] < motor[1]:
             raise SceneError("design.motor.rates", "must satisfy 0 < lo < hi")
     kw = {}
-    for name in ("min_interval", "learning_rate", "margin"):
+    for name in ("min_interval", "learning_rate", "margin", "rtol"):
         if name in d:
             x = number(d[name], f"design.{name}")
             if x < 0 or (name != "min_interval" and x == 0):
@@ -223,12 +237,17 @@ def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
         if not x > 0:
             raise SceneError("design.constraints.extrema_tolerance", "must be positive")
         kw["extrema_tolerance"] = x
-    for name in ("regularization", "working_range"):
+    for name in ("regularization", "working_range", "compression"):
         if name in c:
             x = number(c[name], f"design.constraints.{name}")
             if x < 0:
                 raise SceneError(f"design.constraints.{name}", "must be >= 0")
             kw[name] = x
+    if "reach" in c:
+        x = number(c["reach"], "design.constraints.reach")
+        if not x > 0:
+            raise SceneError("design.constraints.reach", "must be a positive elongation (mm)")
+        kw["reach"] = x
     if "bounds" in c:
         b = mapping(c["bounds"], "design.constraints.bounds")
         keys(b, "design.constraints.bounds", required=set(), allowed={"f_max", "eps_min"})

@@ -1,0 +1,187 @@
+"""Gradient-based element design: tune the polynomial force laws until chosen elements
+win chosen stages over chosen rate intervals, or until every cycle of the chain is
+achievable, with laws that stay physical wherever the chain goes.
+
+One concept per module:
+
+- `_spec`: what a design asks for (`DesignSpec`, `Target`, `Constraints`, `Robust`)
+  and how a scene's `design` section is parsed;
+- `_problem`: the problem as arrays: how the laws move, and every stage solve the
+  loss asks for (`DesignProblem`);
+- `_loss`: the loss terms, and the batched solves with their tangents;
+- `_state`: the state of a run (`DesignState`) and its checkpoints;
+- `_loop`: the compiled step (`step`, state -> state) and the loop around it (`run`);
+- `_verify`: the independent verification of the result (`evaluate`);
+- `_robust`: fabrication and motor error, and the Monte-Carlo check.
+
+    problem = DesignProblem(chain, spec, solver)
+    state, reason, met = run(problem, callback=lambda state, report: print(float(report.loss)))
+    chain = problem.chain_of(state.u)
+
+or all of it, with the verification before and after, in `design(chain, spec)`.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._chain import Chain
+from .._solver import Solver
+from ._loop import Report, progress, run, step
+from ._problem import DesignError, DesignProblem
+from ._robust import MonteCarlo, monte_carlo, perturbed
+from ._spec import Constraints, DesignSpec, Robust, Target
+from ._state import DesignState, load, save
+from ._verify import evaluate
+
+
+@dataclass
+class DesignResult:
+    """Outcome of `design`: the designed chain, the starting one (its laws raised to
+    the design's degree), the steps taken, why the run stopped, whether the loss met
+    every goal, the history, and the independent verification after and before."""
+
+    chain: Chain
+    initial_chain: Chain
+    steps: int
+    stop_reason: str
+    met: bool
+    history: list[dict]
+    verification: dict
+    before: dict
+    problem: DesignProblem = field(repr=False, default=None)
+    state: DesignState = field(repr=False, default=None)
+    timings: dict = field(default_factory=dict)  # seconds: see `design`
+
+    @property
+    def u(self) -> np.ndarray:
+        return np.asarray(self.state.u)
+
+
+def design(
+    chain: Chain,
+    spec: DesignSpec,
+    solver: Solver = Solver(),
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    log=None,
+    callback=None,
+    rates: tuple[float, float] = (0.0, 1000.0),
+    workers=None,
+) -> DesignResult:
+    """Tune the polynomial coefficients of `spec.tune` until every goal holds.
+
+    `solver` is the scene's: the loop runs at `spec.rtol` (`loop_solver`), the
+    verification at `solver`. `checkpoint` (a path) is written as the run goes;
+    `resume` continues from it. `log` takes progress lines (default: stderr);
+    `callback(state, report)` is called after every step and may return True to stop
+    (see `run`). `rates` is the scene's |v| range of `critical`, which the verification
+    checks in both directions. `workers` (a `Workers` pool) runs the verification's
+    atlases, the slow part of a whole-cycle goal, in worker processes.
+
+    Returns a `DesignResult` with the designed chain, the loss history, the reason the
+    run stopped, and an independent verification (fresh sweeps, critical-rate
+    searches, complete cycles) before and after.
+    """
+    log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    t_start = time.perf_counter()
+    try:
+        problem = DesignProblem(chain, spec, solver)
+    except ValueError as err:
+        raise DesignError(str(err)) from None
+    state = load(checkpoint, problem) if resume else DesignState.init(problem)
+    if resume:
+        log(f"resumed from {checkpoint} at step {state.steps_taken}")
+    # The first step's tracing and compilation run in a thread while the verification
+    # before the loop runs here: XLA compiles without holding the GIL, so the two
+    # share the cores. Its result is the loop's first step, computed once.
+    first = _Background(step, problem, state)
+    t0 = time.perf_counter()
+    before = evaluate(problem.chain0, spec, solver, log, rates=rates, safety=False, workers=workers)
+    t1 = time.perf_counter()
+    stamps = []
+
+    def each(state, report):
+        stamps.append(time.perf_counter())
+        log(progress(problem, state, report, stamps[-1] - t1))
+        return callback(state, report) if callback is not None else None
+
+    state, reason, met = run(problem, state, callback=each, checkpoint=checkpoint, first=first.result)
+    log(f"stopped: {reason}")
+    t3 = time.perf_counter()
+    designed = problem.chain_of(state.u)
+    verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers)
+    t4 = time.perf_counter()
+    gaps = np.diff(stamps) if len(stamps) > 1 else np.asarray([np.nan])
+    timings = {
+        "problem_s": t0 - t_start,
+        "verification_before_s": t1 - t0,  # with the first step compiling beside it
+        "first_step_wait_s": stamps[0] - t1 if stamps else 0.0,  # what was left of it
+        "loop_s": t3 - t1,
+        "step_median_s": float(np.median(gaps)),
+        "verification_after_s": t4 - t3,
+        "total_s": t4 - t_start,
+    }
+    return DesignResult(
+        designed,
+        problem.chain0,
+        state.steps_taken,
+        reason,
+        met,
+        list(state.history),
+        verification,
+        before,
+        problem,
+        state,
+        timings,
+    )
+
+
+class _Background:
+    """`fn(*args)` in a daemon thread; `result()` waits for it and returns it (or
+    raises what it raised)."""
+
+    def __init__(self, fn, *args):
+        self._out = {}
+
+        def target():
+            try:
+                self._out["value"] = fn(*args)
+            except BaseException as err:  # re-raised in the caller's thread
+                self._out["error"] = err
+
+        self._thread = threading.Thread(target=target, daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if "error" in self._out:
+            raise self._out["error"]
+        return self._out["value"]
+
+
+__all__ = [
+    "Constraints",
+    "DesignError",
+    "DesignProblem",
+    "DesignResult",
+    "DesignSpec",
+    "DesignState",
+    "MonteCarlo",
+    "Report",
+    "Robust",
+    "Target",
+    "design",
+    "evaluate",
+    "monte_carlo",
+    "perturbed",
+    "run",
+    "save",
+    "step",
+]

@@ -1,0 +1,281 @@
+"""The design loss: how far a chain is from its goals.
+
+Every term is a sum of squared hinges, zero when satisfied:
+
+- `targets`: at sample rates covering each target interval, the stage is solved to
+  its first crossing and the margin m = min over rivals of d_rival - d_target
+  (normalised distances to threshold; m > 0 iff the target wins) must reach the
+  margin asked (`design.margin`); a failed solve counts as m = -1. A robust design
+  asks it of every drawn chain.
+- critical rates: between two targets of a stage that leave a gap [h, l], the
+  critical rate of the pair is pulled into the middle half of the gap (one term per
+  pair, named by the pair); for a whole-cycle goal (`cycles`), from rest in every
+  binary state the candidates must win in order of their index along |v|, each over
+  at least 1.5 `min_interval` of the motor range (the atlas's stages start from moving
+  handoffs, whose intervals differ).
+- `cycle_anchors`, `cycle_squeezed`: a whole-cycle pair without a root in range asks
+  its first candidate to win at the motor's low edge and its second at the high edge;
+  a pair whose margin jumps across zero (a third candidate snaps first where the two
+  would trade) asks the second to win the whole stage at the jump.
+- `cycle_cascades`: each winner must snap alone. At `CLEAN_AT` fractions of each
+  winner's interval the stage is solved on until the winner has entered its new
+  phase, as a plan's stage runs, and every other element must then still be
+  `CLEAN_MARGIN` inside its own phase. Shortfalls count up to `CLEAN_CAP`: beyond
+  that the neighbour has snapped through, and its end position is no guide. Only from
+  the first step at which the whole-cycle intervals are as wide as asked.
+- constraints: bistability wherever a chain takes the element (`Constraints`),
+  ordered variability, extrema drift, printable bounds, intermediate (in)stability
+  by the K_eq criterion of each law's tri-linear approximation, and a small L2
+  regulariser on u.
+
+The solves are the expensive part, and they are differentiated in forward mode: one
+batched solve carries a tangent for every parameter (`margins_and_tangents`). The
+rest of the loss is cheap arithmetic of what the solves observe (`Observed`) and of u,
+differentiated in reverse mode and chained with those tangents by the step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import diffrax as dfx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+from .._chain import Chain
+from .._plan import complete_stage
+from .._simulate import region_distances
+from .._stage import stage_margin
+from ._problem import CLEAN_AT, DesignProblem, Members
+from ._robust import perturbed
+
+GRID = 48  # points per branch for the stiffness constraints
+MARGIN_SCALE = 0.01  # a margin shortfall of 1 % of a spinodal width costs 1
+RATE_SCALE = 0.01  # a critical rate 1 % off the middle of its gap costs 1
+CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_interval
+CLEAN_MARGIN = 0.02  # whole-cycle stages: once the winner has entered its new phase,
+# every other element must still be 2 % of its spinodal width inside its own phase
+CLEAN_CAP = 0.1  # cascade shortfalls count up to this
+
+
+class Observed(NamedTuple):
+    """What the solves of one step observe, as the loss sees it. `found` marks the
+    pairs with a root (their `roots` are finite); `wins` are the margins asked of the
+    anchored and squeezed pairs (`win_use` marks the live ones, `win_kind` 0 anchor,
+    1 squeezed); `clean` the cascade margins (`clean_use` the live ones)."""
+
+    margins: Float[Array, " s"]
+    roots: Float[Array, " p"]
+    found: Bool[Array, " p"]
+    wins: Float[Array, " w"]
+    win_use: Bool[Array, " w"]
+    win_kind: Float[Array, " w"]
+    clean: Float[Array, " c"]
+    clean_use: Bool[Array, " c"]
+
+
+# -- the solves -------------------------------------------------------------------
+
+
+def member_starts(problem: DesignProblem, chain: Chain, members: Members):
+    """Per member: the chain it is solved on (perturbed by its `delta` where it has
+    one), that chain's extrema, and the stage's start state."""
+    n = chain.n
+    nominal = chain.extrema()
+
+    def defaults(c):
+        y_ext = c.rest_state()
+        y_con = c.rest_state(phase1=[True] * n) if problem.contraction_rest else y_ext
+        return y_ext, y_con
+
+    y_nominal = defaults(chain)
+
+    def one(direction, default, initial, delta):
+        c, extrema, (y_ext, y_con) = chain, nominal, y_nominal
+        if delta is not None:
+            c = perturbed(chain, delta)
+            extrema, (y_ext, y_con) = c.extrema(), defaults(c)
+        y0 = jnp.where(default, jnp.where(direction > 0, y_ext, y_con), c.state_from_elongations(initial))
+        return (c if delta is not None else None), extrema, y0
+
+    m = members
+    return jax.vmap(one)(m.direction, m.default, m.initial, m.delta)
+
+
+def member_margins(problem: DesignProblem, chain: Chain, members: Members, speeds, adjoint=None):
+    """The margin of every member at its speed |v| (mm/s), NaN where its solve failed."""
+    chains, extrema, y0 = member_starts(problem, chain, members)
+
+    def one(c, extrema, y0, direction, mask, element, speed):
+        c = chain if c is None else c
+        return stage_margin(c, y0, direction * speed, mask, element, direction, problem.solver, extrema, adjoint)
+
+    m = members
+    return jax.vmap(one)(chains, extrema, y0, m.direction, m.mask, m.element, speeds)
+
+
+def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None):
+    """At each cascade sample: the stage from rest, at |v| = `speeds[i]`, run until its
+    winner has entered its new phase; the smallest normalised distance of any other
+    element to the edge of its own phase then (-1 where the solve failed)."""
+    extrema = chain.extrema()
+    c = problem.cascades
+
+    def one(direction, initial, element, phases, speed):
+        y0 = chain.state_from_elongations(initial)
+        _, y_end, ok, _ = complete_stage(
+            chain, y0, direction * speed, element, direction, problem.solver, None, adjoint
+        )
+        d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
+        return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d)), -1.0)
+
+    return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
+
+
+def margins_and_tangents(problem: DesignProblem, u, fn, speeds, speed_tangent: bool = False):
+    """`fn(chain, speeds, adjoint)` (margins of a batch of solves) at u, with its
+    derivatives: `(m, dm_du, dm_dv)`, m `(B,)`, dm_du `(B, t, d)`, and where
+    `speed_tangent` dm_dv `(B,)` (each margin's derivative in its own speed). One
+    batched solve in forward mode, a tangent per parameter (and one for the speeds)."""
+    size = u.size
+    tu = jnp.eye(size, dtype=u.dtype).reshape((size, *u.shape))
+    tv = jnp.zeros((size, *speeds.shape), speeds.dtype)
+    if speed_tangent:
+        tu = jnp.concatenate([tu, jnp.zeros((1, *u.shape), u.dtype)])
+        tv = jnp.concatenate([tv, jnp.ones((1, *speeds.shape), speeds.dtype)])
+
+    def f(u, speeds):
+        return fn(problem.chain_of(u), speeds, dfx.ForwardMode())
+
+    m, dm = jax.vmap(lambda a, b: jax.jvp(f, (u, speeds), (a, b)), out_axes=(None, 0))(tu, tv)
+    dm_du = jnp.moveaxis(dm[:size], 0, -1).reshape((*m.shape, *u.shape))
+    return m, dm_du, (dm[size] if speed_tangent else None)
+
+
+# -- the terms ----------------------------------------------------------------------
+
+
+def loss_terms(problem: DesignProblem, u, obs: Observed) -> dict[str, Float[Array, ""]]:
+    """Every term of the loss at parameters u and what the solves observed there."""
+    spec = problem.spec
+    terms = {}
+    if len(problem.samples):
+        m = jnp.where(jnp.isnan(obs.margins), -1.0, obs.margins)
+        terms["targets"] = jnp.mean(jax.nn.relu(spec.margin - m) ** 2) / MARGIN_SCALE**2
+    pairs = problem.pairs
+    for p, label in enumerate(pairs.labels):
+        if label.startswith("critical"):
+            lower, upper = pairs.gap[p, 0], pairs.gap[p, 1]
+            center, quarter = 0.5 * (lower + upper), 0.25 * (upper - lower)
+            v = jnp.where(obs.found[p], obs.roots[p], center)
+            terms[label] = jax.nn.relu(jnp.abs(v - center) - quarter) ** 2 / (RATE_SCALE * center) ** 2
+    if problem.stages:
+        gaps, valid = stage_gaps(problem, obs.roots, obs.found)
+        w = max(spec.min_interval, 1e-3)
+        terms["cycles"] = jnp.sum(jnp.where(valid, jax.nn.relu(CYCLE_SAFETY * w - gaps) ** 2, 0.0)) / w**2
+        short = jnp.where(obs.win_use, jax.nn.relu(MARGIN_SCALE - jnp.nan_to_num(obs.wins, nan=-1.0)), 0.0)
+        terms["cycle_anchors"] = jnp.sum(jnp.where(obs.win_kind == 0, short**2, 0.0)) / MARGIN_SCALE**2
+        terms["cycle_squeezed"] = jnp.sum(jnp.where(obs.win_kind == 1, short**2, 0.0)) / MARGIN_SCALE**2
+        lack = jnp.where(obs.clean_use, jnp.clip(CLEAN_MARGIN - obs.clean, 0.0, CLEAN_CAP), 0.0)
+        terms["cycle_cascades"] = jnp.sum(lack**2) / MARGIN_SCALE**2 / len(CLEAN_AT)
+    terms.update(constraint_terms(problem, problem.chain_of(u), u))
+    return terms
+
+
+def stage_gaps(problem: DesignProblem, roots, found):
+    """Widths (mm/s) of the winning intervals of every whole-cycle stage, `(stages,
+    k + 1)`, and which are known: between the motor's edges and the critical rates in
+    candidate order where the stage has all its critical rates, else only between the
+    consecutive critical rates found."""
+    lo, hi = problem.spec.motor
+    slots = problem.slots
+    present = slots >= 0
+    r = jnp.where(present, roots[jnp.maximum(slots, 0)], jnp.nan)
+    f = present & found[jnp.maximum(slots, 0)]
+    complete = jnp.all(f | ~present, axis=1)
+    prev = jnp.full(r.shape[0], lo, r.dtype)
+    have = complete
+    gaps, valid = [], []
+    for j in range(r.shape[1]):
+        gaps.append(r[:, j] - prev)
+        valid.append(f[:, j] & have)
+        prev = jnp.where(f[:, j], r[:, j], prev)
+        have = have | f[:, j]
+    gaps.append(hi - prev)
+    valid.append(complete)
+    gaps, valid = jnp.stack(gaps, axis=1), jnp.stack(valid, axis=1)
+    return jnp.where(valid, gaps, 0.0), valid
+
+
+def cascade_speeds(problem: DesignProblem, roots, found):
+    """Speeds |v| (mm/s) of the cascade samples, and which are used: the `CLEAN_AT`
+    fractions (log |v|) of each winner's interval. Stages without all their critical
+    rates, and empty intervals, are not sampled."""
+    lo, hi = problem.spec.motor
+    c, slots = problem.cascades, problem.slots
+    present = slots >= 0
+    r = jnp.where(present, roots[jnp.maximum(slots, 0)], jnp.nan)
+    complete = jnp.all(present & found[jnp.maximum(slots, 0)] | ~present, axis=1)
+    count = jnp.sum(present, axis=1)
+    s, k = c.stage, c.position
+    lower = jnp.where(k == 0, lo, r[s, jnp.maximum(k - 1, 0)])
+    upper = jnp.where(k == count[s], hi, r[s, jnp.minimum(k, r.shape[1] - 1)])
+    use = complete[s] & (upper > lower)
+    safe_lower, safe_upper = jnp.where(use, lower, lo), jnp.where(use, upper, hi)
+    return safe_lower * (safe_upper / safe_lower) ** c.fraction, use
+
+
+def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float[Array, ""]]:
+    c = problem.spec.constraints
+    ext = chain.extrema()
+    terms = {"regularization": c.regularization * jnp.sum(u**2)}
+    tuned = jnp.asarray(problem.tuned)
+    if c.bistable:
+        laws = chain.laws[problem.stack]
+        pen = 0.0
+        steps = jnp.linspace(0.0, 1.0, GRID)
+        for r, i in zip(problem.rows, problem.tuned):
+            law = jax.tree.map(lambda x, r=r: x[r], laws)
+            # phase 0 from compression to 0.9 eps_max; phase 1 from 1.1 eps_min to the
+            # reach (points crowded near eps_min, where the law bends most)
+            x0 = ext.eps_max[i] * (-c.compression + (0.9 + c.compression) * steps)
+            x1 = 1.1 * ext.eps_min[i] + (problem.reach[i] - 1.1 * ext.eps_min[i]) * steps**2
+            k = jnp.concatenate([law.stiffness(x0), law.stiffness(x1)])
+            pen = pen + jnp.sum(jax.nn.relu(c.stiffness_floor - k) ** 2) / c.stiffness_floor**2
+            # keep both extrema well defined: F'' < 0 at eps_max, > 0 at eps_min
+            pen = pen + jax.nn.relu(law.curvature(ext.eps_max[i]) + 1e-3) ** 2 * 1e4
+            pen = pen + jax.nn.relu(1e-3 - law.curvature(ext.eps_min[i])) ** 2 * 1e4
+        terms["bistable"] = pen
+    if c.ordered and chain.n > 1:
+        gap = 0.005 * jnp.mean(ext.f_max)
+        terms["ordered"] = (
+            jnp.sum(jax.nn.relu(ext.f_max[:-1] - ext.f_max[1:] + gap) ** 2)
+            + jnp.sum(jax.nn.relu(ext.f_min[1:] - ext.f_min[:-1] + gap) ** 2)
+        ) / gap**2
+    if c.extrema_tolerance is not None:
+        now = jnp.stack([ext.eps_max, ext.f_max, ext.eps_min, ext.f_min])[:, tuned]
+        drift = jnp.abs(now / problem.extrema0 - 1)
+        tol = 0.9 * c.extrema_tolerance  # a little inside, so that the verified drift is within
+        terms["extrema"] = 100.0 * jnp.sum(jax.nn.relu(drift - tol) ** 2) / tol**2
+    if c.f_max_bounds is not None:
+        lo, hi = c.f_max_bounds
+        f = ext.f_max[tuned]
+        terms["f_max_bounds"] = jnp.sum(jax.nn.relu(f - hi) ** 2 + jax.nn.relu(lo - f) ** 2) * 1e2
+    if c.eps_min_max is not None:
+        terms["eps_min_bound"] = jnp.sum(jax.nn.relu(ext.eps_min[tuned] - c.eps_min_max) ** 2) * 1e2
+    if c.intermediates is not None:
+        terms["intermediates"] = _intermediates(ext, c.intermediates)
+    return terms
+
+
+def _intermediates(ext, kind: str):
+    """K_eq criterion on the tri-linear approximation: element j in "s" (slope k_s,j)
+    with the others on phase 0 or 1 (slope f_max/eps_max): stable iff
+    sum_{i != j} 1/k_i < 1/|k_s,j|."""
+    k = ext.f_max / ext.eps_max
+    ks = jnp.abs((ext.f_min - ext.f_max) / (ext.eps_min - ext.eps_max))
+    x = (jnp.sum(1.0 / k) - 1.0 / k) * ks  # < 1: stable intermediate
+    if kind == "stable":
+        return 10.0 * jnp.sum(jax.nn.relu(x - 0.9) ** 2)
+    return 10.0 * jnp.sum(jax.nn.relu(1.1 - x) ** 2)

@@ -1,0 +1,404 @@
+"""A design problem: how the tuned laws move, and every stage solve the loss asks for,
+laid out as arrays, so that one compiled step serves every step of a run and every
+run of the same shape.
+
+Parameters u, one row of d numbers per tuned element (a_0 = F(0) stays):
+
+- basis "monomial": the relative change of each coefficient a_1 ... a_d,
+  theta = theta_0 + scale * u with scale = |theta_0| (or a floor);
+- basis "bernstein": the change of the law's Bernstein coefficients b_1 ... b_d on
+  [0, X], X = working_range x eps_min, in units of its f_max:
+  F(x) = F_0(x) + f_max sum_k u_k C(d, k) (x/X)^k (1 - x/X)^(d-k). A unit of u moves the
+  force by at most f_max anywhere on [0, X], whatever the degree.
+
+What the loss solves, as batches of `Members` (a stage start, the candidates, and
+whose margin is scored):
+
+- `samples`: the target margins, at fixed sample speeds over each target interval
+  (for a robust design, on each of the drawn chains);
+- `pairs`: the critical rates to place, each between candidates a and b of a stage
+  (the root of their pair margin): in the gap between two targets, or, for a
+  whole-cycle goal, every consecutive pair of candidates from rest in every binary
+  state (`CycleStage`);
+- `cascades`: whole-cycle goals only, the samples at which each winner must snap
+  alone (see `_loss`).
+
+Units: mm, N, s; rates |v| in mm/s.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from math import comb
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Bool, Float, Int
+
+from .._chain import Chain
+from .._errors import ChainDiffError
+from .._laws import Polynomial
+from .._solver import Solver
+from .._start import stage_candidates, start_phases
+from ._robust import fabrication_errors
+from ._spec import DesignSpec, sample_rates
+
+CLEAN_AT = (0.3, 0.5, 0.7)  # where a winner must snap alone: fractions (in log |v|) of
+# its interval, around its middle, where a plan's rate is chosen
+SEARCH_POINTS = 33  # log-spaced speeds over a pair's search range when its root is lost
+
+
+class DesignError(ChainDiffError):
+    """A design that cannot run (bad targets) or left the bistable region."""
+
+
+def loop_solver(solver: Solver, rtol: float) -> Solver:
+    """The solver of the design loop: the scene's, with its relative tolerance raised
+    to `rtol` (and atol to 1e-2 rtol mm) where it is tighter. Tolerances are traced,
+    so the loop's solves and the verification's share their compilations."""
+    r = max(float(solver.rtol), rtol)
+    return Solver(solver.name, rtol=r, atol=max(float(solver.atol), 1e-2 * r), max_steps=solver.max_steps)
+
+
+@functools.cache
+def optimizer(name: str, learning_rate: float) -> optax.GradientTransformation:
+    """The optax optimizer of a design (one object per setting)."""
+    if name == "sgd":
+        return optax.sgd(learning_rate)
+    if name == "adabelief":
+        return optax.adabelief(learning_rate)
+    if name == "lbfgs":
+        # without a line search (the loss assembles roots found by iteration), steps
+        # scaled by the learning rate
+        return optax.lbfgs(learning_rate, linesearch=None)
+    return optax.adam(learning_rate)
+
+
+def bernstein_to_monomial(d: int, span: float) -> np.ndarray:
+    """`(d, d)` matrix M with M[k-1, m-1] the coefficient of x^m in the Bernstein
+    polynomial C(d, k) (x/span)^k (1 - x/span)^(d-k), k, m = 1 .. d (each is 0 at x = 0)."""
+    m = np.zeros((d, d))
+    for k in range(1, d + 1):
+        for p in range(k, d + 1):
+            m[k - 1, p - 1] = comb(d, k) * comb(d - k, p - k) * (-1) ** (p - k) / span**p
+    return m
+
+
+def raise_degree(chain: Chain, stack: int, degree: int) -> Chain:
+    """The chain with its polynomial laws (stack `stack`) written to `degree` with zero
+    leading coefficients: the same laws."""
+    coeffs = chain.laws[stack].coeffs
+    have = coeffs.shape[-1] - 1
+    if degree < have:
+        raise DesignError(f"design.degree {degree} is below the laws' degree {have}")
+    if degree == have:
+        return chain
+    padded = jnp.concatenate([coeffs, jnp.zeros(coeffs.shape[:-1] + (degree - have,), coeffs.dtype)], axis=-1)
+    return eqx.tree_at(lambda c: c.laws[stack].coeffs, chain, padded)
+
+
+class Members(eqx.Module):
+    """A batch of stage solves: each from the default start of its `direction` (+1 /
+    -1) where `default`, else from rest at the elongations `initial` (mm), over the
+    candidates `mask`, scored by the margin of `element` (0-based): the smallest
+    distance of a rival minus its own at the first crossing. For a robust design each
+    member may carry the fabrication error `delta` (relative (f_max, f_min) errors per
+    element) of the drawn chain it is solved on."""
+
+    direction: Int[Array, " m"]
+    default: Bool[Array, " m"]
+    initial: Float[Array, "m n"]
+    mask: Bool[Array, "m n"]
+    element: Int[Array, " m"]
+    delta: Float[Array, "m n 2"] | None = None
+
+    @staticmethod
+    def of(rows, n: int) -> Members:
+        """From rows (direction, initial or None, mask, element)."""
+        rows = list(rows)
+        init = [np.zeros(n) if r[1] is None else np.asarray(r[1], float) for r in rows]
+        return Members(
+            jnp.asarray([r[0] for r in rows], int).reshape(-1),
+            jnp.asarray([r[1] is None for r in rows], bool).reshape(-1),
+            jnp.asarray(np.reshape(init, (len(rows), n)), float),
+            jnp.asarray(np.reshape([r[2] for r in rows], (len(rows), n)), bool),
+            jnp.asarray([r[3] for r in rows], int).reshape(-1),
+        )
+
+    def __len__(self) -> int:
+        return int(self.direction.shape[0])
+
+
+def concat(a: Members, b: Members) -> Members:
+    """The members of `a`, then those of `b` (both with or both without `delta`)."""
+    return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
+
+
+class CycleStage(NamedTuple):
+    """A whole-cycle goal's stage: from rest in binary `state` ("0101", element 1
+    first), in `direction`, with its `candidates` (0-based, in index order)."""
+
+    direction: int
+    initial: tuple[float, ...]
+    candidates: tuple[int, ...]
+    state: str
+
+
+class Pairs(eqx.Module):
+    """The critical rates a design places: the root of the pair margin of candidates
+    `members.element` (a) and `b`, over the candidates {a, b}. `gap` is the target gap
+    [h, l] the root is pulled into the middle half of (NaN for whole-cycle pairs);
+    `search` the speed range searched when its root is lost; `stage` the whole-cycle
+    stage it belongs to (-1 for target gaps) and `stage_mask` that stage's candidates."""
+
+    members: Members
+    b: Int[Array, " p"]
+    gap: Float[Array, "p 2"]
+    search: Float[Array, "p 2"]
+    stage: Int[Array, " p"]
+    stage_mask: Bool[Array, "p n"]
+    labels: tuple[str, ...] = eqx.field(static=True)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+
+class Cascades(eqx.Module):
+    """Whole-cycle goals: where each winner must snap alone. Sample c sits at
+    `fraction` (log |v|) of the interval of the `position`-th candidate (`element`) of
+    whole-cycle stage `stage`, started from rest at `initial` in phases `phases`
+    (codes 0 / 2)."""
+
+    stage: Int[Array, " c"]
+    position: Int[Array, " c"]
+    fraction: Float[Array, " c"]
+    element: Int[Array, " c"]
+    direction: Int[Array, " c"]
+    initial: Float[Array, "c n"]
+    phases: Int[Array, "c n"]
+
+
+class DesignProblem(eqx.Module):
+    """A design: the starting chain, how its tuned laws move, and the goals of `spec`
+    as batches of stage solves (module docstring). Build it with
+    `DesignProblem(chain, spec, solver)`; every step and the verification take it.
+
+    Arrays are the problem's data; the structure (which elements, how many solves of
+    each kind, the spec) is static, so problems of one shape share one compiled step.
+    """
+
+    chain0: Chain
+    theta0: Float[Array, "t d"]
+    basis: Float[Array, "t d d"]
+    extrema0: Float[Array, "4 t"]
+    samples: Members
+    sample_speeds: Float[Array, " s"]
+    pairs: Pairs
+    slots: Int[Array, "stages k"]  # pair index of each stage's k-th critical rate (-1: none)
+    cascades: Cascades
+    reach: Float[Array, " n"]  # where the bistability check of phase 1 ends (mm)
+    spec: DesignSpec = eqx.field(static=True)
+    solver: Solver
+    scene_solver: Solver
+    stack: int = eqx.field(static=True)
+    rows: tuple[int, ...] = eqx.field(static=True)
+    tuned: tuple[int, ...] = eqx.field(static=True)
+    sample_target: tuple[int, ...] = eqx.field(static=True)  # the target of each sample
+    stages: tuple[CycleStage, ...] = eqx.field(static=True)
+    contraction_rest: bool = eqx.field(static=True)  # some member starts at the default contraction start
+
+    def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver()):
+        poly = [k for k, laws in enumerate(chain.laws) if isinstance(laws, Polynomial)]
+        if len(poly) != 1:
+            raise DesignError("design tunes polynomial elements: the chain has none")
+        stack = poly[0]
+        if spec.degree is not None:
+            chain = raise_degree(chain, stack, spec.degree)
+        self.chain0, self.spec, self.stack = chain, spec, stack
+        self.scene_solver, self.solver = solver, loop_solver(solver, spec.rtol)
+        n = chain.n
+        index = chain.law_index[stack]
+        self.tuned = tuple(i - 1 for i in spec.tune)
+        self.rows = tuple(index.index(i) for i in self.tuned)
+        coeffs = np.asarray(chain.laws[stack].coeffs)
+        theta0 = coeffs[list(self.rows), 1:]
+        ext0 = jax.tree.map(np.asarray, chain.extrema())
+        extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
+        if spec.basis == "bernstein":
+            d = theta0.shape[1]
+            span = spec.constraints.working_range * extrema0[2]
+            basis = np.stack([f * bernstein_to_monomial(d, x) for f, x in zip(extrema0[1], span)])
+        else:
+            # Scale of each coefficient: its own size, or for a zero (padded)
+            # coefficient the size of the one below divided by eps_min, so that every
+            # term of F changes by a comparable force for a unit change of u.
+            scale = np.abs(theta0).copy()
+            for k in range(1, scale.shape[1]):
+                scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / extrema0[2])
+            basis = np.stack([np.diag(s) for s in np.maximum(scale, 1e-12)])
+        self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
+        self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
+        stages = _cycle_stages(chain, spec) if spec.cycles else []
+        self.stages = tuple(stages)
+        self.pairs, self.slots = self._pairs(chain, spec, stages)
+        self.cascades = _cascades(stages, n)
+        defaults = np.concatenate([np.asarray(self.samples.default), np.asarray(self.pairs.members.default)])
+        directions = np.concatenate([np.asarray(self.samples.direction), np.asarray(self.pairs.members.direction)])
+        self.contraction_rest = bool(np.any(defaults & (directions < 0)))
+        self.reach = jnp.asarray(_reach(chain, spec))
+
+    # -- structure ----------------------------------------------------------------
+
+    @staticmethod
+    def _samples(chain: Chain, spec: DesignSpec):
+        """Target margins: `spec.samples` speeds over each target interval (widened by
+        the motor error of a robust design), on each drawn chain of a robust design."""
+        robust = spec.robust
+        widen = 0.0 if robust is None else robust.motor
+        rows, speeds, owner = [], [], []
+        for k, t in enumerate(spec.targets):
+            init = None if t.initial is None else np.asarray(t.initial)
+            mask = stage_candidates(start_phases(chain, t.direction, init), t.direction)
+            if not mask[t.element - 1]:
+                raise DesignError(f"target {t.describe()}: element {t.element} cannot snap from that start")
+            for s in sample_rates(t, spec.samples, widen):
+                rows.append((t.direction, t.initial, mask, t.element - 1))
+                speeds.append(s)
+                owner.append(k)
+        members = Members.of(rows, chain.n)
+        speeds = jnp.asarray(np.asarray(speeds, float).reshape(-1))
+        if robust is not None and rows:
+            # fixed draws (constants of the loss): every sample on every drawn chain
+            draws = jnp.asarray(fabrication_errors(robust, chain.n, robust.samples, robust.seed))
+            m, d = len(rows), draws.shape[0]
+            members = jax.tree.map(lambda x: jnp.repeat(x, d, axis=0), members)
+            members = eqx.tree_at(lambda m: m.delta, members, jnp.tile(draws, (m, 1, 1)), is_leaf=lambda x: x is None)
+            speeds, owner = jnp.repeat(speeds, d), list(np.repeat(owner, d))
+        return members, speeds, tuple(int(k) for k in owner)
+
+    def _pairs(self, chain: Chain, spec: DesignSpec, stages: list[CycleStage]):
+        n = chain.n
+        rows, b, gap, search, stage, stage_mask, labels = [], [], [], [], [], [], []
+        keyed: dict = {}
+        for k, t in enumerate(spec.targets):
+            keyed.setdefault(t.stage_key, []).append(k)
+        for (direction, initial), ids in keyed.items():
+            targets = sorted((spec.targets[k] for k in ids), key=lambda t: t.rates[0])
+            lo_all = min(t.rates[0] for t in targets)
+            hi_all = max(t.rates[1] for t in targets)
+            init = None if initial is None else np.asarray(initial)
+            mask = stage_candidates(start_phases(chain, direction, init), direction)
+            for t1, t2 in zip(targets, targets[1:]):
+                if t1.element != t2.element and t1.rates[1] < t2.rates[0]:
+                    a, bb = t1.element - 1, t2.element - 1
+                    rows.append((direction, initial, _two(n, a, bb), a))
+                    b.append(bb)
+                    gap.append((t1.rates[1], t2.rates[0]))
+                    search.append((0.5 * lo_all, 2.0 * hi_all))
+                    stage.append(-1)
+                    stage_mask.append(mask)
+                    labels.append(f"critical_{'ext' if direction > 0 else 'con'}_{t1.element}_{t2.element}")
+        lo, hi = spec.motor
+        width = max(len(s.candidates) - 1 for s in stages) if stages else 1
+        slots = np.full((len(stages), width), -1, int)
+        for s, st in enumerate(stages):
+            mask = np.zeros(n, bool)
+            mask[list(st.candidates)] = True
+            for k, (a, bb) in enumerate(zip(st.candidates, st.candidates[1:])):
+                slots[s, k] = len(rows)
+                rows.append((st.direction, st.initial, _two(n, a, bb), a))
+                b.append(bb)
+                gap.append((np.nan, np.nan))
+                search.append((0.5 * lo, 2.0 * hi))
+                stage.append(s)
+                stage_mask.append(mask)
+                labels.append(f"cycle_{st.state}_{'ext' if st.direction > 0 else 'con'}_{a + 1}_{bb + 1}")
+        # one label per pair: a label shared by two pairs gets the pair's number
+        count: dict[str, int] = {}
+        for x in labels:
+            count[x] = count.get(x, 0) + 1
+        labels = [f"{x}_{k}" if count[x] > 1 else x for k, x in enumerate(labels)]
+        pairs = Pairs(
+            Members.of(rows, n),
+            jnp.asarray(b, int).reshape(-1),
+            jnp.asarray(np.reshape(gap, (-1, 2)), float),
+            jnp.asarray(np.reshape(search, (-1, 2)), float),
+            jnp.asarray(stage, int).reshape(-1),
+            jnp.asarray(np.reshape(stage_mask, (-1, n)), bool),
+            tuple(labels),
+        )
+        return pairs, jnp.asarray(slots)
+
+    # -- parametrisation ----------------------------------------------------------
+
+    @property
+    def optimizer(self) -> optax.GradientTransformation:
+        """The optax optimizer of `spec` (the same object for the same settings)."""
+        return optimizer(self.spec.optimizer, self.spec.learning_rate)
+
+    def chain_of(self, u: Float[Array, "t d"]) -> Chain:
+        """The chain at parameters `u` (differentiable)."""
+        theta = self.theta0 + jnp.einsum("tk,tkm->tm", u, self.basis)
+        coeffs = self.chain0.laws[self.stack].coeffs.at[jnp.asarray(self.rows), 1:].set(theta)
+        return eqx.tree_at(lambda c: c.laws[self.stack].coeffs, self.chain0, coeffs)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """The shape of the parameters u: (tuned elements, coefficients each)."""
+        return tuple(self.theta0.shape)
+
+
+def _two(n: int, a: int, b: int) -> np.ndarray:
+    mask = np.zeros(n, bool)
+    mask[[a, b]] = True
+    return mask
+
+
+def _cycle_stages(chain: Chain, spec: DesignSpec) -> list[CycleStage]:
+    """Whole-cycle goal: the stages from rest in every binary state with at least two
+    candidates (their candidates must win in order of their index along |v|)."""
+    n = chain.n
+    rest = np.asarray(chain.rest_phase1())
+    stages = []
+    for bits in itertools.product((0, 1), repeat=n):
+        for direction, want in ((+1, 0), (-1, 1)):
+            cands = tuple(i for i in range(n) if bits[i] == want)
+            if len(cands) < 2:
+                continue
+            initial = tuple(float(rest[i]) if bits[i] else 0.0 for i in range(n))
+            stages.append(CycleStage(direction, initial, cands, "".join(map(str, bits))))
+    return stages
+
+
+def _cascades(stages: list[CycleStage], n: int) -> Cascades:
+    rows = [(s, k, f, st) for s, st in enumerate(stages) for k in range(len(st.candidates)) for f in CLEAN_AT]
+    return Cascades(
+        jnp.asarray([r[0] for r in rows], int).reshape(-1),
+        jnp.asarray([r[1] for r in rows], int).reshape(-1),
+        jnp.asarray([r[2] for r in rows], float).reshape(-1),
+        jnp.asarray([r[3].candidates[r[1]] for r in rows], int).reshape(-1),
+        jnp.asarray([r[3].direction for r in rows], int).reshape(-1),
+        jnp.asarray(np.reshape([r[3].initial for r in rows], (-1, n)), float),
+        jnp.asarray(np.reshape([[2 * int(b) for b in r[3].state] for r in rows], (-1, n)), int),
+    )
+
+
+def _reach(chain: Chain, spec: DesignSpec) -> np.ndarray:
+    """Where the phase-1 bistability check ends, per element (mm): `constraints.reach`,
+    or the length of the whole chain at the end of the default complete cycle (1.5 times
+    its zero-force open length) plus every other element's compression margin, and at
+    least `working_range` eps_min."""
+    c = spec.constraints
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    if c.reach is not None:
+        return np.full(chain.n, c.reach)
+    rest = np.asarray(chain.rest_phase1())
+    open_length = float(np.sum(np.where(np.isfinite(rest), rest, 1.5 * ext.eps_min)))
+    squeeze = c.compression * ext.eps_max
+    total = 1.5 * open_length + (np.sum(squeeze) - squeeze)
+    return np.maximum(total, c.working_range * ext.eps_min)

@@ -1,0 +1,126 @@
+"""The state of a design run, one PyTree: the parameters, the optimizer's state, the
+step count, where each critical rate was last found, and the history of the steps
+taken. Checkpoints are equinox's serialisation of its arrays, beside a JSON file with
+what identifies the run and the history.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int, PyTree
+
+from ._problem import DesignError, DesignProblem
+
+CHECKPOINT_VERSION = 2
+
+# What a pair's critical rate is, as far as the last step found.
+NONE, ROOT, SQUEEZED, ANCHORED = 0, 1, 2, 3
+
+
+class DesignState(eqx.Module):
+    """Where a design run stands before its next step.
+
+    - `u`: the parameters `(t, d)` (`DesignProblem.chain_of`).
+    - `opt_state`: the optax state.
+    - `step`: steps taken.
+    - `roots`: each pair's critical rate |v| (mm/s) where `status` is ROOT (the warm
+      start of the next step), the speed of its jump where SQUEEZED, NaN else.
+    - `status`: per pair, NONE, ROOT, SQUEEZED or ANCHORED (no root in its search
+      range: `anchor` says which motor edge asks which candidate to win).
+    - `cascades`: whether the cascade term is on (it stays on once it is).
+    - `history`: one record (a dict) per step taken: loss, worst margin, met, terms.
+    """
+
+    u: Float[Array, "t d"]
+    opt_state: PyTree
+    step: Int[Array, ""]
+    roots: Float[Array, " p"]
+    status: Int[Array, " p"]
+    anchor: Bool[Array, "p 2"]
+    cascades: Bool[Array, ""]
+    history: tuple = eqx.field(static=True, default=())
+
+    @staticmethod
+    def init(problem: DesignProblem) -> DesignState:
+        """The state of a run that has not started: u = 0, nothing found yet."""
+        u = jnp.zeros(problem.shape, problem.theta0.dtype)
+        p = len(problem.pairs)
+        state = DesignState(
+            u,
+            problem.optimizer.init(u),
+            jnp.asarray(0),
+            jnp.full(p, jnp.nan, u.dtype),
+            jnp.full(p, NONE),
+            jnp.zeros((p, 2), bool),
+            jnp.asarray(False),
+        )
+        # every array strongly typed, as the step returns them: a state with a weakly
+        # typed leaf (a Python scalar made an array) would be another compilation
+        return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), state)
+
+    @property
+    def steps_taken(self) -> int:
+        return int(self.step)
+
+    def arrays(self) -> DesignState:
+        """The state without its history: what the compiled step takes."""
+        return dataclasses.replace(self, history=())
+
+
+# -- checkpoints ----------------------------------------------------------------------
+
+
+def identity(problem: DesignProblem) -> str:
+    """What a checkpoint must match: the design section less its step limit (a resumed
+    run may go on for more steps than the first one asked), and the starting laws."""
+    spec = dataclasses.replace(problem.spec, steps=0)
+    laws = np.asarray(problem.theta0).tobytes() + np.asarray(problem.chain0.damping).tobytes()
+    return hashlib.sha256(repr(spec).encode() + laws).hexdigest()
+
+
+def save(path: str | Path, problem: DesignProblem, state: DesignState) -> None:
+    """Write `state` atomically: its arrays to `<path>` with the suffix `.eqx`
+    (`eqx.tree_serialise_leaves`), and `path` itself (JSON) with the version, the
+    run's identity, the step and the history. The JSON is replaced last, so an
+    interrupted write leaves the previous checkpoint whole."""
+    path = Path(path)
+    arrays = path.with_suffix(".eqx")
+    tmp = path.with_name(f".{path.name}.tmp.eqx")
+    eqx.tree_serialise_leaves(tmp, state.arrays())
+    meta = {
+        "version": CHECKPOINT_VERSION,
+        "identity": identity(problem),
+        "step": state.steps_taken,
+        "history": list(state.history),
+    }
+    meta_tmp = path.with_name(f".{path.name}.tmp.json")
+    meta_tmp.write_text(json.dumps(meta))
+    os.replace(tmp, arrays)
+    os.replace(meta_tmp, path)
+
+
+def load(path: str | Path, problem: DesignProblem) -> DesignState:
+    """The state saved by `save` at `path`, for `problem` (refused, with a
+    `DesignError`, if it belongs to another problem)."""
+    path = Path(path)
+    if not path.exists():
+        raise DesignError(f"nothing to resume: no checkpoint at {path}")
+    meta = json.loads(path.read_text())
+    if meta.get("version") != CHECKPOINT_VERSION:
+        raise DesignError(f"{path}: checkpoint version {meta.get('version')} is not {CHECKPOINT_VERSION}")
+    if meta.get("identity") != identity(problem):
+        raise DesignError(f"{path}: the checkpoint belongs to another scene or design section")
+    like = DesignState.init(problem)
+    state = eqx.tree_deserialise_leaves(path.with_suffix(".eqx"), like)
+    if int(state.step) != meta["step"]:
+        raise DesignError(f"{path}: its arrays and its record disagree (step {int(state.step)} against {meta['step']})")
+    return dataclasses.replace(state, history=tuple(meta["history"]))

@@ -1,0 +1,147 @@
+"""The independent verification of a design: fresh sweeps of every target, fresh
+critical-rate searches, the atlas of a whole-cycle goal, the Monte-Carlo probability
+of a robust one, and complete cycles at rates over the motor range, all with the
+scene's solver, none of them the loss.
+
+A design is verified when every target is won at every swept rate, the atlas (where
+asked) reaches every cycle with intervals as wide as asked, and the designed chain is
+safe to use: complete cycles, extension then contraction, at every sampled rate of
+the motor range (and just below and above every critical rate) run through
+0...0 -> 1...1 -> 0...0, and `critical_rates` answers in both directions over the
+scene's range.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from .._chain import Chain
+from .._critical import critical_rates
+from .._errors import ChainDiffError
+from .._mechanism import cycle
+from .._solver import Solver
+from .._sweep import sweep
+from ._spec import DesignSpec
+
+CYCLE_RATES = 10  # log-spaced rates of the motor range at which complete cycles run
+NEAR = 0.05  # ... and these fractions below and above every critical rate
+
+
+def evaluate(
+    chain: Chain,
+    spec: DesignSpec,
+    solver: Solver = Solver(),
+    log: Callable[[str], None] = lambda m: None,
+    samples: int = 41,
+    rates: tuple[float, float] = (0.0, 1000.0),
+    safety: bool = True,
+    workers=None,
+) -> dict:
+    """Check `chain` against `spec` with fresh solves (see the module docstring).
+    `rates` is the scene's range of |v| for `critical`; `safety` runs the complete
+    cycles and the critical-rate searches over it; `workers` (a `Workers` pool) runs
+    the atlas of a whole-cycle goal in worker processes."""
+    out = {"targets": [], "stages": []}
+    seen = set()
+    lo_m, hi_m = spec.motor
+    for t in spec.targets:
+        init = None if t.initial is None else np.asarray(t.initial)
+        res = sweep(chain, np.geomspace(t.rates[0], t.rates[1], samples), t.direction, init, solver, progress=False)
+        wins = res.element == t.element
+        out["targets"].append(
+            {
+                "target": t.describe(),
+                "met": bool(wins.all() and res.ok.all()),
+                "fraction_won": float(wins.mean()),
+                "element": t.element,
+                "direction": "extend" if t.direction > 0 else "contract",
+                "rates": list(t.rates),
+            }
+        )
+        if t.stage_key in seen:
+            continue
+        seen.add(t.stage_key)
+        lo = min(lo_m, min(x.rates[0] for x in spec.targets if x.stage_key == t.stage_key))
+        hi = max(hi_m, max(x.rates[1] for x in spec.targets if x.stage_key == t.stage_key))
+        cr = critical_rates(chain, t.direction, init, rates=(0.5 * lo, 1.5 * hi), solver=solver)
+        out["stages"].append(
+            {
+                "direction": cr.direction,
+                "initial_state": cr.initial_state,
+                "critical_rates": cr.critical_rates,
+                "intervals": [{"rates": list(iv.rates), "element": iv.element} for iv in cr.intervals],
+            }
+        )
+    if spec.cycles:
+        from .._atlas import atlas
+
+        log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
+        result = atlas(chain, spec.motor, solver, workers=workers).to_dict()
+        narrow = result["narrowest_interval"]
+        width = narrow["width"] if narrow else 0.0
+        out["atlas"] = {
+            "cycles_total": result["cycles_total"],
+            "cycles_achievable": result["cycles_achievable"],
+            "narrowest_interval": narrow,
+            "motor": list(spec.motor),
+            "min_interval": spec.min_interval,
+            "met": result["cycles_achievable"] == result["cycles_total"] and width >= spec.min_interval,
+        }
+    if spec.robust is not None:
+        from ._robust import monte_carlo
+
+        r = spec.robust
+        log(f"Monte-Carlo check: {r.mc} chains with fabrication and motor error ...")
+        out["monte_carlo"] = monte_carlo(chain, spec.targets, r, solver).as_dict()
+        out["monte_carlo"]["model"] = {"f_max": r.f_max, "f_min": r.f_min, "motor": r.motor}
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
+    if safety:
+        log("checking that the chain is safe to use: complete cycles over the motor range, critical rates ...")
+        out["safety"] = safe_to_use(chain, spec.motor, solver, rates)
+    out["met"] = (
+        all(t["met"] for t in out["targets"])
+        and out.get("atlas", {}).get("met", True)
+        and out.get("safety", {}).get("met", True)
+    )
+    return out
+
+
+def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=(0.0, 1000.0)) -> dict:
+    """Complete cycles at `CYCLE_RATES` log-spaced rates of `motor` and `NEAR` below and
+    above every critical rate of the default stages inside it, and the critical rates
+    of both default stages over `rates` (|v|, mm/s). Says which failed and why, and the
+    range of elongations (mm) the cycles took the elements through."""
+    out = {"critical": {}, "cycles": []}
+    critical = []
+    for direction in ("extend", "contract"):
+        try:
+            cr = critical_rates(chain, direction, rates=rates, solver=solver)
+        except ChainDiffError as err:
+            out["critical"][direction] = {"ok": False, "reason": str(err)}
+        else:
+            out["critical"][direction] = {"ok": True, "critical_rates": cr.critical_rates}
+            critical += [abs(v) for v in cr.critical_rates if motor[0] <= abs(v) <= motor[1]]
+    speeds = list(np.geomspace(motor[0], motor[1], CYCLE_RATES))
+    speeds += [v * (1 + s * NEAR) for v in critical for s in (-1, 1)]
+    low, high = np.inf, -np.inf
+    for v in sorted(speeds):
+        n = chain.n
+        try:
+            sim = cycle(chain, float(v), solver)
+        except ChainDiffError as err:
+            out["cycles"].append({"rate": float(v), "complete": False, "reason": str(err)})
+            continue
+        states = sim.binary_states
+        complete = states[0] == "0" * n and "1" * n in states and states[-1] == "0" * n
+        entry = {"rate": float(v), "complete": bool(complete), "states": states}
+        if not complete:
+            entry["reason"] = f"visits {' -> '.join(states)}, not 0...0 -> 1...1 -> 0...0"
+        out["cycles"].append(entry)
+        low, high = min(low, float(sim.phase_coordinates.min())), max(high, float(sim.phase_coordinates.max()))
+    out["elongation_range"] = [low, high] if np.isfinite(low) else None
+    out["met"] = all(c["complete"] for c in out["cycles"]) and all(c["ok"] for c in out["critical"].values())
+    return out

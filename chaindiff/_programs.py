@@ -1,0 +1,169 @@
+"""Traced programs kept on disk, so that a second run traces nothing.
+
+JAX's persistent compilation cache (`_cache`) saves XLA's compilation, but every
+process still traces each function it calls, and tracing a diffrax solve inside
+vmaps, jvps and while loops takes seconds (a design step: about 10 s on the 2-core
+CPU machine). `program(fn)` is `eqx.filter_jit(fn)` whose traced program is also
+exported (`jax.export`) to the cache directory: a later process with the same
+arguments' structure loads it (milliseconds) and compiles it from the compilation
+cache, instead of tracing it again.
+
+A program is keyed by a hash of everything its trace depends on: chaindiff's source
+code, the versions of jax, jaxlib, diffrax, equinox, optimistix, lineax and optax, the
+float precision, equinox's error mode, the backend and its devices, the function, the
+structure of its arguments with every static value (`repr`), and the shape and dtype
+of every array. A change to any of them is a new key; a stale program is never used.
+Arguments that are being traced (the function called inside another transformation,
+e.g. differentiated) and any failure to export fall back to plain `eqx.filter_jit`.
+"""
+
+from __future__ import annotations
+
+import functools
+import gc
+import hashlib
+import os
+import pickle
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from ._cache import cache_dir
+
+_FALLBACK = object()
+
+
+@functools.cache
+def _environment() -> str:
+    """What every program's trace depends on besides its arguments."""
+    import importlib.metadata as md
+
+    source = hashlib.sha256()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        source.update(str(path.relative_to(root)).encode())
+        source.update(path.read_bytes())
+    versions = []
+    for name in ("jax", "jaxlib", "diffrax", "equinox", "optimistix", "lineax", "optax", "numpy"):
+        try:
+            versions.append(f"{name}={md.version(name)}")
+        except md.PackageNotFoundError:
+            versions.append(f"{name}=?")
+    import equinox._errors as errors  # the error mode changes what is traced
+
+    devices = ",".join(sorted({d.device_kind for d in jax.devices()}))
+    return "|".join(
+        [
+            source.hexdigest(),
+            *versions,
+            f"x64={bool(jax.config.jax_enable_x64)}",
+            f"eqx_on_error={getattr(errors, 'EQX_ON_ERROR', '?')}",
+            f"backend={jax.default_backend()}:{devices}:{jax.device_count()}",
+        ]
+    )
+
+
+def _directory() -> Path | None:
+    """Where programs are kept: `programs/` beside the compilation cache, only while
+    the compilation cache is on in this process (a loaded program is compiled from it)."""
+    if not jax.config.jax_compilation_cache_dir:
+        return None
+    root = cache_dir()
+    return None if root is None else root / "programs"
+
+
+def program(fn):
+    """`eqx.filter_jit(fn)`, with its traced program kept on disk (module docstring)."""
+    jitted = eqx.filter_jit(fn)
+    loaded: dict = {}  # (structure, static values, avals) -> a callable of the flat arrays
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        folder = _directory()
+        if folder is None or kwargs:
+            return jitted(*args, **kwargs)
+        dynamic, static = eqx.partition(args, eqx.is_array)
+        leaves, treedef = jax.tree.flatten(dynamic)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return jitted(*args)
+        statics = jax.tree.leaves(static)
+        avals = tuple((tuple(x.shape), str(x.dtype)) for x in leaves)
+        device = _device(leaves)
+        try:
+            memo = (treedef, avals, tuple(map(repr, statics)), device)
+        except Exception:  # an unhashable static value: no key
+            return jitted(*args)
+        entry = loaded.get(memo)
+        if entry is None:
+            entry = _load_or_export(fn, folder, treedef, static, leaves, avals, statics, device)
+            loaded[memo] = entry
+        if entry is _FALLBACK:
+            return jitted(*args)
+        compiled, out_tree = entry
+        return jax.tree.unflatten(out_tree, compiled(*leaves))
+
+    call.jitted = jitted
+    return call
+
+
+def _device(leaves: list):
+    """The device the arrays are committed to (the first committed one's), or None."""
+    for x in leaves:
+        if getattr(x, "committed", False):
+            return next(iter(x.devices()))
+    return None
+
+
+def _compile(exported, leaves, device):
+    """`exported` compiled ahead of time for arrays like `leaves` on `device` (the
+    default one if None): it then takes them weakly typed or not, committed or not."""
+    sharding = jax.sharding.SingleDeviceSharding(device or jax.devices()[0])
+    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding) for x in leaves]
+    return jax.jit(exported.call).lower(*specs).compile()
+
+
+def _load_or_export(fn, folder: Path, treedef, static, leaves, avals, statics, device):
+    from jax import export
+
+    text = "\n".join([_environment(), f"{fn.__module__}.{fn.__qualname__}", str(treedef), repr(avals), repr(statics)])
+    key = hashlib.sha256(text.encode()).hexdigest()
+    path = folder / f"{fn.__name__}-{key[:40]}.jaxexport"
+    if path.exists():
+        try:
+            blob, skeleton = pickle.loads(path.read_bytes())
+            return _compile(export.deserialize(blob), leaves, device), jax.tree.structure(skeleton)
+        except Exception:
+            pass  # unreadable (a partial write, another version): export again
+    out = {}
+
+    def flat(*leaves):
+        args = eqx.combine(jax.tree.unflatten(treedef, leaves), static)
+        result, out["tree"] = jax.tree.flatten(fn(*args))
+        return result
+
+    try:
+        specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+        exported = export.export(jax.jit(flat))(*specs)
+        # the output's structure, as an object with placeholder leaves: a treedef
+        # itself does not survive pickling (equinox's sentinels in its node data)
+        skeleton = jax.tree.unflatten(out["tree"], [np.zeros(0)] * out["tree"].num_leaves)
+        data = pickle.dumps((exported.serialize(), skeleton))
+    except Exception:
+        return _FALLBACK
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    # Run the program as a later process would, from its serialised form: the traced
+    # one holds its whole trace (a design step: about a million Python objects, which
+    # every full garbage collection would walk, slowing each step threefold).
+    tree = out.pop("tree")
+    blob = exported.serialize()
+    del exported, flat
+    gc.collect()
+    return _compile(export.deserialize(blob), leaves, device), tree

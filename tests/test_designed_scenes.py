@@ -1,0 +1,59 @@
+"""Designed scenes are safe to use wherever a user drives them: the scene that design
+demo 1 (`configs/paper_two_element_poly_design.yaml`) writes, committed as test data,
+runs complete cycles (extension then contraction) at rates over its whole motor range
+and just below and above its critical rates, and answers `critical` in both directions
+with default settings. An earlier design of the same demo turned over in compression
+and failed all of these (tests/test_hard_cases.py, section 6)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chaindiff as cd
+from chaindiff._cli import main
+
+DESIGNED = Path(__file__).resolve().parent / "data" / "paper_pair_designed.yaml"
+TABLE1_ROW3 = (25.59, -26.30)  # the paper's integrated critical rates (mm/s), the demo's goal
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return cd.load_scene(DESIGNED)
+
+
+@pytest.fixture(scope="module")
+def critical(scene):
+    return {d: cd.critical_rates(scene.chain, d, rates=scene.rates) for d in ("extend", "contract")}
+
+
+def test_the_designed_pair_answers_critical_in_both_directions(critical):
+    """Over the scene's range (0-1000 mm/s), one change of winner each way, where
+    Table 1 row 3 puts it (the demo's goal: +-0.02 mm/s)."""
+    for (d, result), want in zip(critical.items(), TABLE1_ROW3):
+        assert len(result.critical_rates) == 1, d
+        np.testing.assert_allclose(result.critical_rates[0], want, atol=0.02)
+
+
+def test_the_designed_pair_runs_complete_cycles_over_its_motor_range(scene, critical):
+    """At 10 log-spaced rates of the motor range and 5 % below and above each critical
+    rate: extend for the default duration (to 1.5 times the open length), contract as
+    long, and hold: 00 -> ... -> 11 -> ... -> 00. The extension starts from rest at
+    e = 0, as the critical rate's stage does: element 1 snaps first below it, element 2
+    above. (The contraction starts from the moving chain the extension left, not from
+    the rest in 11 of the contraction's critical rate: its first winner is not asserted.)"""
+    lo, hi = scene.motor
+    v_ext, v_con = (abs(r.critical_rates[0]) for r in critical.values())
+    rates = list(np.geomspace(lo, hi, 10)) + [v * f for v in (v_ext, v_con) for f in (0.95, 1.05)]
+    for v in rates:
+        t = cd.default_duration(scene.chain, v)
+        schedule = cd.Schedule.from_list([(0.0, t, v), (t, 2 * t, -v)])
+        states = cd.simulate(scene.chain, schedule, duration=2.25 * t).binary_states
+        assert states[0] == "00" and "11" in states and states[-1] == "00", (v, states)
+        assert states[1] == ("10" if v < v_ext else "01"), (v, states)
+
+
+def test_critical_on_the_designed_scene_from_the_command_line(capsys):
+    for direction in ("extend", "contract"):
+        assert main(["critical", str(DESIGNED), "--direction", direction, "--json", "--no-figure"]) == 0
+    capsys.readouterr()
