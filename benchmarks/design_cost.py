@@ -89,10 +89,9 @@ def run_demo(code_root: Path, demo: int, out: Path, cache: Path | None) -> dict:
     }
     t = doc.get("timings")
     row["step_median_s"] = t["step_median_s"] if t else row["loop_s"] / max(len(steps) - 1, 1)
-    # this checkout's own breakdown (the baseline has none): the checks before the loop
-    # (the first step compiles beside them), what was left of that compilation, the
-    # verification after it
-    for key in ("verification_before_s", "first_step_wait_s", "verification_after_s"):
+    # this checkout's own breakdown (the baseline has none): the checks before the loop,
+    # the first step (its tracing and compilation), the verification after the loop
+    for key in ("verification_before_s", "first_step_s", "verification_after_s"):
         row[key] = t[key] if t else float("nan")
     return row
 
@@ -135,14 +134,14 @@ def main(demos: list[int], baseline: Path | None) -> None:
     lines = [
         f"Measured {time.strftime('%Y-%m-%d')} on {os.cpu_count()} cores; this checkout {_commit(ROOT)}.",
         "",
-        "| demo | code | cache | wall (s) | to step 0 (s) | of it: checks / compile left (s) | loop (s) "
+        "| demo | code | cache | wall (s) | to step 0 (s) | of it: checks / first step (s) | loop (s) "
         "| after it (s) | of it: verification (s) | step (ms) | steps | peak (MB) | result |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['demo']} | {r['code']} | {r['cache']} | {r['wall_s']:.1f} | {r['before_step_0_s']:.1f} | "
-            f"{r['verification_before_s']:.1f} / {r['first_step_wait_s']:.1f} | {r['loop_s']:.1f} | "
+            f"{r['verification_before_s']:.1f} / {r['first_step_s']:.1f} | {r['loop_s']:.1f} | "
             f"{r['after_loop_s']:.1f} | {r['verification_after_s']:.1f} | {1e3 * r['step_median_s']:.0f} | "
             f"{r['steps']} | {r['peak_mb']:.0f} | {r['result']} |"
         )

@@ -823,8 +823,8 @@ def _design(args, scene, initial) -> int:
         print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
         t = result.timings
         print(
-            f"  time: {t['verification_before_s']:.1f} s checks before (the first step compiling beside them), "
-            f"{t['loop_s']:.1f} s loop ({1e3 * t['step_median_s']:.0f} ms a step), "
+            f"  time: {t['verification_before_s']:.1f} s checks before, {t['first_step_s']:.1f} s first step "
+            f"(tracing and compilation), {t['loop_s']:.1f} s loop ({1e3 * t['step_median_s']:.0f} ms a step), "
             f"{t['verification_after_s']:.1f} s verification"
         )
         print("independent verification (fresh sweeps):")

@@ -24,7 +24,6 @@ or all of it, with the verification before and after, in `design(chain, spec)`.
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,10 +97,6 @@ def design(
     state = load(checkpoint, problem) if resume else DesignState.init(problem)
     if resume:
         log(f"resumed from {checkpoint} at step {state.steps_taken}")
-    # The first step's tracing and compilation run in a thread while the verification
-    # before the loop runs here: XLA compiles without holding the GIL, so the two
-    # share the cores. Its result is the loop's first step, computed once.
-    first = _Background(step, problem, state)
     t0 = time.perf_counter()
     before = evaluate(problem.chain0, spec, solver, log, rates=rates, safety=False, workers=workers)
     t1 = time.perf_counter()
@@ -112,7 +107,7 @@ def design(
         log(progress(problem, state, report, stamps[-1] - t1))
         return callback(state, report) if callback is not None else None
 
-    state, reason, met = run(problem, state, callback=each, checkpoint=checkpoint, first=first.result)
+    state, reason, met = run(problem, state, callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
     t3 = time.perf_counter()
     designed = problem.chain_of(state.u)
@@ -121,8 +116,8 @@ def design(
     gaps = np.diff(stamps) if len(stamps) > 1 else np.asarray([np.nan])
     timings = {
         "problem_s": t0 - t_start,
-        "verification_before_s": t1 - t0,  # with the first step compiling beside it
-        "first_step_wait_s": stamps[0] - t1 if stamps else 0.0,  # what was left of it
+        "verification_before_s": t1 - t0,
+        "first_step_s": stamps[0] - t1 if stamps else 0.0,  # with its tracing and compilation
         "loop_s": t3 - t1,
         "step_median_s": float(np.median(gaps)),
         "verification_after_s": t4 - t3,
@@ -141,29 +136,6 @@ def design(
         state,
         timings,
     )
-
-
-class _Background:
-    """`fn(*args)` in a daemon thread; `result()` waits for it and returns it (or
-    raises what it raised)."""
-
-    def __init__(self, fn, *args):
-        self._out = {}
-
-        def target():
-            try:
-                self._out["value"] = fn(*args)
-            except BaseException as err:  # re-raised in the caller's thread
-                self._out["error"] = err
-
-        self._thread = threading.Thread(target=target, daemon=True)
-        self._thread.start()
-
-    def result(self):
-        self._thread.join()
-        if "error" in self._out:
-            raise self._out["error"]
-        return self._out["value"]
 
 
 __all__ = [

@@ -341,7 +341,6 @@ def run(
     steps: int | None = None,
     callback: Callable[[DesignState, Report], bool | None] | None = None,
     checkpoint: str | Path | None = None,
-    first: Callable[[], tuple[DesignState, Report]] | None = None,
 ) -> tuple[DesignState, str, bool]:
     """Step from `state` (default: the start) until every goal is met or `steps` (default
     `spec.steps`) steps have been taken. Returns the final state, why it stopped, and
@@ -351,8 +350,7 @@ def run(
     started from and its report; returning True stops the run (as an interrupt does).
     With `checkpoint`, the state is saved every `spec.checkpoint_every` steps, at the
     end, and on an interrupt (Ctrl-C, or the callback), always as it was at the start of
-    a step, so that resuming from it repeats the run exactly. `first()`, where given,
-    returns the first step from `state` (computed ahead, e.g. while something else ran).
+    a step, so that resuming from it repeats the run exactly.
     """
     state = DesignState.init(problem) if state is None else state
     steps = problem.spec.steps if steps is None else steps
@@ -361,8 +359,7 @@ def run(
     try:
         while state.steps_taken < steps:
             try:
-                new, report = first() if first is not None else step(problem, state)
-                first = None
+                new, report = step(problem, state)
             except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
                 raise DesignError(f"{_not_finite(state)}: {_runtime_message(err)}") from None
             if not bool(report.finite):
