@@ -38,3 +38,18 @@ def test_failed_members_are_masked_not_classified(trilinear_pair):
     assert result.element[0] == 0 and result.next_state[0] == ""
     assert result.result[0] == "max_steps_reached"
     assert result.element[1] == 2
+
+
+def test_sweeps_of_any_small_size_either_way_share_one_compiled_batch(quintic_pair):
+    """The verification's 41-rate sweeps, a critical-rate search's 48 rates and a
+    handful of check rates, extending or contracting, are padded to one batch shape
+    (`bucket`, at least 64) with the direction traced: one compilation serves them all."""
+    from chaindiff._sweep import _sweep_batch
+
+    compiled = _sweep_batch.jitted._cached._cache_size
+    cd.sweep(quintic_pair, np.linspace(5.0, 60.0, 41), "extend")
+    before = compiled()
+    cd.sweep(quintic_pair, np.geomspace(1.0, 1000.0, 48), "extend")
+    cd.sweep(quintic_pair, [20.0, 30.0, 40.0], "contract")
+    cd.sweep(quintic_pair, np.linspace(5.0, 60.0, 41), "contract")
+    assert compiled() == before

@@ -317,7 +317,7 @@ def step(problem: DesignProblem, state: DesignState) -> tuple[DesignState, Repor
     """One design step from `state`: the next state and what the step saw at `state`
     (one compiled call; the history is carried over, not appended)."""
     new, report = _step(problem, state.arrays())
-    return dataclasses.replace(new, history=state.history), report
+    return new.with_history(state.history), report
 
 
 # -- the loop ---------------------------------------------------------------------------
@@ -366,12 +366,12 @@ def run(
                 raise DesignError(_not_finite(state))
             stop = callback(state, report) if callback is not None else None
             if bool(report.met):
-                state = dataclasses.replace(state, history=state.history + (record(state, report),))
+                state = state.with_history(state.history + (record(state, report),))
                 reason, met = f"every goal met (margin {problem.spec.margin:g}) at step {state.steps_taken}", True
                 break
             if stop:
                 raise KeyboardInterrupt
-            state = dataclasses.replace(new, history=state.history + (record(state, report),))
+            state = new.with_history(state.history + (record(state, report),))
             if checkpoint is not None and state.steps_taken % every == 0:
                 save(checkpoint, problem, state)
     except KeyboardInterrupt:

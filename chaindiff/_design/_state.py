@@ -6,6 +6,7 @@ what identifies the run and the history.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import json
@@ -73,7 +74,15 @@ class DesignState(eqx.Module):
 
     def arrays(self) -> DesignState:
         """The state without its history: what the compiled step takes."""
-        return dataclasses.replace(self, history=())
+        return self.with_history(())
+
+    def with_history(self, history: tuple) -> DesignState:
+        """This state with another history. Not `dataclasses.replace`: equinox's
+        `__init__` walks every static field (checking for arrays), which for a history
+        of a few hundred records costs about 5 ms, twice a step."""
+        new = copy.copy(self)
+        object.__setattr__(new, "history", tuple(history))
+        return new
 
 
 # -- checkpoints ----------------------------------------------------------------------
@@ -123,4 +132,4 @@ def load(path: str | Path, problem: DesignProblem) -> DesignState:
     state = eqx.tree_deserialise_leaves(path.with_suffix(".eqx"), like)
     if int(state.step) != meta["step"]:
         raise DesignError(f"{path}: its arrays and its record disagree (step {int(state.step)} against {meta['step']})")
-    return dataclasses.replace(state, history=tuple(meta["history"]))
+    return state.with_history(meta["history"])
