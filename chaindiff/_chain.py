@@ -442,8 +442,8 @@ class Chain(eqx.Module):
 
     def turnovers(self) -> np.ndarray:
         """Per element, the bistable part's elongation (mm) where its law turns over
-        past eps_min (`Polynomial.turnover`), inf where it does not (concrete)."""
-        return np.asarray([getattr(self.law(i), "turnover", lambda: np.inf)() for i in range(self.n)])
+        past eps_min (`turnover_points`), inf where it does not (concrete)."""
+        return self.turnover_points()[:, 1]
 
     def turnover_points(self) -> np.ndarray:
         """`(N, 2)`: per element, where its law turns over in compression (below 0) and

@@ -277,12 +277,6 @@ class Polynomial(AbstractLaw):
         above = extrema.eps_min + 2 * law.span * steps
         return _first_good(below, law.stiffness(below), 0.0), _first_good(above, law.stiffness(above), extrema.eps_min)
 
-    def turnover(self) -> float:
-        """The first critical point past eps_min (mm, concrete), where the phase-1
-        branch turns over and the law stops describing a bistable element (a quintic
-        fit beyond its data); inf if it never does."""
-        return self.turnover_points()[1]
-
     def turnover_points(self) -> tuple[float, float]:
         """Where the law turns over (mm, concrete, from the roots of F'): the last
         critical point below 0 (in compression) and the first past eps_min; -inf / inf

@@ -26,7 +26,7 @@ from ._programs import program
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, ramp_term, simulate
 from ._solver import RESULTS, Solver, result_message
-from ._stage import CONTRACT, EXTEND, horizon, law_range_message, range_distances
+from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard
 from ._start import Handoff, next_state, stage_candidates, state_string
 
 
@@ -100,22 +100,19 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
     an element leaving the range where it is valid stops the solve too: the result is
     then `RESULTS.law_range_left` and the event flag False."""
     ext = chain.extrema()
-    bounds = chain.law_range(ext)
     width = ext.eps_min[element] - ext.eps_max[element]
+    guard = range_guard(chain, y0, ext)
 
     def entered(y):
         p = chain.phase_coordinates(y)[element]
         up = (ext.eps_min[element] - p) / width + ENTERED
         down = (p - ext.eps_max[element]) / width + ENTERED
-        if isinstance(direction, int):
-            return up if direction == EXTEND else down
         return jnp.where(direction > 0, up, down)
 
+    stop = guarded(guard, entered)
+
     def cond_fn(t, y, args, **kwargs):
-        d = entered(y)
-        if bounds is not None:
-            d = jnp.minimum(d, jnp.min(range_distances(chain.phase_coordinates(y), bounds, ext)))
-        return d
+        return stop(y)
 
     if ramp is None:
         term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
@@ -139,13 +136,7 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
         adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
     y = sol.ys[0]
-    finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(sol.ts[0])
-    event = (sol.result == dfx.RESULTS.event_occurred) & finite
-    result = RESULTS.where(finite, RESULTS.promote(sol.result), RESULTS.nonfinite)
-    if bounds is not None:
-        left = event & (jnp.min(range_distances(chain.phase_coordinates(y), bounds, ext)) < entered(y))
-        result = RESULTS.where(left, RESULTS.law_range_left, result)
-        event = event & ~left
+    event, result = outcome(sol, y, sol.ts[0], guard, entered(y))
     return sol.ts[0], y, event, result
 
 

@@ -27,7 +27,7 @@ from ._laws import PHASE_LABELS, Extrema, phase_of
 from ._programs import program
 from ._schedule import Schedule
 from ._solver import RESULTS, Solver, result_message
-from ._stage import edge_offset, law_range_message, range_distances
+from ._stage import edge_offset, guarded, law_range_message, outcome, range_guard
 from ._start import check_default_contraction_start, state_string
 
 MAX_TRANSITIONS = 10_000
@@ -59,20 +59,12 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     """One piece from t0 to t1 (or the first phase change): at constant `rate`, or with
     `ramp` = (v_from, t_start, ramp time) under the ramped rate."""
     extrema = chain.extrema()
-    bounds = chain.law_range(extrema)
-    p0 = chain.phase_coordinates(y0)
-    offset = edge_offset(region_distances(p0, phase, extrema))
-    if bounds is not None:  # the range where each law is valid bounds every region
-        range_offset = edge_offset(range_distances(p0, bounds, extrema))
-
-    def inside(y):
-        return range_distances(chain.phase_coordinates(y), bounds, extrema) + range_offset
+    offset = edge_offset(region_distances(chain.phase_coordinates(y0), phase, extrema))
+    guard = range_guard(chain, y0, extrema)  # the range where each law is valid bounds every region
+    stop = guarded(guard, lambda y: jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset))
 
     def cond_fn(t, y, args, **kwargs):
-        d = region_distances(chain.phase_coordinates(y), phase, extrema) + offset
-        if bounds is not None:
-            d = jnp.minimum(d, inside(y))
-        return jnp.min(d)
+        return stop(y)
 
     ts = jnp.clip(grid, t0, t1)
     if ramp is None:
@@ -97,15 +89,8 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     (ts_out, t_end), (ys_out, y_end) = sol.ts, sol.ys
     t_end, y_end = t_end[0], y_end[0]
     dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
-    finite = jnp.all(jnp.isfinite(y_end)) & jnp.isfinite(t_end)
-    event = (sol.result == dfx.RESULTS.event_occurred) & finite
-    result = RESULTS.promote(sol.result)
-    if bounds is not None:
-        left = event & (jnp.min(inside(y_end)) < jnp.min(dist))
-        result = RESULTS.where(left, RESULTS.law_range_left, result)
-        event = event & ~left
-    ok = event | ((result == RESULTS.successful) & finite)
-    result = RESULTS.where(finite, result, RESULTS.nonfinite)
+    event, result = outcome(sol, y_end, t_end, guard, jnp.min(dist))
+    ok = event | (result == RESULTS.successful)
     return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, result
 
 

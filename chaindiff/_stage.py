@@ -48,10 +48,7 @@ def distances(p: Float[Array, " n"], extrema: Extrema, direction) -> Float[Array
     `direction` is +1 / -1, as a Python int or a traced array (a batch may mix both
     directions)."""
     width = extrema.eps_min - extrema.eps_max
-    up, down = (extrema.eps_max - p) / width, (p - extrema.eps_min) / width
-    if isinstance(direction, int):
-        return up if direction == EXTEND else down
-    return jnp.where(direction > 0, up, down)
+    return jnp.where(direction > 0, (extrema.eps_max - p) / width, (p - extrema.eps_min) / width)
 
 
 def range_distances(p: Float[Array, " n"], bounds, extrema: Extrema) -> Float[Array, " n"]:
@@ -61,11 +58,59 @@ def range_distances(p: Float[Array, " n"], bounds, extrema: Extrema) -> Float[Ar
     return jnp.minimum(p - lo, hi - p) / (extrema.eps_min - extrema.eps_max)
 
 
+class RangeGuard(eqx.Module):
+    """The range where every law of a chain is valid, as a solve's event watches it:
+    `distance(y)` is the smallest normalised distance of a bistable part to the edge
+    of its range (offset like the thresholds, `edge_offset`, so a start on the edge
+    is not a crossing). Every stage, simulation piece and plan stage puts it beside
+    its own event distance and reads its outcome with `outcome`."""
+
+    chain: Chain
+    extrema: Extrema
+    bounds: tuple
+    offset: Float[Array, " n"]
+
+    def distance(self, y) -> Float[Array, ""]:
+        d = range_distances(self.chain.phase_coordinates(y), self.bounds, self.extrema)
+        return jnp.min(d + self.offset)
+
+
+def range_guard(chain: Chain, y0, extrema: Extrema) -> RangeGuard | None:
+    """The guard of solves from `y0`, or None where no law of the chain can turn over
+    (then a solve carries no guard at all)."""
+    bounds = chain.law_range(extrema)
+    if bounds is None:
+        return None
+    offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
+    return RangeGuard(chain, extrema, bounds, offset)
+
+
+def guarded(guard: RangeGuard | None, own):
+    """An event distance `own(y)` with the guard's beside it: the event stops at the
+    first of the two."""
+    if guard is None:
+        return own
+    return lambda y: jnp.minimum(own(y), guard.distance(y))
+
+
+def outcome(sol, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
+    """`(event, result)` of a guarded solve that ended at `(t, y)`: `event` where its
+    own event stopped it at a finite state, `result` a chaindiff result code
+    (`RESULTS.nonfinite` for a non-finite end, `RESULTS.law_range_left` where the guard
+    stopped it first, `own` being the event's own distance at `y`)."""
+    finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(t)
+    event = (sol.result == dfx.RESULTS.event_occurred) & finite
+    result = RESULTS.where(finite, RESULTS.promote(sol.result), RESULTS.nonfinite)
+    if guard is not None:
+        left = event & (guard.distance(y) < own)
+        result = RESULTS.where(left, RESULTS.law_range_left, result)
+        event = event & ~left
+    return event, result
+
+
 def branch_codes(mask: Bool[Array, " n"], direction) -> Int[Array, " n"]:
     """The branch each element stays on during a stage (`Chain.stage_vector_field`):
     candidates on their current phase's (0 extending, 2 contracting), others -1."""
-    if isinstance(direction, int):
-        return jnp.where(mask, 0 if direction == EXTEND else 2, -1)
     return jnp.where(mask, jnp.where(direction > 0, 0, 2), -1)
 
 
@@ -139,24 +184,17 @@ def first_crossing(
     stops the solve when an element leaves the range where its law is valid: the
     result is then `RESULTS.law_range_left`, not a runaway to max_steps."""
     extrema = chain.extrema() if extrema is None else extrema
-    bounds = chain.law_range(extrema)
-    p0 = chain.phase_coordinates(y0)
-    offset = edge_offset(distances(p0, extrema, direction))
-    if bounds is not None:
-        range_offset = edge_offset(range_distances(p0, bounds, extrema))
+    offset = edge_offset(distances(chain.phase_coordinates(y0), extrema, direction))
+    guard = range_guard(chain, y0, extrema)
 
     def stage_distances(y):
         d = distances(chain.phase_coordinates(y), extrema, direction) + offset
         return jnp.where(mask, d, jnp.inf)
 
-    def inside(y):
-        return range_distances(chain.phase_coordinates(y), bounds, extrema) + range_offset
+    stop = guarded(guard, lambda y: jnp.min(stage_distances(y)))
 
     def cond_fn(t, y, args, **kwargs):
-        d = stage_distances(y)
-        if bounds is not None:
-            d = jnp.minimum(d, inside(y))
-        return jnp.min(d)
+        return stop(y)
 
     t1 = horizon(chain, y0, jnp.abs(rate), extrema)
     args = (rate, branch_codes(mask, direction))
@@ -177,16 +215,9 @@ def first_crossing(
     )
     y = sol.ys[0]
     d = stage_distances(y)
-    result = RESULTS.promote(sol.result)
     # (a non-finite end state is a failure too: with equinox's checks returning NaN,
     # see `_cache`, that is how a failed inner solve shows)
-    finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(sol.ts[0])
-    result = RESULTS.where(finite, result, RESULTS.nonfinite)
-    ok = (sol.result == dfx.RESULTS.event_occurred) & finite
-    if bounds is not None:
-        left = ok & (jnp.min(inside(y)) < jnp.min(d))
-        result = RESULTS.where(left, RESULTS.law_range_left, result)
-        ok = ok & ~left
+    ok, result = outcome(sol, y, sol.ts[0], guard, jnp.min(d))
     winner = jnp.where(ok, jnp.argmin(d), -1)
     return Crossing(winner, sol.ts[0], y, d, result, ok)
 

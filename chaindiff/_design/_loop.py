@@ -49,7 +49,7 @@ from ._loss import (
     stage_gaps,
 )
 from ._problem import SEARCH_POINTS, DesignError, DesignProblem, concat
-from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, load, save
+from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
 SEARCH_BATCH = 8  # pairs searched at a time when their roots are lost
@@ -383,11 +383,6 @@ def run(
     return state, reason, met
 
 
-def resume(problem: DesignProblem, checkpoint: str | Path) -> DesignState:
-    """The state saved at `checkpoint` (see `run`)."""
-    return load(checkpoint, problem)
-
-
 def _not_finite(state: DesignState) -> str:
     return (
         f"step {state.steps_taken}: the loss or its gradient is not finite (a tuned law left the bistable "
@@ -426,4 +421,4 @@ def progress(problem: DesignProblem, state: DesignState, report: Report, seconds
     return "  ".join(parts) + f"  ({seconds:.0f} s)"
 
 
-__all__ = ["DesignState", "MARGIN_SCALE", "Report", "resume", "run", "step"]
+__all__ = ["DesignState", "MARGIN_SCALE", "Report", "run", "step"]

@@ -237,12 +237,7 @@ def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
         if not x > 0:
             raise SceneError("design.constraints.extrema_tolerance", "must be positive")
         kw["extrema_tolerance"] = x
-    for name in ("regularization", "working_range", "compression"):
-        if name in c:
-            x = number(c[name], f"design.constraints.{name}")
-            if x < 0:
-                raise SceneError(f"design.constraints.{name}", "must be >= 0")
-            kw[name] = x
+    kw.update(_non_negative(c, "design.constraints", ("regularization", "working_range", "compression"), number))
     if "reach" in c:
         x = number(c["reach"], "design.constraints.reach")
         if not x > 0:
@@ -264,16 +259,23 @@ def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
     return Constraints(**kw)
 
 
+def _non_negative(section: dict, path: str, names, number) -> dict:
+    """The numbers `names` of `section` that are given, each checked >= 0."""
+    out = {}
+    for name in names:
+        if name in section:
+            x = number(section[name], f"{path}.{name}")
+            if x < 0:
+                raise SceneError(f"{path}.{name}", "must be >= 0")
+            out[name] = x
+    return out
+
+
 def _robust(value, number, keys, mapping) -> Robust:
     r = mapping(value, "design.robust")
     keys(r, "design.robust", required=set(), allowed=_ROBUST_KEYS)
     kw = {}
-    for name in ("f_max", "f_min", "motor"):
-        if name in r:
-            x = number(r[name], f"design.robust.{name}")
-            if x < 0:
-                raise SceneError(f"design.robust.{name}", "must be >= 0")
-            kw[name] = x
+    kw.update(_non_negative(r, "design.robust", ("f_max", "f_min", "motor"), number))
     for name in ("samples", "mc", "seed"):
         if name in r:
             x = r[name]
