@@ -11,7 +11,10 @@ times every step; the baseline's is its loop over its steps). Also the peak memo
 (resident set) of the process and what the run reached.
 
     git worktree add ../baseline <commit>      # the commit to compare against
-    python benchmarks/design_cost.py --baseline ../baseline [--demos 1,2,3]
+    python benchmarks/design_cost.py --baseline ../baseline [--baseline ../other] [--demos 1,2,3]
+
+A baseline that has the compilation cache (`chaindiff/_cache.py`) is run cold and
+warm as this checkout is; an older one once, without.
 
 Writes benchmarks/out/design_cost.csv and design_cost.md.
 """
@@ -109,7 +112,7 @@ def _result(doc: dict) -> str:
     return "critical rates " + " / ".join(", ".join(f"{r:.4f}" for r in rs) for rs in rates)
 
 
-def main(demos: list[int], baseline: Path | None) -> None:
+def main(demos: list[int], baselines: list[Path]) -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     rows = []
     work = Path(tempfile.mkdtemp(prefix="design_cost_"))
@@ -120,10 +123,14 @@ def main(demos: list[int], baseline: Path | None) -> None:
                 row = run_demo(ROOT, demo, work / f"new{demo}{label}" / "out.yaml", cache)
                 rows.append({"demo": demo, "code": "this checkout", "cache": label, **row})
                 _say(rows[-1])
-            if baseline is not None:
-                row = run_demo(baseline, demo, work / f"old{demo}" / "out.yaml", None)
-                rows.append({"demo": demo, "code": f"baseline {_commit(baseline)}", "cache": "none", **row})
-                _say(rows[-1])
+            for k, base in enumerate(baselines):
+                # a baseline with the compilation cache runs cold and warm too
+                labels = ("cold", "warm") if (base / "chaindiff" / "_cache.py").exists() else ("none",)
+                for label in labels:
+                    where = None if label == "none" else work / f"cache{demo}_{k}"
+                    row = run_demo(base, demo, work / f"old{demo}{k}{label}" / "out.yaml", where)
+                    rows.append({"demo": demo, "code": f"baseline {_commit(base)}", "cache": label, **row})
+                    _say(rows[-1])
     finally:
         shutil.rmtree(work, ignore_errors=True)
     keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
@@ -170,6 +177,8 @@ def _say(row: dict) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demos", default="1,2,3", help="comma-separated demo numbers (1, 2, 3)")
-    parser.add_argument("--baseline", type=Path, help="a checkout of another commit to compare against")
+    parser.add_argument(
+        "--baseline", type=Path, action="append", default=[], help="a checkout of another commit (repeatable)"
+    )
     args = parser.parse_args()
     main([int(k) for k in args.demos.split(",")], args.baseline)

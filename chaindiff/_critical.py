@@ -29,7 +29,7 @@ from ._errors import ChainDiffError, SolverError
 from ._programs import program
 from ._root import newton_root
 from ._solver import Solver, _resolvable
-from ._stage import CONTRACT, pair_margin
+from ._stage import CONTRACT, pair_margin, stage_margin
 from ._start import (
     Handoff,
     check_default_contraction_start,
@@ -142,15 +142,48 @@ def _critical_rate_jit(chain, initial, lo, hi, guess, a, b, direction, solver):
 
 
 @program
-def _refine_batch(chain, y0, lo, hi, a, b, direction, solver):
-    """Critical speeds (NaN where unconverged) of a batch of brackets of the stage from
-    `y0`; `direction` traced, so both directions share each batch shape's compilation."""
+def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, active, solver):
+    """Member k: the root in [`lo[k]`, `hi[k]`] of the margin of `element[k]` over the
+    candidates `mask[k]` of the stage from `y0[k]` in `direction[k]` (traced +1 / -1),
+    by Newton from `guess[k]` (see `newton_root`); members not `active` take no step.
+    The speeds (NaN where unconverged) and whether each converged. One program serves
+    `critical_rates` and the design step (`critical_speeds`)."""
+    chain = jax.lax.stop_gradient(chain)
+    x_tol, m_tol = tolerances(solver, lo.dtype)
+    extrema = chain.extrema()
 
-    def one(lo, hi, a, b):
-        root = refine(chain, y0, lo, hi, jnp.nan, a, b, direction, solver)
-        return jnp.where(root.converged, root.speed, jnp.nan)
+    def one(y0, mask, element, direction, lo, hi, guess, active):
+        def margin(speed):
+            return stage_margin(
+                chain, y0, direction * speed, mask, element, direction, solver, extrema, dfx.ForwardMode()
+            )
 
-    return jax.vmap(one)(lo, hi, a, b)
+        root = newton_root(margin, lo, hi, guess, x_tol, m_tol, active=active)
+        return jnp.where(root.converged, root.speed, jnp.nan), root.converged
+
+    return jax.vmap(one)(y0, mask, element, direction, lo, hi, guess, active)
+
+
+def critical_speeds(
+    chain: Chain, y0, mask, element, direction, lo, hi, guess=None, active=None, solver: Solver = Solver()
+):
+    """Critical speeds |v| (mm/s) of a batch of stages (numpy arrays with one leading
+    axis m: start states `(m, state)`, candidates `(m, n)`, the element whose margin is
+    followed `(m,)`, directions `(m,)`, brackets `lo`, `hi` `(m,)` with `element`
+    winning at `lo`; optional warm starts `guess` and a mask `active` of the members to
+    solve): the roots (NaN where unconverged) and whether each converged, numpy `(m,)`.
+    Batches are padded to a few shapes (4 or 8, then multiples of 8: a padded member
+    costs as much as a real one, since the batch runs in lock step), so that every
+    step of a design and every critical-rate search of a chain share one compilation."""
+    m = len(lo)
+    guess = np.full(m, np.nan) if guess is None else guess
+    active = np.ones(m, bool) if active is None else active
+    size = bucket(m, least=4) if m <= 8 else -(-m // 8) * 8
+    args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, active)]
+    args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
+    args[-1][m:] = False  # padded members take no step
+    speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in args), solver)
+    return np.asarray(speed)[:m], np.asarray(converged)[:m]
 
 
 @dataclass(frozen=True)
@@ -274,11 +307,10 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth):
         return
     lo, hi = speeds[ks], speeds[ks + 1]
     a, b = element[ks] - 1, element[ks + 1] - 1
-    size = bucket(ks.size, least=4)  # each member a Newton iteration: few padded
-    pad = lambda x: np.concatenate([x, np.repeat(x[-1:], size - x.size)])  # noqa: E731
-    y0 = start_state(chain, d, initial)
-    found = _refine_batch(chain, y0, *(jnp.asarray(pad(x)) for x in (lo, hi, a, b)), jnp.asarray(d), solver)
-    found = np.asarray(found)[: ks.size]
+    y0 = np.broadcast_to(np.asarray(start_state(chain, d, initial)), (ks.size, chain.state_size))
+    mask = np.zeros((ks.size, chain.n), bool)
+    mask[np.arange(ks.size), a] = mask[np.arange(ks.size), b] = True
+    found, _ = critical_speeds(chain, y0, mask, a, np.full(ks.size, d), lo, hi, solver=solver)
     bad = ~np.isfinite(found)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])

@@ -46,9 +46,11 @@ class Extrema(eqx.Module):
 
 
 def phase_of(eps: ArrayLike, extrema: Extrema) -> Int[Array, "*batch"]:
-    """Phase code 0 ("0"), 1 ("s") or 2 ("1") of elongations `eps` under `extrema`."""
-    eps = jnp.asarray(eps)
-    return jnp.where(eps < extrema.eps_max, 0, jnp.where(eps <= extrema.eps_min, 1, 2))
+    """Phase code 0 ("0"), 1 ("s") or 2 ("1") of elongations `eps` under `extrema`
+    (numpy where every input is, without a JAX computation; else traced)."""
+    xp = np if all(isinstance(x, np.ndarray | float | int) for x in (eps, *jax.tree.leaves(extrema))) else jnp
+    eps = xp.asarray(eps)
+    return xp.where(eps < extrema.eps_max, 0, xp.where(eps <= extrema.eps_min, 1, 2))
 
 
 class AbstractLaw(eqx.Module):

@@ -173,7 +173,7 @@ def simulate(
     t_final = pieces[-1].t_end
     grid = jnp.linspace(0.0, t_final, samples)
     grid_np = np.asarray(grid)
-    extrema = jax.tree.map(np.asarray, _observables(chain, y[None])[3])
+    extrema = jax.tree.map(np.asarray, chain.extrema())
     phase = np.asarray(phase_of(np.asarray(chain.phase_coordinates(y)), extrema))
     states = [state_string(phase)]
     transitions: list[Transition] = []
@@ -284,7 +284,13 @@ def _observables(chain: Chain, ys):
 
 
 def _assemble(chain, schedule, times, ys, transitions, states) -> Simulation:
-    elong, forces, p, ext = (jax.tree.map(np.asarray, x) for x in _observables(chain, jnp.asarray(ys)))
+    # padded to a power of two (at least 4096 rows): simulations with any number of
+    # transitions share one compilation
+    size = max(4096, 1 << (len(ys) - 1).bit_length())
+    padded = np.concatenate([ys, np.repeat(ys[-1:], size - len(ys), axis=0)])
+    out = _observables(chain, jnp.asarray(padded))
+    elong, forces, p = (np.asarray(x)[: len(ys)] for x in out[:3])
+    ext = jax.tree.map(np.asarray, out[3])
     thresholds = np.stack([np.asarray(x) for x in chain.elongation_thresholds()], axis=1)
     phases = np.asarray(phase_of(p, ext))
     return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._chain import Chain
 from ._errors import ChainDiffError
@@ -35,19 +35,21 @@ AMBIGUITY = 10.0
 
 @program
 def _sweep_batch(
-    chain: Chain, y0: Float[Array, " state"], mask, speeds: Float[Array, " m"], direction, solver: Solver
+    chain: Chain, y0: Float[Array, "m state"], mask: Bool[Array, "m n"], speeds: Float[Array, " m"], direction, solver
 ) -> Crossing:
-    """The stage at every speed. `direction` is a traced +1 / -1, so that extension
-    and contraction sweeps share one compilation per batch shape."""
+    """The stage of member k from `y0[k]` over the candidates `mask[k]` at `speeds[k]`
+    in `direction[k]` (traced +1 / -1), for every k: one compilation per batch shape
+    serves sweeps of either direction and the design's searches, whose members come
+    from many stages."""
 
-    def one(s):
+    def one(y0, mask, s, direction):
         return first_crossing(chain, y0, direction * s, mask, direction, solver)
 
     if solver.implicit:
         # Under vmap diffrax's implicit steps take ~100 x more steps than alone (the
         # batch's Newton iterations run in lock step): one member at a time.
-        return jax.lax.map(one, speeds)
-    return jax.vmap(one)(speeds)
+        return jax.lax.map(lambda a: one(*a), (y0, mask, speeds, direction))
+    return jax.vmap(one)(y0, mask, speeds, direction)
 
 
 @dataclass(frozen=True)
@@ -177,12 +179,24 @@ def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float
 def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
     """Winner, crossing time, ok, result code and the runner-up's distance (numpy,
     shape `(size,)`) for one batch of speeds, over every device of this process."""
-    crossing = sharded_map(lambda b: _sweep_batch(chain, y0, mask, b, direction, solver), batch)
-    dist = np.sort(np.asarray(crossing.distances), axis=1)
-    runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
-    winner, time_, ok = (np.asarray(x) for x in (crossing.winner, crossing.time, crossing.ok))
+    m = batch.size
+    crossing = crossings(
+        chain, np.broadcast_to(y0, (m, *np.shape(y0))), np.broadcast_to(mask, (m, chain.n)), batch,
+        np.full(m, int(direction)), solver,
+    )  # fmt: skip
+    dist = np.sort(crossing.distances, axis=1)
+    runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(m, np.inf)
     p_end = np.asarray(jax.vmap(chain.phase_coordinates)(crossing.y))
-    return winner, time_, ok, np.asarray(crossing.result._value), runner_up, p_end
+    return crossing.winner, crossing.time, crossing.ok, np.asarray(crossing.result._value), runner_up, p_end
+
+
+def crossings(chain: Chain, y0, mask, speeds, direction, solver: Solver) -> Crossing:
+    """The first crossing of every member of a batch (numpy arrays with a leading axis of
+    one size: start states `(m, state)`, candidates `(m, n)`, speeds |v| `(m,)` in mm/s,
+    directions `(m,)`, +1 / -1), as a `Crossing` of numpy arrays, over every device of
+    this process. `m` must be a multiple of the device count (`padded_size`)."""
+    args = (np.asarray(y0, float), np.asarray(mask, bool), np.asarray(speeds, float), np.asarray(direction, int))
+    return sharded_map(lambda *a: _sweep_batch(chain, a[0], a[1], a[2], a[3], solver), *args)
 
 
 def bucket(size: int, least: int = 64) -> int:

@@ -108,15 +108,24 @@ def test_bernstein_loss_gradient_matches_finite_differences(bernstein_problem):
 
 def test_a_step_compiles_once():
     """A second step, from new parameters, and a step of a second problem of the same
-    scene, run the same compiled program: the step is traced at most once (not at all
-    where this process loaded it from the program cache)."""
+    scene, run the same compiled programs: the step's own program is traced at most
+    once (not at all where this process loaded it from the program cache), and the
+    programs it shares with `critical_rates` and the sweeps (its Newton iterations and
+    its searches' grid) compile nothing new for it, nor for `critical_rates` of the
+    designed chain afterwards."""
+    from chaindiff._critical import _roots_batch
+    from chaindiff._sweep import _sweep_batch
+
     problem = problem_of({**DESIGN, "samples": 2})
     state = DesignState.init(problem)
-    new, _ = step(problem, state)
+    new, _ = step(problem, state)  # searches every pair (nothing found yet): both shared programs
     traced = loop.TRACES["step"]
+    shared = [f.jitted._cached._cache_size() for f in (_roots_batch, _sweep_batch)]
     step(problem, new)
     step(problem_of({**DESIGN, "samples": 2}), dataclasses.replace(state, u=state.u + 0.01))
+    cd.critical_rates(loop.chain_at(problem, new.u), "extend", rates=(5.0, 60.0), solver=problem.solver)
     assert loop.TRACES["step"] == traced
+    assert [f.jitted._cached._cache_size() for f in (_roots_batch, _sweep_batch)] == shared
 
 
 def interrupt_and_resume(problem, tmp_path):

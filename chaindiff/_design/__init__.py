@@ -24,6 +24,7 @@ or all of it, with the verification before and after, in `design(chain, spec)`.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,7 @@ import numpy as np
 
 from .._chain import Chain
 from .._solver import Solver
+from . import _loop, _verify
 from ._loop import Report, progress, run, step
 from ._problem import DesignError, DesignProblem
 from ._robust import MonteCarlo, monte_carlo, perturbed
@@ -98,7 +100,14 @@ def design(
     if resume:
         log(f"resumed from {checkpoint} at step {state.steps_taken}")
     t0 = time.perf_counter()
+    # The step's own programs compile in a thread while the checks before the loop run
+    # (they compile the programs the step shares with them), and the verification's
+    # cycle simulations compile in one while the loop runs: XLA's compilation and the
+    # solves leave the GIL, and a single compilation uses one core of the two.
+    ahead = _background(_loop.prepare, problem, state)
     before = evaluate(problem.chain0, spec, solver, log, rates=rates, safety=False, workers=workers)
+    ahead.join()
+    ahead = _background(_verify.prepare, problem.chain0, spec.motor, solver)
     t1 = time.perf_counter()
     stamps = []
 
@@ -109,8 +118,9 @@ def design(
 
     state, reason, met = run(problem, state, callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
+    ahead.join()
     t3 = time.perf_counter()
-    designed = problem.chain_of(state.u)
+    designed = _loop.chain_at(problem, state.u)
     verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers)
     t4 = time.perf_counter()
     gaps = np.diff(stamps) if len(stamps) > 1 else np.asarray([np.nan])
@@ -136,6 +146,22 @@ def design(
         state,
         timings,
     )
+
+
+def _background(fn, *args) -> threading.Thread:
+    """`fn(*args)` in a daemon thread (an interrupt of the main thread is not held up
+    by it); its exceptions are dropped (it only prepares what the main thread will
+    compute itself)."""
+
+    def target():
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001
+            pass
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread
 
 
 __all__ = [

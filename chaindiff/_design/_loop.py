@@ -1,13 +1,17 @@
-"""A design step, compiled once, and the loop around it.
+"""A design step, a few compiled calls, and the loop around it.
 
-`step(problem, state) -> (state, report)` is one compiled call (`_step`):
+`step(problem, state) -> (state, report)` runs five parts, in three compiled programs
+of which two are shared with the rest of chaindiff, so that a design traces and
+compiles little that its verification does not use too:
 
 1. the critical rate of every pair that had one is found again by safeguarded Newton,
-   warm-started from the last root inside +-3 % of it (`_root`: two or three solves
-   with the margin's slope, all pairs vmapped together);
+   warm-started from the last root inside +-3 % of it (two or three solves with the
+   margin's slope, all pairs in one vmapped call: `critical_speeds`, the program
+   `critical_rates` refines its brackets with);
 2. only if some pair has no root now, every such pair is searched again in the same
-   step: its margin on a log grid of its search range (one vmapped sweep), then Newton
-   from the bracket it shows, or an anchor, or a jump (`search`);
+   step: its margin on a log grid of its search range (one vmapped sweep: `crossings`,
+   the sweeps' program), then Newton from the bracket it shows (all of them in one
+   call again), or an anchor, or a jump (`search`);
 3. one batched solve in forward mode gives every target margin and every root's
    margin with their derivatives in u (and the roots' in v, so that the implicit
    function theorem gives dv/du = -(dm/du)/(dm/dv));
@@ -16,7 +20,8 @@
 5. the loss is assembled from what the solves observed (`_loss`), differentiated in
    reverse mode and chained with their tangents, and optax takes the step.
 
-The loop (`run`) is plain Python around it: progress, stop rules, checkpoints.
+Parts 3 to 5 are one compiled program (`_update`), traced once per problem shape.
+The loop (`run`) is plain Python around the step: progress, stop rules, checkpoints.
 """
 
 from __future__ import annotations
@@ -25,17 +30,17 @@ import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .._critical import tolerances
+from .._chain import Chain
+from .._critical import critical_speeds
 from .._programs import program
-from .._root import newton_root
-from .._stage import stage_margin
+from .._sharding import padded_size
+from .._sweep import crossings
 from ._loss import (
     CLEAN_MARGIN,
     MARGIN_SCALE,
@@ -52,7 +57,7 @@ from ._problem import SEARCH_POINTS, DesignError, DesignProblem, concat
 from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
-SEARCH_BATCH = 8  # pairs searched at a time when their roots are lost
+SEARCH_BATCH = 64  # members per call of a lost roots' search (the sweeps' smallest batch)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
 TRUST_REGION = optax.clip_by_global_norm(CASCADE_STEP)
@@ -79,85 +84,112 @@ class Report(eqx.Module):
 # -- the pieces of a step -------------------------------------------------------------
 
 
-def _newton(problem: DesignProblem, chain, lo, hi, guess, active, index=None):
-    """Newton for the roots of the pairs `index` (default all) in their brackets
-    (vmapped; inactive pairs take no step): the roots (NaN where unconverged) and
-    whether each converged."""
-    x_tol, m_tol = tolerances(problem.solver, lo.dtype)
-    pairs = problem.pairs.members
-    if index is not None:
-        pairs = jax.tree.map(lambda x: x[index], pairs)
-    _, extrema, y0 = member_starts(problem, chain, pairs)
+@program
+def _starts(problem: DesignProblem, u):
+    """The chain at u and the start state of every pair's stage `(p, state)`."""
+    chain = problem.chain_of(u)
+    return chain, member_starts(problem, chain, problem.pairs.members)[2]
 
-    def one(extrema, y0, direction, mask, element, lo, hi, guess, active):
-        def margin(speed):
-            return stage_margin(
-                chain, y0, direction * speed, mask, element, direction, problem.solver, extrema, dfx.ForwardMode()
+
+def chain_at(problem: DesignProblem, u) -> Chain:
+    """`problem.chain_of(u)`, by the step's own compiled program (no eager ops)."""
+    return _starts(problem, jnp.asarray(u, problem.theta0.dtype))[0]
+
+
+class _Pairs:
+    """The pairs' members as numpy arrays, with the chain and start states of one step
+    (host side: the roots are found by the shared programs `roots` and `crossings`)."""
+
+    def __init__(self, problem: DesignProblem, chain, y0):
+        m = problem.pairs.members
+        self.problem, self.chain, self.y0 = problem, chain, np.asarray(y0)
+        self.mask, self.element, self.direction = (np.asarray(x) for x in (m.mask, m.element, m.direction))
+
+    def newton(self, lo, hi, guess, active):
+        """Newton for every pair in its bracket (one batch of all pairs, whether or not
+        active: one batch shape for every step): roots (NaN where unconverged) and
+        whether each converged."""
+        return critical_speeds(
+            self.chain, self.y0, self.mask, self.element, self.direction, lo, hi, guess, active, self.problem.solver
+        )
+
+    def margins(self, index, speeds):
+        """The margin of pair `index[k]` at every speed of row k of `speeds` `(k, g)` (NaN
+        where the solve failed): batches of `SEARCH_BATCH` members, the sweeps' own
+        batch shape, by increasing speed (a batch runs in lock step until its slowest
+        member is done)."""
+        k, g = speeds.shape
+        take = np.repeat(index, g)
+        out = np.empty(k * g)
+        flat = speeds.reshape(-1)
+        order = np.argsort(flat, kind="stable")
+        size = padded_size(SEARCH_BATCH)
+        for start in range(0, k * g, size):
+            part = order[start : start + size]
+            part = np.concatenate([part, np.full(size - part.size, part[-1])])
+            who = take[part]
+            c = crossings(
+                self.chain, self.y0[who], self.mask[who], flat[part], self.direction[who], self.problem.solver
             )
+            own = c.distances[np.arange(size), self.element[who]]
+            rival = np.min(np.where(np.arange(self.chain.n) == self.element[who][:, None], np.inf, c.distances), axis=1)
+            out[part] = np.where(c.ok, rival - own, np.nan)
+        return out.reshape(k, g)
 
-        root = newton_root(margin, lo, hi, guess, x_tol, m_tol, active=active)
-        return jnp.where(root.converged, root.speed, jnp.nan), root.converged
 
-    return jax.vmap(one)(extrema, y0, pairs.direction, pairs.mask, pairs.element, lo, hi, guess, active)
-
-
-def track(problem: DesignProblem, chain, state: DesignState):
+def track(pairs: _Pairs, last, status):
     """Each pair's root found again near its last one (where it had one)."""
-    active = state.status == ROOT
-    r = jnp.where(active, state.roots, 1.0)
-    return _newton(problem, chain, r * (1 - WARM), r * (1 + WARM), r, active)
+    active = status == ROOT
+    r = np.where(active, last, 1.0)
+    return pairs.newton(r * (1 - WARM), r * (1 + WARM), r, active)
 
 
-def search(problem: DesignProblem, chain, need):
-    """For the pairs in `need`, `SEARCH_BATCH` at a time (a while loop: one lost root
-    costs one small batch, not a sweep of every pair): the pair margin on
-    `SEARCH_POINTS` log-spaced speeds of the search range and at the motor's edges;
-    Newton from the first cell where it changes sign (a wins below, b above); where that
-    does not converge the margin jumps (SQUEEZED, at the cell's middle); without such a
-    cell, a whole-cycle pair is ANCHORED (its first candidate must win at the motor's low
-    edge where it loses there, its second at the high edge). Returns the roots, status
-    and anchors of every pair (those not in `need` as NONE)."""
+def search(pairs: _Pairs, need):
+    """For the pairs in `need`: the pair margin on `SEARCH_POINTS` log-spaced speeds of
+    its search range and at the motor's edges (one sweep of them all); Newton from the
+    first cell where it changes sign (a wins below, b above); where that does not
+    converge the margin jumps (SQUEEZED, at the cell's middle); without such a cell, a
+    whole-cycle pair is ANCHORED (its first candidate must win at the motor's low edge
+    where it loses there, its second at the high edge). Returns the roots, status and
+    anchors of every pair (those not in `need` as NONE)."""
+    problem = pairs.problem
     p = len(problem.pairs)
-    k = min(p, SEARCH_BATCH)
-    dtype = problem.theta0.dtype
-
-    def body(carry):
-        left, roots, status, anchor = carry
-        index = jnp.argsort(~left, stable=True)[:k]  # the pairs still to search first
-        take = left[index]
-        r, st, an = _search_some(problem, chain, index, take)
-        roots = roots.at[index].set(jnp.where(take, r, roots[index]))
-        status = status.at[index].set(jnp.where(take, st, status[index]))
-        anchor = anchor.at[index].set(jnp.where(take[:, None], an, anchor[index]))
-        return left.at[index].set(False), roots, status, anchor
-
-    init = (need, jnp.full(p, jnp.nan, dtype), jnp.full(p, NONE), jnp.zeros((p, 2), bool))
-    _, roots, status, anchor = jax.lax.while_loop(lambda c: jnp.any(c[0]), body, init)
-    return roots, status, anchor
-
-
-def _search_some(problem: DesignProblem, chain, index, need):
-    pairs = jax.tree.map(lambda x: x[index], problem.pairs)
+    index = np.flatnonzero(need)
+    k = index.size
     lo, hi = problem.spec.motor
-    unit = jnp.linspace(0.0, 1.0, SEARCH_POINTS)
-    grid = pairs.search[:, :1] * (pairs.search[:, 1:] / pairs.search[:, :1]) ** unit
-    speeds = jnp.concatenate([grid, jnp.broadcast_to(jnp.asarray([lo, hi]), (len(index), 2))], axis=1)
-    k, g = speeds.shape
-    members = jax.tree.map(lambda x: jnp.repeat(x, g, axis=0), pairs.members)
-    m = member_margins(problem, chain, members, speeds.reshape(-1)).reshape(k, g)
+    bounds = np.asarray(problem.pairs.search)[index]
+    grid = bounds[:, :1] * (bounds[:, 1:] / bounds[:, :1]) ** np.linspace(0.0, 1.0, SEARCH_POINTS)
+    m = pairs.margins(index, np.concatenate([grid, np.broadcast_to([lo, hi], (k, 2))], axis=1))
     m_grid, m_lo, m_hi = m[:, :SEARCH_POINTS], m[:, -2], m[:, -1]
     change = (m_grid[:, :-1] > 0) & (m_grid[:, 1:] < 0)
-    j = jnp.argmax(change, axis=1)
-    bracketed = need & jnp.any(change, axis=1)
-    b_lo, b_hi = jnp.take_along_axis(grid, j[:, None], 1)[:, 0], jnp.take_along_axis(grid, j[:, None] + 1, 1)[:, 0]
-    roots, converged = _newton(problem, chain, b_lo, b_hi, jnp.full(k, jnp.nan), bracketed, index)
-    cycle = pairs.stage >= 0
+    j = np.argmax(change, axis=1)
+    bracketed = np.any(change, axis=1)
+    b_lo, b_hi = grid[np.arange(k), j], grid[np.arange(k), j + 1]
+    lo_all, hi_all, active = np.ones(p), np.full(p, 2.0), np.zeros(p, bool)
+    lo_all[index], hi_all[index], active[index] = b_lo, b_hi, bracketed
+    found, converged = pairs.newton(lo_all, hi_all, np.full(p, np.nan), active)
+    found, converged = found[index], converged[index]
+    cycle = np.asarray(problem.pairs.stage)[index] >= 0
     squeezed = bracketed & ~converged & cycle
-    anchored = need & ~bracketed & cycle
-    status = jnp.where(converged, ROOT, jnp.where(squeezed, SQUEEZED, jnp.where(anchored, ANCHORED, NONE)))
-    roots = jnp.where(converged, roots, jnp.where(squeezed, jnp.sqrt(b_lo * b_hi), jnp.nan))
-    anchor = jnp.stack([anchored & (m_lo < 0), anchored & (m_hi > 0)], axis=1)
-    return roots, status, anchor
+    anchored = ~bracketed & cycle
+    roots_, status, anchor = np.full(p, np.nan), np.full(p, NONE), np.zeros((p, 2), bool)
+    status[index] = np.where(converged, ROOT, np.where(squeezed, SQUEEZED, np.where(anchored, ANCHORED, NONE)))
+    roots_[index] = np.where(converged, found, np.where(squeezed, np.sqrt(b_lo * b_hi), np.nan))
+    anchor[index] = np.stack([anchored & (m_lo < 0), anchored & (m_hi > 0)], axis=1)
+    return roots_, status, anchor
+
+
+def find_roots(problem: DesignProblem, state: DesignState):
+    """Steps 1 and 2 of a step (module docstring): every pair's root, status and
+    anchors at `state.u`, numpy `(p,)`, `(p,)`, `(p, 2)`."""
+    pairs = _Pairs(problem, *_starts(problem, state.u))
+    found_roots, found = track(pairs, np.asarray(state.roots), np.asarray(state.status))
+    status, anchor = np.where(found, ROOT, NONE), np.zeros((len(found), 2), bool)
+    need = ~found
+    if need.any():
+        r, st, an = search(pairs, need)
+        found_roots, status, anchor = np.where(need, r, found_roots), np.where(need, st, status), an
+    return found_roots, status, anchor
 
 
 def _win_members(problem: DesignProblem, status, roots, anchor):
@@ -192,20 +224,12 @@ def _maybe(pred, fn, shapes):
 
 
 @program
-def _step(problem: DesignProblem, state: DesignState):
+def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
+    """Steps 3 to 5 of a step (module docstring), from the roots, status and anchors
+    that steps 1 and 2 found at `state.u`: the next state and the report."""
     TRACES["step"] += 1
     u = state.u
     chain = jax.lax.stop_gradient(problem.chain_of(u))
-    roots, found = track(problem, chain, state)
-    need = ~found
-    status = jnp.where(found, ROOT, NONE)
-    anchor = jnp.zeros_like(state.anchor)
-
-    def searched():
-        r, s, a = search(problem, chain, need)
-        return jnp.where(need, r, roots), jnp.where(need, s, status), a
-
-    roots, status, anchor = jax.lax.cond(jnp.any(need), searched, lambda: (roots, status, anchor))
     found = status == ROOT
     spec = problem.spec
 
@@ -313,10 +337,33 @@ def _step(problem: DesignProblem, state: DesignState):
     return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), new), report
 
 
+def prepare(problem: DesignProblem, state: DesignState) -> None:
+    """Trace and compile the step's own programs (`_starts`, `_update`) for `problem`,
+    without taking a step: `design` does it in a thread while the checks before the
+    loop run, which compile the programs the step shares with them."""
+    arrays = state.arrays()
+    _starts(problem, arrays.u)
+    p = len(problem.pairs)
+    jax.block_until_ready(
+        _update(
+            problem,
+            arrays,
+            jnp.full(p, jnp.nan, arrays.roots.dtype),
+            jnp.full(p, NONE, arrays.status.dtype),
+            jnp.zeros((p, 2), bool),
+        )
+    )
+
+
 def step(problem: DesignProblem, state: DesignState) -> tuple[DesignState, Report]:
     """One design step from `state`: the next state and what the step saw at `state`
     (one compiled call; the history is carried over, not appended)."""
-    new, report = _step(problem, state.arrays())
+    arrays = state.arrays()
+    roots_, status, anchor = find_roots(problem, arrays)
+    as_ = lambda x, like: jnp.asarray(x, dtype=like.dtype)  # noqa: E731
+    new, report = _update(
+        problem, arrays, as_(roots_, arrays.roots), as_(status, arrays.status), as_(anchor, arrays.anchor)
+    )
     return new.with_history(state.history), report
 
 

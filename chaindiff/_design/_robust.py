@@ -113,11 +113,15 @@ class MonteCarlo:
 @program
 def _winners(chain, deltas, offsets, speeds, initial, mask, direction, solver):
     """Winner (0-based, -1 on failure) of every drawn chain at every commanded speed:
-    shape (draws, speeds)."""
+    shape (draws, speeds). `direction` is traced (+1 / -1): targets of both directions
+    share one compilation."""
 
     def draw(delta, offset):
         c = perturbed(chain, delta)
-        y0 = start_state(c, direction, initial)
+        if initial is None:  # the default start of the (traced) direction
+            y0 = jnp.where(direction > 0, c.rest_state(), c.rest_state(phase1=[True] * c.n))
+        else:
+            y0 = start_state(c, direction, initial)
         extrema = c.extrema()
 
         def at(speed):
@@ -158,7 +162,7 @@ def monte_carlo(
         speeds = jnp.linspace(t.rates[0], t.rates[1], rates_per_target)
 
         def winners(dl, of, speeds=speeds, init=init, mask=mask, direction=t.direction):
-            return _winners(chain, dl, of, speeds, init, mask, direction, solver)
+            return _winners(chain, dl, of, speeds, init, mask, jnp.asarray(direction), solver)
 
         w = sharded_map(winners, deltas, offsets)[:count]
         failed += int(np.sum(w < 0))

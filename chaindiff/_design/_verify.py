@@ -28,6 +28,7 @@ from ._spec import DesignSpec
 
 CYCLE_RATES = 10  # log-spaced rates of the motor range at which complete cycles run
 NEAR = 0.05  # ... and these fractions below and above every critical rate
+CYCLE_SAMPLES = 2001  # output times of each cycle
 
 
 def evaluate(
@@ -110,6 +111,17 @@ def evaluate(
     return out
 
 
+def prepare(chain: Chain, motor: tuple[float, float], solver: Solver = Solver()) -> None:
+    """Trace and compile the programs of `safe_to_use`'s complete cycles for chains
+    shaped like `chain`, by running one (its outcome is not used): `design` does it in
+    a thread while the loop runs, so that the verification after it compiles nothing
+    the loop did not."""
+    try:
+        cycle(chain, float(np.sqrt(motor[0] * motor[1])), solver, samples=CYCLE_SAMPLES)
+    except ChainDiffError:
+        pass
+
+
 def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=(0.0, 1000.0)) -> dict:
     """Complete cycles at `CYCLE_RATES` log-spaced rates of `motor` and `NEAR` below and
     above every critical rate of the default stages inside it, and the critical rates
@@ -131,7 +143,7 @@ def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=
     for v in sorted(speeds):
         n = chain.n
         try:
-            sim = cycle(chain, float(v), solver)
+            sim = cycle(chain, float(v), solver, samples=CYCLE_SAMPLES)
         except ChainDiffError as err:
             out["cycles"].append({"rate": float(v), "complete": False, "reason": str(err)})
             continue
