@@ -165,20 +165,20 @@ def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, active, sol
 
 
 def critical_speeds(
-    chain: Chain, y0, mask, element, direction, lo, hi, guess=None, active=None, solver: Solver = Solver()
+    chain: Chain, y0, mask, element, direction, lo, hi, guess=None, active=None, solver: Solver = Solver(), size=None
 ):
     """Critical speeds |v| (mm/s) of a batch of stages (numpy arrays with one leading
     axis m: start states `(m, state)`, candidates `(m, n)`, the element whose margin is
     followed `(m,)`, directions `(m,)`, brackets `lo`, `hi` `(m,)` with `element`
     winning at `lo`; optional warm starts `guess` and a mask `active` of the members to
     solve): the roots (NaN where unconverged) and whether each converged, numpy `(m,)`.
-    Batches are padded to a few shapes (4 or 8, then multiples of 8: a padded member
-    costs as much as a real one, since the batch runs in lock step), so that every
-    step of a design and every critical-rate search of a chain share one compilation."""
+    The batch is padded to `size` members (default `bucket`, at least 4: a few shapes,
+    so that the critical-rate searches of a chain, and the steps of a design with few
+    pairs, share one compilation)."""
     m = len(lo)
     guess = np.full(m, np.nan) if guess is None else guess
     active = np.ones(m, bool) if active is None else active
-    size = bucket(m, least=4) if m <= 8 else -(-m // 8) * 8
+    size = bucket(m, least=4) if size is None else size
     args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, active)]
     args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
     args[-1][m:] = False  # padded members take no step

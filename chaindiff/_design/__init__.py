@@ -10,7 +10,7 @@ One concept per module:
   loss asks for (`DesignProblem`);
 - `_loss`: the loss terms, and the batched solves with their tangents;
 - `_state`: the state of a run (`DesignState`) and its checkpoints;
-- `_loop`: the compiled step (`step`, state -> state) and the loop around it (`run`);
+- `_loop`: the step (`step`, state -> state, a few compiled calls) and the loop around it (`run`);
 - `_verify`: the independent verification of the result (`evaluate`);
 - `_robust`: fabrication and motor error, and the Monte-Carlo check.
 

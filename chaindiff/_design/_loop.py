@@ -40,7 +40,7 @@ from .._chain import Chain
 from .._critical import critical_speeds
 from .._programs import program
 from .._sharding import padded_size
-from .._sweep import crossings
+from .._sweep import bucket, crossings
 from ._loss import (
     CLEAN_MARGIN,
     MARGIN_SCALE,
@@ -58,6 +58,7 @@ from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
 SEARCH_BATCH = 64  # members per call of a lost roots' search (the sweeps' smallest batch)
+SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
 TRUST_REGION = optax.clip_by_global_norm(CASCADE_STEP)
@@ -96,22 +97,41 @@ def chain_at(problem: DesignProblem, u) -> Chain:
     return _starts(problem, jnp.asarray(u, problem.theta0.dtype))[0]
 
 
+def batch_sizes(p: int) -> tuple[int, int]:
+    """The Newton batches of a design with `p` pairs: every pair's warm iteration in one
+    batch (padded as `critical_rates` pads its own for up to 8 pairs, so that they share
+    a compilation; exactly `p` beyond, since a padded member costs as much as a real
+    one), and lost roots `SEARCH_PAIRS` at a time (or in that same batch)."""
+    full = bucket(p, least=4) if p <= SEARCH_PAIRS else p
+    return full, min(full, SEARCH_PAIRS)
+
+
 class _Pairs:
     """The pairs' members as numpy arrays, with the chain and start states of one step
-    (host side: the roots are found by the shared programs `roots` and `crossings`)."""
+    (host side: the roots are found by the shared programs `critical_speeds` and
+    `crossings`)."""
 
     def __init__(self, problem: DesignProblem, chain, y0):
         m = problem.pairs.members
         self.problem, self.chain, self.y0 = problem, chain, np.asarray(y0)
         self.mask, self.element, self.direction = (np.asarray(x) for x in (m.mask, m.element, m.direction))
+        self.sizes = batch_sizes(len(problem.pairs))
 
-    def newton(self, lo, hi, guess, active):
-        """Newton for every pair in its bracket (one batch of all pairs, whether or not
-        active: one batch shape for every step): roots (NaN where unconverged) and
-        whether each converged."""
-        return critical_speeds(
-            self.chain, self.y0, self.mask, self.element, self.direction, lo, hi, guess, active, self.problem.solver
-        )
+    def newton(self, index, lo, hi, guess):
+        """Newton for the pairs `index` in their brackets: roots (NaN where unconverged)
+        and whether each converged. All pairs in one batch, or `SEARCH_PAIRS` at a time
+        when few are asked for."""
+        full, some = self.sizes
+        size = full if len(index) > some else some
+        found, converged = np.full(len(index), np.nan), np.zeros(len(index), bool)
+        for start in range(0, len(index), size):
+            part = slice(start, start + size)
+            who = index[part]
+            found[part], converged[part] = critical_speeds(
+                self.chain, self.y0[who], self.mask[who], self.element[who], self.direction[who],
+                lo[part], hi[part], guess[part], None, self.problem.solver, size,
+            )  # fmt: skip
+        return found, converged
 
     def margins(self, index, speeds):
         """The margin of pair `index[k]` at every speed of row k of `speeds` `(k, g)` (NaN
@@ -138,10 +158,14 @@ class _Pairs:
 
 
 def track(pairs: _Pairs, last, status):
-    """Each pair's root found again near its last one (where it had one)."""
-    active = status == ROOT
-    r = np.where(active, last, 1.0)
-    return pairs.newton(r * (1 - WARM), r * (1 + WARM), r, active)
+    """Each pair's root found again near its last one (where it had one): roots (NaN
+    where none) and whether each was found."""
+    index = np.flatnonzero(status == ROOT)
+    found, converged = np.full(len(status), np.nan), np.zeros(len(status), bool)
+    if index.size:
+        r = last[index]
+        found[index], converged[index] = pairs.newton(index, r * (1 - WARM), r * (1 + WARM), r)
+    return found, converged
 
 
 def search(pairs: _Pairs, need):
@@ -165,10 +189,10 @@ def search(pairs: _Pairs, need):
     j = np.argmax(change, axis=1)
     bracketed = np.any(change, axis=1)
     b_lo, b_hi = grid[np.arange(k), j], grid[np.arange(k), j + 1]
-    lo_all, hi_all, active = np.ones(p), np.full(p, 2.0), np.zeros(p, bool)
-    lo_all[index], hi_all[index], active[index] = b_lo, b_hi, bracketed
-    found, converged = pairs.newton(lo_all, hi_all, np.full(p, np.nan), active)
-    found, converged = found[index], converged[index]
+    found, converged = np.full(k, np.nan), np.zeros(k, bool)
+    if bracketed.any():
+        b = np.flatnonzero(bracketed)
+        found[b], converged[b] = pairs.newton(index[b], b_lo[b], b_hi[b], np.full(b.size, np.nan))
     cycle = np.asarray(problem.pairs.stage)[index] >= 0
     squeezed = bracketed & ~converged & cycle
     anchored = ~bracketed & cycle
@@ -338,11 +362,20 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
 
 
 def prepare(problem: DesignProblem, state: DesignState) -> None:
-    """Trace and compile the step's own programs (`_starts`, `_update`) for `problem`,
-    without taking a step: `design` does it in a thread while the checks before the
+    """Trace and compile the step's own programs (`_starts`, `_update`, and the Newton
+    batches of a problem with many pairs) for `problem`, without taking a step: `design` does it in a thread while the checks before the
     loop run, which compile the programs the step shares with them."""
     arrays = state.arrays()
-    _starts(problem, arrays.u)
+    chain, y0 = _starts(problem, arrays.u)
+    full, some = batch_sizes(len(problem.pairs))
+    if some < full:  # batch shapes of the Newton iterations that the checks do not compile
+        pairs = _Pairs(problem, chain, y0)
+        for size in (some, full):
+            one = np.zeros(size, int)
+            critical_speeds(
+                chain, pairs.y0[one], pairs.mask[one], pairs.element[one], pairs.direction[one],
+                np.ones(size), np.full(size, 2.0), None, np.zeros(size, bool), problem.solver, size,
+            )  # fmt: skip
     p = len(problem.pairs)
     jax.block_until_ready(
         _update(
@@ -357,7 +390,7 @@ def prepare(problem: DesignProblem, state: DesignState) -> None:
 
 def step(problem: DesignProblem, state: DesignState) -> tuple[DesignState, Report]:
     """One design step from `state`: the next state and what the step saw at `state`
-    (one compiled call; the history is carried over, not appended)."""
+    (a few compiled calls, see the module docstring; the history is carried over, not appended)."""
     arrays = state.arrays()
     roots_, status, anchor = find_roots(problem, arrays)
     as_ = lambda x, like: jnp.asarray(x, dtype=like.dtype)  # noqa: E731

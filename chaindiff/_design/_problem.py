@@ -1,5 +1,5 @@
 """A design problem: how the tuned laws move, and every stage solve the loss asks for,
-laid out as arrays, so that one compiled step serves every step of a run and every
+laid out as arrays, so that one compiled update serves every step of a run and every
 run of the same shape.
 
 Parameters u, one row of d numbers per tuned element (a_0 = F(0) stays):
@@ -189,7 +189,7 @@ class DesignProblem(eqx.Module):
     `DesignProblem(chain, spec, solver)`; every step and the verification take it.
 
     Arrays are the problem's data; the structure (which elements, how many solves of
-    each kind, the spec) is static, so problems of one shape share one compiled step.
+    each kind, the spec) is static, so problems of one shape share one compiled update.
     """
 
     chain0: Chain
