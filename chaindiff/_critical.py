@@ -62,22 +62,24 @@ def _margin_at(chain, initial, speed, a, b, direction, solver, adjoint=None):
     return pair_margin(chain, y0, direction * speed, a, b, direction, solver, adjoint)
 
 
-def refine(chain, y0, lo, hi, guess, a, b, direction, solver):
-    """The critical speed (|v|, mm/s) of candidates `a`, `b` of the stage from `y0` in
-    [`lo`, `hi`], from `guess` where it is inside (see `newton_root`): the `Root` it
-    ended with. `direction` may be traced. Not differentiable itself (see
-    `critical_rate`)."""
+def refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema=None, active=True):
+    """The speed (|v|, mm/s) in [`lo`, `hi`] where the margin of `element` over the
+    candidates `mask` of the stage from `y0` crosses zero (a critical rate where `mask`
+    holds two candidates), from `guess` where it is inside (see `newton_root`; not
+    `active`: no step): the `Root` it ended with. `direction` may be traced. Not
+    differentiable itself (see `critical_rate`)."""
     chain, y0 = jax.lax.stop_gradient((chain, y0))
     x_tol, m_tol = tolerances(solver, lo.dtype)
 
     def margin(speed):
-        return pair_margin(chain, y0, direction * speed, a, b, direction, solver, dfx.ForwardMode())
+        return stage_margin(chain, y0, direction * speed, mask, element, direction, solver, extrema, dfx.ForwardMode())
 
-    return newton_root(margin, lo, hi, guess, x_tol, m_tol)
+    return newton_root(margin, lo, hi, guess, x_tol, m_tol, active=active)
 
 
 def _solve(chain, initial, lo, hi, guess, a, b, direction, solver):
-    root = refine(chain, start_state(chain, direction, initial), lo, hi, guess, a, b, direction, solver)
+    mask = jnp.zeros(chain.n, bool).at[a].set(True).at[b].set(True)
+    root = refine(chain, start_state(chain, direction, initial), lo, hi, guess, mask, a, direction, solver)
     return jnp.where(root.converged, root.speed, jnp.nan)
 
 
@@ -148,17 +150,10 @@ def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, active, sol
     by Newton from `guess[k]` (see `newton_root`); members not `active` take no step.
     The speeds (NaN where unconverged) and whether each converged. One program serves
     `critical_rates` and the design step (`critical_speeds`)."""
-    chain = jax.lax.stop_gradient(chain)
-    x_tol, m_tol = tolerances(solver, lo.dtype)
-    extrema = chain.extrema()
+    extrema = jax.lax.stop_gradient(chain.extrema())
 
     def one(y0, mask, element, direction, lo, hi, guess, active):
-        def margin(speed):
-            return stage_margin(
-                chain, y0, direction * speed, mask, element, direction, solver, extrema, dfx.ForwardMode()
-            )
-
-        root = newton_root(margin, lo, hi, guess, x_tol, m_tol, active=active)
+        root = refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema, active)
         return jnp.where(root.converged, root.speed, jnp.nan), root.converged
 
     return jax.vmap(one)(y0, mask, element, direction, lo, hi, guess, active)

@@ -237,9 +237,18 @@ def stage_margin(
     smallest distance of a rival minus its own at the first crossing. Positive iff
     `element` wins, zero where it ties with a rival; NaN where the solve failed."""
     crossing = first_crossing(chain, y0, rate, mask, direction, solver, extrema, adjoint)
-    d = crossing.distances
-    rival = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
-    return jnp.where(crossing.ok, rival - d[element], jnp.nan)
+    return winning_margin(crossing.distances, element, crossing.ok)
+
+
+def winning_margin(distances, element, ok):
+    """The smallest distance of a rival minus that of `element` at a crossing (distances
+    `(..., n)`, `element` and `ok` `(...)`), NaN where not `ok`: `stage_margin` from a
+    `Crossing`'s fields, traced, or in numpy where they are numpy arrays (a sweep's)."""
+    xp = np if isinstance(distances, np.ndarray) else jnp
+    element = xp.asarray(element)[..., None]
+    own = xp.take_along_axis(distances, element, axis=-1)[..., 0]
+    rival = xp.min(xp.where(xp.arange(distances.shape[-1]) == element, xp.inf, distances), axis=-1)
+    return xp.where(ok, rival - own, xp.nan)
 
 
 def pair_margin(

@@ -59,9 +59,10 @@ def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | Non
     """ODE state at the start of a stage.
 
     `initial` is an explicit start configuration at rest (shape `(N,)`, mm), or a
-    `Handoff` state; `None` gives the default start of `direction`. Traceable in the
-    chain's parameters, so the default contraction start moves with the laws when
-    they are differentiated.
+    `Handoff` state; `None` gives the default start of `direction` (+1 / -1, an int,
+    or a traced array: then both starts are computed and its sign picks one). Traceable
+    in the chain's parameters, so the default contraction start moves with the laws
+    when they are differentiated.
     """
     if isinstance(initial, Handoff):
         if initial.y.shape != (chain.state_size,):
@@ -74,9 +75,10 @@ def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | Non
                 f"initial configuration needs {chain.n} elongations, got {initial.shape[0] if initial.ndim else 1}"
             )
         return chain.state_from_elongations(initial)
-    if direction == EXTEND:
-        return chain.rest_state()
-    return chain.rest_state(phase1=[True] * chain.n)
+    if isinstance(direction, int | np.integer):
+        return chain.rest_state() if direction == EXTEND else chain.rest_state(phase1=[True] * chain.n)
+    # a traced direction (+1 / -1): both starts, the one of its sign taken
+    return jnp.where(direction > 0, chain.rest_state(), chain.rest_state(phase1=[True] * chain.n))
 
 
 def start_phases(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None) -> np.ndarray:

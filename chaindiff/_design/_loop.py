@@ -40,6 +40,7 @@ from .._chain import Chain
 from .._critical import critical_speeds
 from .._programs import program
 from .._sharding import padded_size
+from .._stage import winning_margin
 from .._sweep import bucket, crossings
 from ._loss import (
     CLEAN_MARGIN,
@@ -57,7 +58,7 @@ from ._problem import SEARCH_POINTS, DesignError, DesignProblem, concat
 from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
-SEARCH_BATCH = 64  # members per call of a lost roots' search (the sweeps' smallest batch)
+SEARCH_BATCH = bucket(1)  # members per call of a lost roots' search: the sweeps' smallest batch
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
@@ -117,19 +118,20 @@ class _Pairs:
         self.mask, self.element, self.direction = (np.asarray(x) for x in (m.mask, m.element, m.direction))
         self.sizes = batch_sizes(len(problem.pairs))
 
-    def newton(self, index, lo, hi, guess):
+    def newton(self, index, lo, hi, guess, active=None, size=None):
         """Newton for the pairs `index` in their brackets: roots (NaN where unconverged)
         and whether each converged. All pairs in one batch, or `SEARCH_PAIRS` at a time
-        when few are asked for."""
+        when few are asked for (or batches of `size`; `active`: see `critical_speeds`)."""
         full, some = self.sizes
-        size = full if len(index) > some else some
+        size = size or (full if len(index) > some else some)
+        active = np.ones(len(index), bool) if active is None else active
         found, converged = np.full(len(index), np.nan), np.zeros(len(index), bool)
         for start in range(0, len(index), size):
             part = slice(start, start + size)
             who = index[part]
             found[part], converged[part] = critical_speeds(
                 self.chain, self.y0[who], self.mask[who], self.element[who], self.direction[who],
-                lo[part], hi[part], guess[part], None, self.problem.solver, size,
+                lo[part], hi[part], guess[part], active[part], self.problem.solver, size,
             )  # fmt: skip
         return found, converged
 
@@ -151,9 +153,7 @@ class _Pairs:
             c = crossings(
                 self.chain, self.y0[who], self.mask[who], flat[part], self.direction[who], self.problem.solver
             )
-            own = c.distances[np.arange(size), self.element[who]]
-            rival = np.min(np.where(np.arange(self.chain.n) == self.element[who][:, None], np.inf, c.distances), axis=1)
-            out[part] = np.where(c.ok, rival - own, np.nan)
+            out[part] = winning_margin(c.distances, self.element[who], c.ok)
         return out.reshape(k, g)
 
 
@@ -363,19 +363,17 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
 
 def prepare(problem: DesignProblem, state: DesignState) -> None:
     """Trace and compile the step's own programs (`_starts`, `_update`, and the Newton
-    batches of a problem with many pairs) for `problem`, without taking a step: `design` does it in a thread while the checks before the
-    loop run, which compile the programs the step shares with them."""
+    batches of a problem with many pairs) for `problem`, without taking a step:
+    `design` does it in a thread while the checks before the loop run, which compile
+    the programs the step shares with them."""
     arrays = state.arrays()
     chain, y0 = _starts(problem, arrays.u)
     full, some = batch_sizes(len(problem.pairs))
     if some < full:  # batch shapes of the Newton iterations that the checks do not compile
         pairs = _Pairs(problem, chain, y0)
-        for size in (some, full):
-            one = np.zeros(size, int)
-            critical_speeds(
-                chain, pairs.y0[one], pairs.mask[one], pairs.element[one], pairs.direction[one],
-                np.ones(size), np.full(size, 2.0), None, np.zeros(size, bool), problem.solver, size,
-            )  # fmt: skip
+        for size in (some, full):  # batches of members that take no step
+            ones = np.ones(size)
+            pairs.newton(np.zeros(size, int), ones, 2 * ones, ones, np.zeros(size, bool), size)
     p = len(problem.pairs)
     jax.block_until_ready(
         _update(

@@ -118,10 +118,7 @@ def _winners(chain, deltas, offsets, speeds, initial, mask, direction, solver):
 
     def draw(delta, offset):
         c = perturbed(chain, delta)
-        if initial is None:  # the default start of the (traced) direction
-            y0 = jnp.where(direction > 0, c.rest_state(), c.rest_state(phase1=[True] * c.n))
-        else:
-            y0 = start_state(c, direction, initial)
+        y0 = start_state(c, direction, initial)
         extrema = c.extrema()
 
         def at(speed):
