@@ -18,7 +18,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._errors import LawError
@@ -30,7 +29,34 @@ _RANGE_GRID = 256  # grid points per side used to find where a polynomial turns 
 # distances to it and their derivatives stay finite (an infinite bound gives NaN
 # gradients, 0 * inf), and far beyond anything a chain reaches.
 NEVER = 1e9
-_NEWTON = optx.Newton(rtol=1e-13, atol=1e-13)
+_NEWTON_STEPS = 40  # safeguarded Newton steps polishing a law's critical points and rest length
+
+
+def _law_root(fn, dfn, law, x0, lo, hi):
+    """The root of `fn(x, law)` between `lo` (where it has the sign it has there) and
+    `hi` (may be inf), from `x0`: a fixed number of Newton steps, each a bisection (or a
+    doubling past `lo` while `hi` is unbounded) where it would leave the bracket, then
+    one more Newton step that carries the derivative in the law's parameters: the
+    implicit function theorem, dx/dtheta = -(d fn/d theta) / fn'. Cheap to trace and
+    compile (a scalar loop), unlike a general root finder."""
+    frozen = jax.lax.stop_gradient(law)
+    lo, hi, x0 = jax.lax.stop_gradient((lo, hi, x0))
+    sign_lo = jnp.sign(fn(lo, frozen))
+
+    def body(_, c):
+        x, lo, hi = c
+        f = fn(x, frozen)
+        same = jnp.sign(f) == sign_lo
+        lo, hi = jnp.where(same, x, lo), jnp.where(same, hi, x)
+        newton = x - f / dfn(x, frozen)
+        inside = jnp.isfinite(newton) & (newton > lo) & (newton < hi)
+        fallback = jnp.where(jnp.isfinite(hi), 0.5 * (lo + hi), x + (x - lo))
+        return jnp.where(f == 0, x, jnp.where(inside, newton, fallback)), lo, hi
+
+    x, _, _ = jax.lax.fori_loop(0, _NEWTON_STEPS, body, (x0, lo, hi))
+    x = jax.lax.stop_gradient(x)
+    slope = jax.lax.stop_gradient(dfn(x, frozen))
+    return x - fn(x, law) / slope, slope
 
 
 class Extrema(eqx.Module):
@@ -223,7 +249,7 @@ class Polynomial(AbstractLaw):
     @eqx.filter_jit
     def extrema(self):
         # Bracket the first fall and the next rise of F' on a grid, then polish each
-        # with Newton; optimistix's implicit adjoint makes them differentiable.
+        # with Newton (`_law_root`: differentiable by the implicit function theorem).
         x = self.span * jnp.linspace(0.0, 1.0, _GRID)
         d = self.stiffness(x)
         cell = jnp.arange(_GRID - 1)
@@ -239,31 +265,23 @@ class Polynomial(AbstractLaw):
         return Extrema(eps_max, self.force(eps_max), eps_min, self.force(eps_min))
 
     def _critical_point(self, lo, hi):
-        sol = optx.root_find(
-            lambda x, law: law.stiffness(x),
-            _NEWTON,
-            0.5 * (lo + hi),
-            args=self,
-            options=dict(lower=lo, upper=hi),
-            throw=False,
+        x, _ = _law_root(
+            lambda x, law: law.stiffness(x), lambda x, law: law.curvature(x), self, 0.5 * (lo + hi), lo, hi
         )
-        return sol.value
+        return x
 
     @eqx.filter_jit
     def rest_phase1(self):
         ext = self.extrema()
         # Start Newton past the flat minimum, where F' != 0: eps_min + sqrt(2|f_min|/F'').
         start = ext.eps_min + jnp.sqrt(2 * jnp.abs(ext.f_min) / self.curvature(ext.eps_min))
-        sol = optx.root_find(
-            lambda x, law: law.force(x),
-            _NEWTON,
-            start,
-            args=self,
-            options=dict(lower=ext.eps_min),
-            throw=False,
+        x, slope = _law_root(
+            lambda x, law: law.force(x), lambda x, law: law.stiffness(x), self, start, ext.eps_min, jnp.inf
         )
-        good = (ext.f_min < 0) & (sol.result == optx.RESULTS.successful)
-        return jnp.where(good, sol.value, jnp.nan)
+        # converged: an upward zero, where the last Newton step is at rounding level
+        tol = 1e3 * jnp.finfo(x.dtype).eps * jnp.maximum(1.0, jnp.abs(x))
+        good = (ext.f_min < 0) & (slope > 0) & (jnp.abs(self.force(x) / slope) <= tol) & (x > ext.eps_min)
+        return jnp.where(good, x, jnp.nan)
 
     def valid_range(self, extrema: Extrema) -> tuple[Float[Array, ""], Float[Array, ""]]:
         """Where the law turns over outside its spinodal branch: the last grid point

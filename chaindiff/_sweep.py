@@ -19,6 +19,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ._chain import Chain
 from ._errors import ChainDiffError
+from ._laws import Extrema
 from ._programs import program
 from ._sharding import padded_size, sharded_map
 from ._solver import RESULTS, Solver, _resolvable, result_message
@@ -35,21 +36,29 @@ AMBIGUITY = 10.0
 
 @program
 def _sweep_batch(
-    chain: Chain, y0: Float[Array, "m state"], mask: Bool[Array, "m n"], speeds: Float[Array, " m"], direction, solver
+    chains: Chain,
+    extrema: Extrema,
+    y0: Float[Array, "m state"],
+    mask: Bool[Array, "m n"],
+    speeds: Float[Array, " m"],
+    direction,
+    solver,
 ) -> Crossing:
-    """The stage of member k from `y0[k]` over the candidates `mask[k]` at `speeds[k]`
-    in `direction[k]` (traced +1 / -1), for every k: one compilation per batch shape
-    serves sweeps of either direction and the design's searches, whose members come
-    from many stages."""
+    """The stage of member k, on chain `chains[k]` with its `extrema[k]` (every array
+    with a leading member axis), from `y0[k]` over the candidates `mask[k]` at
+    `speeds[k]` in `direction[k]` (traced +1 / -1), for every k: one compilation per
+    batch shape serves sweeps of either direction, the design's searches, whose members
+    come from many stages, and the Monte-Carlo check, whose members are drawn chains."""
 
-    def one(y0, mask, s, direction):
-        return first_crossing(chain, y0, direction * s, mask, direction, solver)
+    def one(chain, extrema, y0, mask, s, direction):
+        return first_crossing(chain, y0, direction * s, mask, direction, solver, extrema)
 
+    args = (chains, extrema, y0, mask, speeds, direction)
     if solver.implicit:
         # Under vmap diffrax's implicit steps take ~100 x more steps than alone (the
         # batch's Newton iterations run in lock step): one member at a time.
-        return jax.lax.map(lambda a: one(*a), (y0, mask, speeds, direction))
-    return jax.vmap(one)(y0, mask, speeds, direction)
+        return jax.lax.map(lambda a: one(*a), args)
+    return jax.vmap(one)(*args)
 
 
 @dataclass(frozen=True)
@@ -190,13 +199,31 @@ def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
     return crossing.winner, crossing.time, crossing.ok, np.asarray(crossing.result._value), runner_up, p_end
 
 
-def crossings(chain: Chain, y0, mask, speeds, direction, solver: Solver) -> Crossing:
+def crossings(
+    chain: Chain, y0, mask, speeds, direction, solver: Solver, extrema: Extrema | None = None, batched: bool = False
+) -> Crossing:
     """The first crossing of every member of a batch (numpy arrays with a leading axis of
     one size: start states `(m, state)`, candidates `(m, n)`, speeds |v| `(m,)` in mm/s,
     directions `(m,)`, +1 / -1), as a `Crossing` of numpy arrays, over every device of
-    this process. `m` must be a multiple of the device count (`padded_size`)."""
-    args = (np.asarray(y0, float), np.asarray(mask, bool), np.asarray(speeds, float), np.asarray(direction, int))
-    return sharded_map(lambda *a: _sweep_batch(chain, a[0], a[1], a[2], a[3], solver), *args)
+    this process. `m` must be a multiple of the device count (`padded_size`).
+
+    `chain` is the chain of every member, or where `batched` one chain per member
+    (every array of it with the leading axis m, e.g. drawn by `jax.vmap`); `extrema`
+    are its extrema (default `chain.extrema()`), batched likewise."""
+    m = len(speeds)
+    if extrema is None:
+        extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
+    if not batched:
+        chain, extrema = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (m, *np.shape(x))), (chain, extrema))
+    leaves, treedef = jax.tree.flatten((chain, extrema))
+    args = [np.asarray(y0, float), np.asarray(mask, bool), np.asarray(speeds, float), np.asarray(direction, int)]
+    k = len(leaves)
+
+    def call(*a):
+        chains, ext = jax.tree.unflatten(treedef, a[:k])
+        return _sweep_batch(chains, ext, *a[k:], solver)
+
+    return sharded_map(call, *[np.asarray(x) for x in leaves], *args)
 
 
 def bucket(size: int, least: int = 64) -> int:

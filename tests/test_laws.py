@@ -45,6 +45,23 @@ def test_polynomial_extrema_gradient_matches_finite_differences():
         np.testing.assert_allclose(jac[k], fd, rtol=1e-6, atol=1e-9)
 
 
+def test_polynomial_rest_length_matches_numpy_and_finite_differences():
+    # the zero of the phase-1 branch: against numpy's roots of F, and its derivative in
+    # the coefficients (the implicit function theorem) against central differences
+    coeffs = np.array([0.0, 0.6, -0.158, -0.00185, 0.00174])
+    span = float(cd.Polynomial(coeffs).span)
+    eps_min = float(cd.Polynomial(coeffs).extrema().eps_min)
+    roots = np.polynomial.polynomial.polyroots(coeffs)
+    real = np.sort(roots[np.abs(roots.imag) < 1e-12].real)
+    rest = lambda c: cd.Polynomial(c, span).rest_phase1()  # noqa: E731
+    np.testing.assert_allclose(float(rest(jnp.asarray(coeffs))), real[real > eps_min][0], rtol=1e-12)
+    grad = np.asarray(jax.grad(rest)(jnp.asarray(coeffs)))
+    fd = central_difference(lambda c: float(rest(jnp.asarray(c))), coeffs)
+    np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-9)
+    # a law whose force stays positive past its minimum (f_min = +0.37 N) has none
+    assert np.isnan(float(cubic(1.0, 0.5, 0.07).rest_phase1()))
+
+
 def test_trilinear_law_is_continuous_and_has_its_parameters_as_extrema():
     law = cd.Trilinear(2.0, 0.33, 6.0, -0.35, k1=0.2)
     for e in (2.0, 6.0):

@@ -9,7 +9,7 @@ from test_design import scene_with
 
 import chaindiff as cd
 from chaindiff._design import DesignProblem
-from chaindiff._design._robust import fabrication_errors, monte_carlo, perturbed
+from chaindiff._design._robust import fabrication_errors, monte_carlo, perturbed, perturbed_extrema
 
 DELTA = np.asarray([[0.05, -0.03], [-0.04, 0.02]])
 
@@ -24,6 +24,10 @@ def test_perturbed_chain_has_the_drawn_extrema_at_the_same_elongations(pair, req
     np.testing.assert_allclose(e1.eps_min, e0.eps_min, rtol=1e-10)
     np.testing.assert_allclose(np.asarray(e1.f_max) / np.asarray(e0.f_max) - 1, DELTA[:, 0], atol=1e-10)
     np.testing.assert_allclose(np.asarray(e1.f_min) / np.asarray(e0.f_min) - 1, DELTA[:, 1], atol=1e-10)
+    # ... so the loss and the Monte-Carlo check take them without a search
+    e2 = perturbed_extrema(e0, jnp.asarray(DELTA))
+    for name in ("eps_max", "f_max", "eps_min", "f_min"):
+        np.testing.assert_allclose(getattr(e2, name), getattr(e1, name), rtol=1e-10, atol=1e-13)
     same = perturbed(chain, jnp.zeros((2, 2)))
     x = jnp.linspace(0.0, 9.0, 19)
     for a, b in zip(same.laws, chain.laws):

@@ -48,7 +48,7 @@ from .._plan import complete_stage
 from .._simulate import region_distances
 from .._stage import stage_margin
 from ._problem import CLEAN_AT, DesignProblem, Members
-from ._robust import perturbed
+from ._robust import perturbed, perturbed_extrema
 
 GRID = 48  # points per branch for the stiffness constraints
 MARGIN_SCALE = 0.01  # a margin shortfall of 1 % of a spinodal width costs 1
@@ -94,8 +94,8 @@ def member_starts(problem: DesignProblem, chain: Chain, members: Members):
     def one(direction, default, initial, delta):
         c, extrema, (y_ext, y_con) = chain, nominal, y_nominal
         if delta is not None:
-            c = perturbed(chain, delta)
-            extrema, (y_ext, y_con) = c.extrema(), defaults(c)
+            c = perturbed(chain, delta, nominal)
+            extrema, (y_ext, y_con) = perturbed_extrema(nominal, delta), defaults(c)
         y0 = jnp.where(default, jnp.where(direction > 0, y_ext, y_con), c.state_from_elongations(initial))
         return (c if delta is not None else None), extrema, y0
 

@@ -29,12 +29,12 @@ from jaxtyping import Array, Float
 
 from .._chain import Chain
 from .._errors import ChainDiffError
-from .._laws import Polynomial, Trilinear
+from .._laws import Extrema, Polynomial, Trilinear
 from .._programs import program
-from .._sharding import padded_size, sharded_map
+from .._sharding import padded_size
 from .._solver import Solver
-from .._stage import first_crossing
 from .._start import stage_candidates, start_phases, start_state
+from .._sweep import bucket, crossings
 from ._spec import Robust, Target
 
 
@@ -65,10 +65,12 @@ def _extrema_quartic(eps_max, d_max, eps_min, d_min):
     return jnp.linalg.solve(a, jnp.stack([d_max, 0.0 * d_max, d_min, 0.0 * d_min]))
 
 
-def perturbed(chain: Chain, delta: Float[Array, "n 2"]) -> Chain:
+def perturbed(chain: Chain, delta: Float[Array, "n 2"], extrema: Extrema | None = None) -> Chain:
     """`chain` with f_max and f_min of element i changed by the relative errors
-    delta[i] (the extrema elongations kept). Differentiable in the chain and delta."""
-    ext = chain.extrema()
+    delta[i] (the extrema elongations kept). Differentiable in the chain and delta.
+    `extrema` are `chain`'s, where computed already; the perturbed chain's are
+    `perturbed_extrema(extrema, delta)`."""
+    ext = chain.extrema() if extrema is None else extrema
     laws = []
     for stack, idx in zip(chain.laws, chain.law_index):
         i = jnp.asarray(idx)
@@ -84,6 +86,16 @@ def perturbed(chain: Chain, delta: Float[Array, "n 2"]) -> Chain:
             raise ChainDiffError(f"fabrication error is not modelled for {type(stack).__name__} laws")
         laws.append(stack)
     return eqx.tree_at(lambda c: c.laws, chain, tuple(laws))
+
+
+def perturbed_extrema(extrema: Extrema, delta: Float[Array, "n 2"]) -> Extrema:
+    """The extrema of `perturbed(chain, delta)` from those of `chain`: exact by
+    construction (the error quartic has p' = 0 at both extrema elongations and the
+    values asked there; a tri-linear law keeps its elongations), so no search of the
+    perturbed law is needed."""
+    return Extrema(
+        extrema.eps_max, extrema.f_max * (1 + delta[:, 0]), extrema.eps_min, extrema.f_min * (1 + delta[:, 1])
+    )
 
 
 @dataclass(frozen=True)
@@ -111,23 +123,16 @@ class MonteCarlo:
 
 
 @program
-def _winners(chain, deltas, offsets, speeds, initial, mask, direction, solver):
-    """Winner (0-based, -1 on failure) of every drawn chain at every commanded speed:
-    shape (draws, speeds). `direction` is traced (+1 / -1): targets of both directions
-    share one compilation."""
+def _drawn(chain, deltas, initial, direction):
+    """The drawn chains (every array with a leading draw axis), their extrema and their
+    stage start states: what `monte_carlo` sweeps."""
+    nominal = chain.extrema()
 
-    def draw(delta, offset):
-        c = perturbed(chain, delta)
-        y0 = start_state(c, direction, initial)
-        extrema = c.extrema()
+    def draw(delta):
+        c = perturbed(chain, delta, nominal)
+        return c, perturbed_extrema(nominal, delta), start_state(c, direction, initial)
 
-        def at(speed):
-            v = jnp.maximum(speed + offset, 1e-6)
-            return first_crossing(c, y0, direction * v, mask, direction, solver, extrema).winner
-
-        return jax.vmap(at)(speeds)
-
-    return jax.vmap(draw)(deltas, offsets)
+    return jax.vmap(draw)(deltas)
 
 
 def monte_carlo(
@@ -144,24 +149,32 @@ def monte_carlo(
     target, so the per-draw verdict is a joint one."""
     count = robust.mc if count is None else count
     seed = robust.seed + 1 if seed is None else seed  # not the draws a design trained on
-    # the draws are the batch: split over every device (padded to a multiple of
-    # their count with copies of the last draw, cut off again below)
-    size = padded_size(count)
-    deltas = fabrication_errors(robust, chain.n, count, seed)
+    deltas = jnp.asarray(fabrication_errors(robust, chain.n, count, seed))
     offsets = motor_errors(robust, count, seed)
-    deltas = np.concatenate([deltas, np.repeat(deltas[-1:], size - count, 0)])
-    offsets = np.concatenate([offsets, np.repeat(offsets[-1:], size - count, 0)])
     met = np.ones((len(targets), count), bool)
     failed = 0
     for k, t in enumerate(targets):
         init = None if t.initial is None else jnp.asarray(t.initial)
-        mask = jnp.asarray(stage_candidates(start_phases(chain, t.direction, init), t.direction))
-        speeds = jnp.linspace(t.rates[0], t.rates[1], rates_per_target)
-
-        def winners(dl, of, speeds=speeds, init=init, mask=mask, direction=t.direction):
-            return _winners(chain, dl, of, speeds, init, mask, jnp.asarray(direction), solver)
-
-        w = sharded_map(winners, deltas, offsets)[:count]
+        mask = stage_candidates(start_phases(chain, t.direction, init), t.direction)
+        drawn = jax.tree.map(np.asarray, _drawn(chain, deltas, init, jnp.asarray(t.direction)))
+        # every draw at every commanded speed (plus its offset), sorted by speed, in
+        # batches of the sweeps' shape (`bucket`), so that it compiles nothing new
+        speeds = np.linspace(t.rates[0], t.rates[1], rates_per_target)
+        draw = np.repeat(np.arange(count), speeds.size)
+        v = np.maximum(np.tile(speeds, count) + offsets[draw], 1e-6)
+        order = np.argsort(v)
+        size = padded_size(bucket(1))
+        winner = np.empty(v.size, int)
+        for start in range(0, v.size, size):
+            idx = order[start : start + size]
+            idx = np.concatenate([idx, np.repeat(idx[-1:], size - idx.size)])
+            chains, extrema, y0 = jax.tree.map(lambda x, rows=draw[idx]: x[rows], drawn)
+            c = crossings(
+                chains, y0, np.broadcast_to(mask, (size, chain.n)), v[idx], np.full(size, t.direction), solver,
+                extrema, batched=True,
+            )  # fmt: skip
+            winner[idx] = np.where(c.ok, c.winner, -1)
+        w = winner.reshape(count, speeds.size)
         failed += int(np.sum(w < 0))
         met[k] = np.all(w == t.element - 1, axis=1)
     joint = np.all(met, axis=0)
