@@ -27,7 +27,7 @@ from ._analytic import two_element_closed_form
 from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
 from ._programs import program
-from ._root import newton_root
+from ._root import MAX_STEPS, newton_root
 from ._solver import Solver, _resolvable
 from ._stage import CONTRACT, pair_margin, stage_margin
 from ._start import (
@@ -62,11 +62,11 @@ def _margin_at(chain, initial, speed, a, b, direction, solver, adjoint=None):
     return pair_margin(chain, y0, direction * speed, a, b, direction, solver, adjoint)
 
 
-def refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema=None, active=True):
+def refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema=None, max_steps=MAX_STEPS):
     """The speed (|v|, mm/s) in [`lo`, `hi`] where the margin of `element` over the
     candidates `mask` of the stage from `y0` crosses zero (a critical rate where `mask`
-    holds two candidates), from `guess` where it is inside (see `newton_root`; not
-    `active`: no step): the `Root` it ended with. `direction` may be traced. Not
+    holds two candidates), from `guess` where it is inside, in at most `max_steps`
+    margin evaluations (see `newton_root`; 0: no step): the `Root` it ended with. `direction` may be traced. Not
     differentiable itself (see `critical_rate`)."""
     chain, y0 = jax.lax.stop_gradient((chain, y0))
     x_tol, m_tol = tolerances(solver, lo.dtype)
@@ -74,7 +74,7 @@ def refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema=N
     def margin(speed):
         return stage_margin(chain, y0, direction * speed, mask, element, direction, solver, extrema, dfx.ForwardMode())
 
-    return newton_root(margin, lo, hi, guess, x_tol, m_tol, active=active)
+    return newton_root(margin, lo, hi, guess, x_tol, m_tol, max_steps)
 
 
 def _solve(chain, initial, lo, hi, guess, a, b, direction, solver):
@@ -144,29 +144,41 @@ def _critical_rate_jit(chain, initial, lo, hi, guess, a, b, direction, solver):
 
 
 @program
-def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, active, solver):
+def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, max_steps, solver):
     """Member k: the root in [`lo[k]`, `hi[k]`] of the margin of `element[k]` over the
     candidates `mask[k]` of the stage from `y0[k]` in `direction[k]` (traced +1 / -1),
-    by Newton from `guess[k]` (see `newton_root`); members not `active` take no step.
+    by Newton from `guess[k]` in at most `max_steps[k]` evaluations (see `newton_root`).
     The speeds (NaN where unconverged) and whether each converged. One program serves
     `critical_rates` and the design step (`critical_speeds`)."""
     extrema = jax.lax.stop_gradient(chain.extrema())
 
-    def one(y0, mask, element, direction, lo, hi, guess, active):
-        root = refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema, active)
+    def one(y0, mask, element, direction, lo, hi, guess, max_steps):
+        root = refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema, max_steps)
         return jnp.where(root.converged, root.speed, jnp.nan), root.converged
 
-    return jax.vmap(one)(y0, mask, element, direction, lo, hi, guess, active)
+    return jax.vmap(one)(y0, mask, element, direction, lo, hi, guess, max_steps)
 
 
 def critical_speeds(
-    chain: Chain, y0, mask, element, direction, lo, hi, guess=None, active=None, solver: Solver = Solver(), size=None
+    chain: Chain,
+    y0,
+    mask,
+    element,
+    direction,
+    lo,
+    hi,
+    guess=None,
+    active=None,
+    solver: Solver = Solver(),
+    size=None,
+    max_steps: int = MAX_STEPS,
 ):
     """Critical speeds |v| (mm/s) of a batch of stages (numpy arrays with one leading
     axis m: start states `(m, state)`, candidates `(m, n)`, the element whose margin is
     followed `(m,)`, directions `(m,)`, brackets `lo`, `hi` `(m,)` with `element`
     winning at `lo`; optional warm starts `guess` and a mask `active` of the members to
-    solve): the roots (NaN where unconverged) and whether each converged, numpy `(m,)`.
+    solve, and at most `max_steps` margin evaluations each): the roots (NaN where
+    unconverged) and whether each converged, numpy `(m,)`.
     The batch is padded to `size` members (default `bucket`, at least 4: a few shapes,
     so that the critical-rate searches of a chain, and the steps of a design with few
     pairs, share one compilation)."""
@@ -174,9 +186,10 @@ def critical_speeds(
     guess = np.full(m, np.nan) if guess is None else guess
     active = np.ones(m, bool) if active is None else active
     size = bucket(m, least=4) if size is None else size
-    args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, active)]
+    budget = np.where(active, max_steps, 0)
+    args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, budget)]
     args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
-    args[-1][m:] = False  # padded members take no step
+    args[-1][m:] = 0  # padded members take no step
     speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in args), solver)
     return np.asarray(speed)[:m], np.asarray(converged)[:m]
 

@@ -36,7 +36,10 @@ class Root(NamedTuple):
     converged: Bool[Array, ""]
 
 
-def newton_root(fn, lo, hi, guess, x_tol, m_tol, max_steps: int = 32, active=True) -> Root:
+MAX_STEPS = 32  # margin evaluations of one root at most
+
+
+def newton_root(fn, lo, hi, guess, x_tol, m_tol, max_steps=MAX_STEPS) -> Root:
     """Root of `fn` (speed -> margin, decreasing through zero) in [`lo`, `hi`].
 
     `guess` starts the iteration where it lies inside the bracket (a warm start: the
@@ -46,8 +49,10 @@ def newton_root(fn, lo, hi, guess, x_tol, m_tol, max_steps: int = 32, active=Tru
     shrinks below `x_tol` without that (the margin jumps across zero instead of
     crossing it), a non-finite margin, or `max_steps` evaluations end it unconverged.
     The bracket ends are not evaluated: a warm bracket whose root has moved out of it
-    ends unconverged at its edge. Where not `active` (a member of a vmapped batch
-    with nothing to find) it takes no step.
+    ends unconverged at its edge, so a caller that tracks a moving root gives it a
+    few evaluations (`max_steps`, may be traced): converged or lost, not 32 halvings
+    towards the edge. `max_steps` 0 (a member of a vmapped batch with nothing to
+    find) takes no step.
     """
     dtype = jnp.result_type(lo, hi, float)
     lo, hi = jnp.asarray(lo, dtype), jnp.asarray(hi, dtype)
@@ -56,7 +61,7 @@ def newton_root(fn, lo, hi, guess, x_tol, m_tol, max_steps: int = 32, active=Tru
     x0 = jnp.where(inside, guess, jnp.sqrt(lo * hi))
     nan = jnp.asarray(jnp.nan, dtype)
     false = jnp.asarray(False)
-    init = Root(x0, lo, hi, nan, nan, jnp.asarray(0), ~jnp.asarray(active), false)
+    init = Root(x0, lo, hi, nan, nan, jnp.asarray(0), jnp.asarray(max_steps) <= 0, false)
 
     def body(c: Root) -> Root:
         m, dm = jax.jvp(fn, (c.speed,), (jnp.ones_like(c.speed),))

@@ -5,7 +5,8 @@ of which two are shared with the rest of chaindiff, so that a design traces and
 compiles little that its verification does not use too:
 
 1. the critical rate of every pair that had one is found again by safeguarded Newton,
-   warm-started from the last root inside +-3 % of it (two or three solves with the
+   warm-started where the last step predicted it (the last root moved with u to first
+   order, by the implicit function theorem), inside +-3 % of that (two or three solves with the
    margin's slope, all pairs in one vmapped call: `critical_speeds`, the program
    `critical_rates` refines its brackets with);
 2. only if some pair has no root now, every such pair is searched again in the same
@@ -39,6 +40,7 @@ import optax
 from .._chain import Chain
 from .._critical import critical_speeds
 from .._programs import program
+from .._root import MAX_STEPS
 from .._sharding import padded_size
 from .._stage import winning_margin
 from .._sweep import bucket, crossings
@@ -58,6 +60,9 @@ from ._problem import SEARCH_POINTS, DesignError, DesignProblem, concat
 from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
+WARM_STEPS = 6  # ... in this many margin evaluations: a warm root inside converges in 1-4
+# (measured, four-element demo), one that left the bracket would take 32 halvings
+# towards its edge, and the batch runs in lock step, so it is searched again instead
 SEARCH_BATCH = bucket(1)  # members per call of a lost roots' search: the sweeps' smallest batch
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
@@ -118,10 +123,11 @@ class _Pairs:
         self.mask, self.element, self.direction = (np.asarray(x) for x in (m.mask, m.element, m.direction))
         self.sizes = batch_sizes(len(problem.pairs))
 
-    def newton(self, index, lo, hi, guess, active=None, size=None):
+    def newton(self, index, lo, hi, guess, active=None, size=None, max_steps=MAX_STEPS):
         """Newton for the pairs `index` in their brackets: roots (NaN where unconverged)
         and whether each converged. All pairs in one batch, or `SEARCH_PAIRS` at a time
-        when few are asked for (or batches of `size`; `active`: see `critical_speeds`)."""
+        when few are asked for (or batches of `size`; `active`, `max_steps`: see
+        `critical_speeds`)."""
         full, some = self.sizes
         size = size or (full if len(index) > some else some)
         active = np.ones(len(index), bool) if active is None else active
@@ -131,7 +137,7 @@ class _Pairs:
             who = index[part]
             found[part], converged[part] = critical_speeds(
                 self.chain, self.y0[who], self.mask[who], self.element[who], self.direction[who],
-                lo[part], hi[part], guess[part], active[part], self.problem.solver, size,
+                lo[part], hi[part], guess[part], active[part], self.problem.solver, size, max_steps,
             )  # fmt: skip
         return found, converged
 
@@ -164,7 +170,7 @@ def track(pairs: _Pairs, last, status):
     found, converged = np.full(len(status), np.nan), np.zeros(len(status), bool)
     if index.size:
         r = last[index]
-        found[index], converged[index] = pairs.newton(index, r * (1 - WARM), r * (1 + WARM), r)
+        found[index], converged[index] = pairs.newton(index, r * (1 - WARM), r * (1 + WARM), r, max_steps=WARM_STEPS)
     return found, converged
 
 
@@ -347,11 +353,16 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     updates, opt_state = opt.update(grad, opt_state, u)
     clipped, _ = TRUST_REGION.update(updates, TRUST_REGION.init(u))
     updates = jax.tree.map(lambda a, b: jnp.where(cascades, a, b), clipped, updates)
+    # the next step's warm start of each root: where it moves to with u, to first
+    # order (dv/du, above), so that Newton starts closer than the old root (kept where
+    # the prediction moves it by more than half the warm bracket)
+    shift = jnp.einsum("ptd,td->p", root_du, updates)
+    predicted = jnp.where(found & (jnp.abs(shift) <= 0.5 * WARM * safe_roots), safe_roots + shift, roots)
     new = DesignState(
         optax.apply_updates(u, updates),
         opt_state,
         state.step + 1,
-        jnp.where(found | (status == SQUEEZED), roots, jnp.nan),
+        jnp.where(found | (status == SQUEEZED), predicted, jnp.nan),
         jnp.where(found, ROOT, jnp.where(status == ROOT, NONE, status)),
         anchor,
         cascades,

@@ -33,8 +33,9 @@ class DesignState(eqx.Module):
     - `u`: the parameters `(t, d)` (`DesignProblem.chain_of`).
     - `opt_state`: the optax state.
     - `step`: steps taken.
-    - `roots`: each pair's critical rate |v| (mm/s) where `status` is ROOT (the warm
-      start of the next step), the speed of its jump where SQUEEZED, NaN else.
+    - `roots`: each pair's critical rate |v| (mm/s) where `status` is ROOT, as the last
+      step predicted it at `u` (the warm start of the next step), the speed of its
+      jump where SQUEEZED, NaN else.
     - `status`: per pair, NONE, ROOT, SQUEEZED or ANCHORED (no root in its search
       range: `anchor` says which motor edge asks which candidate to win).
     - `cascades`: whether the cascade term is on (it stays on once it is).
