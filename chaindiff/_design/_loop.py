@@ -6,13 +6,14 @@ compiles little that its verification does not use too:
 
 1. the critical rate of every pair that had one is found again by safeguarded Newton,
    warm-started where the last step predicted it (the last root moved with u to first
-   order, by the implicit function theorem), inside +-3 % of that (two or three solves with the
-   margin's slope, all pairs in one vmapped call: `critical_speeds`, the program
-   `critical_rates` refines its brackets with);
+   order, by the implicit function theorem), inside +-3 % of that (one to four solves
+   with the margin's slope, `WARM_STEPS` at most, all pairs in one vmapped call:
+   `critical_speeds`, the program `critical_rates` refines its brackets with);
 2. only if some pair has no root now, every such pair is searched again in the same
    step: its margin on a log grid of its search range (one vmapped sweep: `crossings`,
    the sweeps' program), then Newton from the bracket it shows (all of them in one
-   call again), or an anchor, or a jump (`search`);
+   call again, at most `SEARCH_STEPS` evaluations each), or an anchor, or a jump
+   (`search`);
 3. one batched solve in forward mode gives every target margin and every root's
    margin with their derivatives in u (and the roots' in v, so that the implicit
    function theorem gives dv/du = -(dm/du)/(dm/dv));
@@ -63,6 +64,9 @@ WARM = 0.03  # a warm root is looked for within +-3 % of the last one
 WARM_STEPS = 6  # ... in this many margin evaluations: a warm root inside converges in 1-4
 # (measured, four-element demo), one that left the bracket would take 32 halvings
 # towards its edge, and the batch runs in lock step, so it is searched again instead
+SEARCH_STEPS = 12  # Newton evaluations of a lost root from its grid cell: a root converges
+# in 2-6 (measured, four-element demo), a margin that jumps across zero would bisect
+# its cell 32 times, holding the batch, before it is taken as the jump it is
 SEARCH_BATCH = bucket(1)  # members per call of a lost roots' search: the sweeps' smallest batch
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
@@ -198,7 +202,9 @@ def search(pairs: _Pairs, need):
     found, converged = np.full(k, np.nan), np.zeros(k, bool)
     if bracketed.any():
         b = np.flatnonzero(bracketed)
-        found[b], converged[b] = pairs.newton(index[b], b_lo[b], b_hi[b], np.full(b.size, np.nan))
+        found[b], converged[b] = pairs.newton(
+            index[b], b_lo[b], b_hi[b], np.full(b.size, np.nan), max_steps=SEARCH_STEPS
+        )
     cycle = np.asarray(problem.pairs.stage)[index] >= 0
     squeezed = bracketed & ~converged & cycle
     anchored = ~bracketed & cycle
