@@ -44,7 +44,7 @@ from ._plan import Plan, PlanError, Stage, plan_cycle
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._sharding import initialize_distributed
-from ._simulate import Simulation, Transition, default_duration, simulate
+from ._simulate import Simulation, Transition, default_duration, default_schedule, simulate
 from ._solver import ACCURACY, RESULTS, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
@@ -113,6 +113,7 @@ __all__ = [
     "critical_rates",
     "default_chunk",
     "default_duration",
+    "default_schedule",
     "fit_polynomial",
     "is_stable",
     "load_scene",

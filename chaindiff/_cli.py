@@ -230,7 +230,7 @@ def _write_text(path: Path, text: str) -> None:
 
 def _simulate(args, scene, initial) -> int:
     from ._schedule import Schedule
-    from ._simulate import default_duration, simulate
+    from ._simulate import default_schedule, simulate
 
     if args.duration is not None and not (args.duration > 0 and _finite(args.duration)):
         raise _UsageError("--duration must be a positive number of seconds")
@@ -241,8 +241,11 @@ def _simulate(args, scene, initial) -> int:
     else:
         rate = scene.rate
     if rate is not None:
-        duration = args.duration or scene.duration or default_duration(scene.chain, rate, initial)
-        schedule = Schedule.constant(rate, duration).with_ramp(scene.ramp)
+        duration = args.duration or scene.duration
+        if duration is None:
+            schedule = default_schedule(scene.chain, rate, initial).with_ramp(scene.ramp)
+        else:
+            schedule = Schedule.constant(rate, duration).with_ramp(scene.ramp)
     elif scene.schedule is not None:
         schedule, duration = scene.schedule, args.duration or scene.duration
     else:

@@ -20,7 +20,7 @@ import numpy as np
 from ._chain import Chain
 from ._errors import ChainDiffError
 from ._schedule import Schedule
-from ._simulate import Simulation, default_duration, simulate
+from ._simulate import HOLD, Simulation, default_duration, simulate
 from ._solver import Solver
 
 
@@ -53,9 +53,9 @@ def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 
     t_ext = default_duration(chain, speed)
     t_con = t_ext  # the extension ends at length speed * t_ext; the same time back to 0
     schedule = Schedule.from_list([(0.0, t_ext, speed), (t_ext, t_ext + t_con, -speed)])
-    # then hold at zero length for a quarter of the extension time, so that a snap
-    # under way when the motor stops completes
-    return simulate(chain, schedule, duration=2.25 * t_ext, solver=solver, samples=samples)
+    # then hold at zero length for HOLD of the extension time, so that a snap under
+    # way when the motor stops completes
+    return simulate(chain, schedule, duration=(2 + HOLD) * t_ext, solver=solver, samples=samples)
 
 
 __all__ = ["ThreeLink", "cycle"]

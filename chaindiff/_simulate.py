@@ -266,6 +266,20 @@ def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None
     return max(length0, 1e-9) / abs(rate)
 
 
+HOLD = 0.25  # a default contraction holds at zero length for this fraction of its time
+
+
+def default_schedule(chain: Chain, rate: float, initial: ArrayLike | None = None) -> Schedule:
+    """The input of a simulation at constant `rate` (mm/s) given no duration: the rate
+    for `default_duration`, and for a contraction, which that ends at zero length where
+    the last snap may still be under way, a hold there for `HOLD` of that time (as
+    `cycle` holds), so that the chain ends at rest in its last state."""
+    t = default_duration(chain, rate, initial)
+    if rate > 0:
+        return Schedule.constant(rate, t)
+    return Schedule.from_list([(0.0, t, rate), (t, (1 + HOLD) * t, 0.0)])
+
+
 def _next_phase(before: int, p: float, extrema: Extrema, j: int) -> int:
     if before in (0, 2):
         return 1

@@ -3,8 +3,10 @@ demo 1 (`configs/paper_two_element_poly_design.yaml`) writes, committed as test 
 runs complete cycles (extension then contraction) at rates over its whole motor range
 and just below and above its critical rates, and answers `critical` in both directions
 with default settings. An earlier design of the same demo turned over in compression
-and failed all of these (tests/test_hard_cases.py, section 6)."""
+and failed all of these (tests/test_hard_cases.py, section 6). The scene that demo 2
+writes (`configs/four_element_design.yaml`) contracts to rest with default settings."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -57,3 +59,19 @@ def test_critical_on_the_designed_scene_from_the_command_line(capsys):
     for direction in ("extend", "contract"):
         assert main(["critical", str(DESIGNED), "--direction", direction, "--json", "--no-figure"]) == 0
     capsys.readouterr()
+
+
+FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  # demo 2's output
+
+
+def test_a_default_contraction_of_the_designed_four_element_chain_ends_at_rest(tmp_path, capsys):
+    # Contracting at -20 mm/s to zero length leaves element 1 mid-snap ("s000") when
+    # the motor stops: a simulation given no duration holds there (HOLD) until it
+    # has snapped, and ends in 0000, as a complete cycle does.
+    chain = cd.load_scene(FOUR).chain
+    bare = cd.simulate(chain, cd.Schedule.constant(-20.0, cd.default_duration(chain, -20.0)))
+    assert bare.states[-1] == "s000"
+    assert main(["simulate", str(FOUR), "--rate", "-20", "--json", "--out", str(tmp_path)]) == 0
+    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert doc["binary_states"] == ["1111", "1101", "1100", "1000", "0000"]
+    assert doc["states"][-1] == "0000"
