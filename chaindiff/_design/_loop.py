@@ -61,6 +61,7 @@ from ._problem import SEARCH_POINTS, DesignError, DesignProblem, concat
 from ._state import ANCHORED, NONE, ROOT, SQUEEZED, DesignState, save
 
 WARM = 0.03  # a warm root is looked for within +-3 % of the last one
+PREDICTED = 0.25  # ... around where the last step predicted it, if that moved it by less
 WARM_STEPS = 6  # ... in this many margin evaluations: a warm root inside converges in 1-4
 # (measured, four-element demo), one that left the bracket would take 32 halvings
 # towards its edge, and the batch runs in lock step, so it is searched again instead
@@ -360,10 +361,11 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     clipped, _ = TRUST_REGION.update(updates, TRUST_REGION.init(u))
     updates = jax.tree.map(lambda a, b: jnp.where(cascades, a, b), clipped, updates)
     # the next step's warm start of each root: where it moves to with u, to first
-    # order (dv/du, above), so that Newton starts closer than the old root (kept where
-    # the prediction moves it by more than half the warm bracket)
+    # order (dv/du, above), so that Newton starts closer than the old root, and a root
+    # that moves by more than the warm bracket in one step stays in it (the old root
+    # is kept where the prediction moves it by more than PREDICTED)
     shift = jnp.einsum("ptd,td->p", root_du, updates)
-    predicted = jnp.where(found & (jnp.abs(shift) <= 0.5 * WARM * safe_roots), safe_roots + shift, roots)
+    predicted = jnp.where(found & (jnp.abs(shift) <= PREDICTED * safe_roots), safe_roots + shift, roots)
     new = DesignState(
         optax.apply_updates(u, updates),
         opt_state,
