@@ -90,7 +90,9 @@ def program(fn):
             return jitted(*args)
         statics = jax.tree.leaves(static)
         avals = tuple((tuple(x.shape), str(x.dtype)) for x in leaves)
-        device = _device(leaves)
+        # uncommitted arrays run on the default device: the same key as arrays
+        # committed to it, so that one program is not loaded and compiled twice
+        device = _device(leaves) or jax.devices()[0]
         try:
             memo = (treedef, avals, tuple(map(repr, statics)), device)
         except Exception:  # an unhashable static value: no key
