@@ -14,7 +14,10 @@ process with two host devices 2200-2800 rates/s, one process pinned to one core
 Every batch of a sweep is one task, handed to whichever worker is free, slowest
 (lowest |v|) first; in an atlas, the contractions after each extension order are one
 task (`atlas(..., workers=...)`). A worker compiles each batch shape once and keeps it for the
-pool's lifetime, so keep one pool open across sweeps. Workers run on the CPU in the
+pool's lifetime, so keep one pool open across sweeps. With the compilation cache on,
+the pool's first task runs alone, so that the other workers load the programs it
+compiled instead of compiling them at the same time (demo 2 of the design tool,
+cold: the checks before its loop 86 s -> 65 s, one run each). Workers run on the CPU in the
 parent's float precision; results equal the in-process sweep's (tests/test_workers.py).
 Workers are started with "spawn", which re-imports the main script: as with any
 multiprocessing pool, keep a script's work under `if __name__ == "__main__":`.
@@ -63,6 +66,7 @@ class Workers:
         self.count = count
         self.pinned = pin
         self._closed = False
+        self._first = True
         self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64, cache))
 
     def run(self, fn, shared, batches):
@@ -76,9 +80,22 @@ class Workers:
         key = hashlib.sha1(blob).hexdigest()
         futures = {}
         try:
-            for k, batch in enumerate(batches):
-                futures[self._pool.submit(_run_task, fn, key, blob, batch)] = k
-            pending = set(futures)
+            batches = list(batches)
+            start = 0
+            if self._first and self.count > 1 and len(batches) > 1 and _cache_on():
+                # The pool's first task runs alone: it compiles (or loads) the programs
+                # and leaves them in the compilation cache, so that the other workers
+                # load them instead of each compiling them too at the same time.
+                first = self._pool.submit(_run_task, fn, key, blob, batches[0])
+                futures[first] = 0
+                yield 0, first.result()
+                start = 1
+            self._first = False
+            pending = set()
+            for k in range(start, len(batches)):
+                future = self._pool.submit(_run_task, fn, key, blob, batches[k])
+                futures[future] = k
+                pending.add(future)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
@@ -101,6 +118,12 @@ class Workers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _cache_on() -> bool:
+    import jax
+
+    return bool(jax.config.jax_compilation_cache_dir)
 
 
 def run_tasks(workers: Workers | None, fn, shared: tuple, items):

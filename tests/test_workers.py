@@ -18,9 +18,15 @@ def workers():
         yield pool
 
 
-def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers):
+def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers, monkeypatch):
     # Both directions, 41 rates in chunks of 8 (six chunks, the last one padded), two
     # workers: every chunk is a task, so both workers and the padding are exercised.
+    # The pool's first run takes its first task alone where the compilation cache is
+    # on (the other workers then load what it compiled): as if it were on here.
+    import chaindiff._workers as w
+
+    monkeypatch.setattr(w, "_cache_on", lambda: True)
+    assert workers._first
     rates = np.geomspace(5.0, 100.0, 41)
     for direction in ("extend", "contract"):
         here = cd.sweep(quintic_pair, rates, direction, chunk=8, progress=False)
