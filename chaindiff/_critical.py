@@ -66,8 +66,8 @@ def refine(chain, y0, lo, hi, guess, mask, element, direction, solver, extrema=N
     """The speed (|v|, mm/s) in [`lo`, `hi`] where the margin of `element` over the
     candidates `mask` of the stage from `y0` crosses zero (a critical rate where `mask`
     holds two candidates), from `guess` where it is inside, in at most `max_steps`
-    margin evaluations (see `newton_root`; 0: no step): the `Root` it ended with. `direction` may be traced. Not
-    differentiable itself (see `critical_rate`)."""
+    margin evaluations (see `newton_root`; 0: no step): the `Root` it ended with.
+    `direction` may be traced. Not differentiable itself (see `critical_rate`)."""
     chain, y0 = jax.lax.stop_gradient((chain, y0))
     x_tol, m_tol = tolerances(solver, lo.dtype)
 
@@ -160,33 +160,22 @@ def _roots_batch(chain, y0, mask, element, direction, lo, hi, guess, max_steps, 
 
 
 def critical_speeds(
-    chain: Chain,
-    y0,
-    mask,
-    element,
-    direction,
-    lo,
-    hi,
-    guess=None,
-    active=None,
-    solver: Solver = Solver(),
+    chain: Chain, y0, mask, element, direction, lo, hi, guess=None, max_steps=MAX_STEPS, solver: Solver = Solver(),
     size=None,
-    max_steps: int = MAX_STEPS,
-):
+):  # fmt: skip
     """Critical speeds |v| (mm/s) of a batch of stages (numpy arrays with one leading
     axis m: start states `(m, state)`, candidates `(m, n)`, the element whose margin is
     followed `(m,)`, directions `(m,)`, brackets `lo`, `hi` `(m,)` with `element`
-    winning at `lo`; optional warm starts `guess` and a mask `active` of the members to
-    solve, and at most `max_steps` margin evaluations each): the roots (NaN where
-    unconverged) and whether each converged, numpy `(m,)`.
+    winning at `lo`; optional warm starts `guess`, and the margin evaluations each
+    member may take, `max_steps`, one number or `(m,)`, 0 for none): the roots (NaN
+    where unconverged) and whether each converged, numpy `(m,)`.
     The batch is padded to `size` members (default `bucket`, at least 4: a few shapes,
     so that the critical-rate searches of a chain, and the steps of a design with few
     pairs, share one compilation)."""
     m = len(lo)
     guess = np.full(m, np.nan) if guess is None else guess
-    active = np.ones(m, bool) if active is None else active
     size = bucket(m, least=4) if size is None else size
-    budget = np.where(active, max_steps, 0)
+    budget = np.broadcast_to(max_steps, (m,))
     args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, budget)]
     args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
     args[-1][m:] = 0  # padded members take no step

@@ -226,6 +226,35 @@ def crossings(
     return sharded_map(call, *[np.asarray(x) for x in leaves], *args)
 
 
+def crossings_by_speed(
+    chain: Chain, y0, mask, speeds, direction, solver: Solver, extrema: Extrema | None = None, batched: bool = False
+) -> Crossing:
+    """`crossings` of any number of members (the same arguments), sorted by speed into
+    batches of the sweeps' smallest shape (`bucket`, padded to the devices): a batch
+    runs in lock step until its slowest member is done, and no new batch shape is
+    compiled. Returned in the members' order."""
+    m = len(speeds)
+    if extrema is None:
+        extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
+    members = (np.asarray(y0), np.asarray(mask), np.asarray(speeds, float), np.asarray(direction))
+    if batched:
+        members += (jax.tree.map(np.asarray, chain), jax.tree.map(np.asarray, extrema))
+    size = padded_size(bucket(1))
+    order = np.argsort(members[2], kind="stable")
+    taken, outs = [], []
+    for start in range(0, m, size):
+        idx = order[start : start + size]
+        idx = np.concatenate([idx, np.full(size - idx.size, idx[-1])])  # padded with the last one
+        part = jax.tree.map(lambda x, idx=idx: x[idx], members)
+        if batched:
+            outs.append(crossings(part[4], *part[:4], solver, part[5], batched=True))
+        else:
+            outs.append(crossings(chain, *part, solver, extrema))
+        taken.append(idx)
+    _, first = np.unique(np.concatenate(taken), return_index=True)  # each member's own row
+    return jax.tree.map(lambda *xs: np.concatenate(xs)[first], *outs)
+
+
 def bucket(size: int, least: int = 64) -> int:
     """The batch shape `size` rates run in: the next power of two, at least `least`.
     A sweep of 2, 9, 24 or 41 rates pays some padded members (a few milliseconds), not

@@ -39,6 +39,7 @@ def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers, monkeyp
         np.testing.assert_allclose(there.time, here.time, rtol=1e-12)
         np.testing.assert_array_equal(there.ambiguous, here.ambiguous)
         assert len(set(here.element)) == 2  # the range crosses the critical rate
+    assert not workers._first  # the first run took its first task alone, later ones do not
 
 
 def test_worker_atlas_equals_the_in_process_atlas(workers):

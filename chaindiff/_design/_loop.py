@@ -10,8 +10,8 @@ compiles little that its verification does not use too:
    with the margin's slope, `WARM_STEPS` at most, all pairs in one vmapped call:
    `critical_speeds`, the program `critical_rates` refines its brackets with);
 2. only if some pair has no root now, every such pair is searched again in the same
-   step: its margin on a log grid of its search range (one vmapped sweep: `crossings`,
-   the sweeps' program), then Newton from the bracket it shows (all of them in one
+   step: its margin on a log grid of its search range (the sweeps' program, in its
+   batches: `crossings_by_speed`), then Newton from the bracket it shows (all of them in one
    call again, at most `SEARCH_STEPS` evaluations each), or an anchor, or a jump
    (`search`);
 3. one batched solve in forward mode gives every target margin and every root's
@@ -42,9 +42,8 @@ from .._chain import Chain
 from .._critical import critical_speeds
 from .._programs import program
 from .._root import MAX_STEPS
-from .._sharding import padded_size
 from .._stage import winning_margin
-from .._sweep import bucket, crossings
+from .._sweep import bucket, crossings_by_speed
 from ._loss import (
     CLEAN_MARGIN,
     MARGIN_SCALE,
@@ -68,7 +67,6 @@ WARM_STEPS = 6  # ... in this many margin evaluations: a warm root inside conver
 SEARCH_STEPS = 12  # Newton evaluations of a lost root from its grid cell: a root converges
 # in 2-6 (measured, four-element demo), a margin that jumps across zero would bisect
 # its cell 32 times, holding the batch, before it is taken as the jump it is
-SEARCH_BATCH = bucket(1)  # members per call of a lost roots' search: the sweeps' smallest batch
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
@@ -120,7 +118,7 @@ def batch_sizes(p: int) -> tuple[int, int]:
 class _Pairs:
     """The pairs' members as numpy arrays, with the chain and start states of one step
     (host side: the roots are found by the shared programs `critical_speeds` and
-    `crossings`)."""
+    `crossings_by_speed`)."""
 
     def __init__(self, problem: DesignProblem, chain, y0):
         m = problem.pairs.members
@@ -128,44 +126,31 @@ class _Pairs:
         self.mask, self.element, self.direction = (np.asarray(x) for x in (m.mask, m.element, m.direction))
         self.sizes = batch_sizes(len(problem.pairs))
 
-    def newton(self, index, lo, hi, guess, active=None, size=None, max_steps=MAX_STEPS):
-        """Newton for the pairs `index` in their brackets: roots (NaN where unconverged)
-        and whether each converged. All pairs in one batch, or `SEARCH_PAIRS` at a time
-        when few are asked for (or batches of `size`; `active`, `max_steps`: see
-        `critical_speeds`)."""
+    def newton(self, index, lo, hi, guess, max_steps=MAX_STEPS, size=None):
+        """Newton for the pairs `index` in their brackets, at most `max_steps` margin
+        evaluations each: roots (NaN where unconverged) and whether each converged. All
+        pairs in one batch, or `SEARCH_PAIRS` at a time when few are asked for (or
+        batches of `size`)."""
         full, some = self.sizes
         size = size or (full if len(index) > some else some)
-        active = np.ones(len(index), bool) if active is None else active
         found, converged = np.full(len(index), np.nan), np.zeros(len(index), bool)
         for start in range(0, len(index), size):
             part = slice(start, start + size)
             who = index[part]
             found[part], converged[part] = critical_speeds(
                 self.chain, self.y0[who], self.mask[who], self.element[who], self.direction[who],
-                lo[part], hi[part], guess[part], active[part], self.problem.solver, size, max_steps,
+                lo[part], hi[part], guess[part], max_steps, self.problem.solver, size,
             )  # fmt: skip
         return found, converged
 
     def margins(self, index, speeds):
         """The margin of pair `index[k]` at every speed of row k of `speeds` `(k, g)` (NaN
-        where the solve failed): batches of `SEARCH_BATCH` members, the sweeps' own
-        batch shape, by increasing speed (a batch runs in lock step until its slowest
-        member is done)."""
-        k, g = speeds.shape
-        take = np.repeat(index, g)
-        out = np.empty(k * g)
-        flat = speeds.reshape(-1)
-        order = np.argsort(flat, kind="stable")
-        size = padded_size(SEARCH_BATCH)
-        for start in range(0, k * g, size):
-            part = order[start : start + size]
-            part = np.concatenate([part, np.full(size - part.size, part[-1])])
-            who = take[part]
-            c = crossings(
-                self.chain, self.y0[who], self.mask[who], flat[part], self.direction[who], self.problem.solver
-            )
-            out[part] = winning_margin(c.distances, self.element[who], c.ok)
-        return out.reshape(k, g)
+        where the solve failed), in the sweeps' batches (`crossings_by_speed`)."""
+        take = np.repeat(index, speeds.shape[1])
+        c = crossings_by_speed(
+            self.chain, self.y0[take], self.mask[take], speeds.reshape(-1), self.direction[take], self.problem.solver
+        )
+        return winning_margin(c.distances, self.element[take], c.ok).reshape(speeds.shape)
 
 
 def track(pairs: _Pairs, last, status):
@@ -392,7 +377,7 @@ def prepare(problem: DesignProblem, state: DesignState) -> None:
         pairs = _Pairs(problem, chain, y0)
         for size in (some, full):  # batches of members that take no step
             ones = np.ones(size)
-            pairs.newton(np.zeros(size, int), ones, 2 * ones, ones, np.zeros(size, bool), size)
+            pairs.newton(np.zeros(size, int), ones, 2 * ones, ones, max_steps=0, size=size)
     p = len(problem.pairs)
     jax.block_until_ready(
         _update(

@@ -31,10 +31,9 @@ from .._chain import Chain
 from .._errors import ChainDiffError
 from .._laws import Extrema, Polynomial, Trilinear
 from .._programs import program
-from .._sharding import padded_size
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state
-from .._sweep import bucket, crossings
+from .._sweep import crossings_by_speed
 from ._spec import Robust, Target
 
 
@@ -157,23 +156,16 @@ def monte_carlo(
         init = None if t.initial is None else jnp.asarray(t.initial)
         mask = stage_candidates(start_phases(chain, t.direction, init), t.direction)
         drawn = jax.tree.map(np.asarray, _drawn(chain, deltas, init, jnp.asarray(t.direction)))
-        # every draw at every commanded speed (plus its offset), sorted by speed, in
-        # batches of the sweeps' shape (`bucket`), so that it compiles nothing new
+        # every draw at every commanded speed (plus its offset), in the sweeps' batches
         speeds = np.linspace(t.rates[0], t.rates[1], rates_per_target)
         draw = np.repeat(np.arange(count), speeds.size)
         v = np.maximum(np.tile(speeds, count) + offsets[draw], 1e-6)
-        order = np.argsort(v)
-        size = padded_size(bucket(1))
-        winner = np.empty(v.size, int)
-        for start in range(0, v.size, size):
-            idx = order[start : start + size]
-            idx = np.concatenate([idx, np.repeat(idx[-1:], size - idx.size)])
-            chains, extrema, y0 = jax.tree.map(lambda x, rows=draw[idx]: x[rows], drawn)
-            c = crossings(
-                chains, y0, np.broadcast_to(mask, (size, chain.n)), v[idx], np.full(size, t.direction), solver,
-                extrema, batched=True,
-            )  # fmt: skip
-            winner[idx] = np.where(c.ok, c.winner, -1)
+        chains, extrema, y0 = jax.tree.map(lambda x, rows=draw: x[rows], drawn)
+        c = crossings_by_speed(
+            chains, y0, np.broadcast_to(mask, (v.size, chain.n)), v, np.full(v.size, t.direction), solver, extrema,
+            batched=True,
+        )  # fmt: skip
+        winner = np.where(c.ok, c.winner, -1)
         w = winner.reshape(count, speeds.size)
         failed += int(np.sum(w < 0))
         met[k] = np.all(w == t.element - 1, axis=1)
