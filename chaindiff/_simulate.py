@@ -266,18 +266,36 @@ def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None
     return max(length0, 1e-9) / abs(rate)
 
 
-HOLD = 0.25  # a default contraction holds at zero length for this fraction of its time
+HOLD = 0.25  # a default contraction holds at zero length for this fraction of its time,
+SETTLE = 3.0  # ... and at least this many times the chain's `snap_time`
+
+
+def snap_time(chain: Chain) -> float:
+    """How long (s) an element takes to snap through on its own force, the motor
+    stopped: the largest node damping times the widest spinodal branch over the
+    weakest force extremum (the speed a damper lets that force drive). A hold at the
+    end of a fast contraction must last a few of these, whatever the rate was."""
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    c = float(np.max(np.asarray(chain.damping))) if chain.n > 1 else 1.0
+    force = float(np.min(np.minimum(ext.f_max, np.abs(ext.f_min))))
+    return c * float(np.max(ext.eps_min - ext.eps_max)) / max(force, 1e-12)
+
+
+def hold_time(chain: Chain, moving: float) -> float:
+    """The hold (s) after `moving` seconds of motion that end at zero length: `HOLD`
+    of it, and at least `SETTLE` snap times, so that a snap under way completes."""
+    return max(HOLD * moving, SETTLE * snap_time(chain))
 
 
 def default_schedule(chain: Chain, rate: float, initial: ArrayLike | None = None) -> Schedule:
     """The input of a simulation at constant `rate` (mm/s) given no duration: the rate
     for `default_duration`, and for a contraction, which that ends at zero length where
-    the last snap may still be under way, a hold there for `HOLD` of that time (as
-    `cycle` holds), so that the chain ends at rest in its last state."""
+    the last snap may still be under way, a hold there (`hold_time`, as `cycle`
+    holds), so that the chain ends at rest in its last state."""
     t = default_duration(chain, rate, initial)
     if rate > 0:
         return Schedule.constant(rate, t)
-    return Schedule.from_list([(0.0, t, rate), (t, (1 + HOLD) * t, 0.0)])
+    return Schedule.from_list([(0.0, t, rate), (t, t + hold_time(chain, t), 0.0)])
 
 
 def _next_phase(before: int, p: float, extrema: Extrema, j: int) -> int:

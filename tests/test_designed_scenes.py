@@ -14,6 +14,7 @@ import pytest
 
 import chaindiff as cd
 from chaindiff._cli import main
+from chaindiff._mechanism import cycle
 
 DESIGNED = Path(__file__).resolve().parent / "data" / "paper_pair_designed.yaml"
 TABLE1_ROW3 = (25.59, -26.30)  # the paper's integrated critical rates (mm/s), the demo's goal
@@ -39,8 +40,9 @@ def test_the_designed_pair_answers_critical_in_both_directions(critical):
 
 def test_the_designed_pair_runs_complete_cycles_over_its_motor_range(scene, critical):
     """At 10 log-spaced rates of the motor range and 5 % below and above each critical
-    rate: extend for the default duration (to 1.5 times the open length), contract as
-    long, and hold: 00 -> ... -> 11 -> ... -> 00. The extension starts from rest at
+    rate, a complete cycle (`cycle`, as the design's verification runs it: extend for
+    the default duration, to 1.5 times the open length, contract as long, and hold):
+    00 -> ... -> 11 -> ... -> 00. The extension starts from rest at
     e = 0, as the critical rate's stage does: element 1 snaps first below it, element 2
     above. (The contraction starts from the moving chain the extension left, not from
     the rest in 11 of the contraction's critical rate: its first winner is not asserted.)"""
@@ -48,9 +50,7 @@ def test_the_designed_pair_runs_complete_cycles_over_its_motor_range(scene, crit
     v_ext, v_con = (abs(r.critical_rates[0]) for r in critical.values())
     rates = list(np.geomspace(lo, hi, 10)) + [v * f for v in (v_ext, v_con) for f in (0.95, 1.05)]
     for v in rates:
-        t = cd.default_duration(scene.chain, v)
-        schedule = cd.Schedule.from_list([(0.0, t, v), (t, 2 * t, -v)])
-        states = cd.simulate(scene.chain, schedule, duration=2.25 * t).binary_states
+        states = cycle(scene.chain, v).binary_states
         assert states[0] == "00" and "11" in states and states[-1] == "00", (v, states)
         assert states[1] == ("10" if v < v_ext else "01"), (v, states)
 
@@ -65,13 +65,19 @@ FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  
 
 
 def test_a_default_contraction_of_the_designed_four_element_chain_ends_at_rest(tmp_path, capsys):
-    # Contracting at -20 mm/s to zero length leaves element 1 mid-snap ("s000") when
-    # the motor stops: a simulation given no duration holds there (HOLD) until it
-    # has snapped, and ends in 0000, as a complete cycle does.
+    # Contracting to zero length leaves element 1 mid-snap ("s000") when the motor
+    # stops, at -20 mm/s without a hold and at -80 mm/s with one of a quarter of the
+    # contraction time (0.09 s; an element snaps on its own force in ~0.24 s here,
+    # `snap_time`). A simulation given no duration holds for `hold_time`, and ends in
+    # 0000 at every rate, as a complete cycle does.
     chain = cd.load_scene(FOUR).chain
     bare = cd.simulate(chain, cd.Schedule.constant(-20.0, cd.default_duration(chain, -20.0)))
     assert bare.states[-1] == "s000"
-    assert main(["simulate", str(FOUR), "--rate", "-20", "--json", "--out", str(tmp_path)]) == 0
-    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert doc["binary_states"] == ["1111", "1101", "1100", "1000", "0000"]
-    assert doc["states"][-1] == "0000"
+    t = cd.default_duration(chain, -80.0)
+    short = cd.simulate(chain, cd.Schedule.from_list([(0.0, t, -80.0), (t, 1.25 * t, 0.0)]))
+    assert short.states[-1] == "s000"
+    for rate, first in ((-20, "1101"), (-80, "1110")):
+        assert main(["simulate", str(FOUR), "--rate", str(rate), "--json", "--out", str(tmp_path)]) == 0
+        doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert doc["binary_states"] == ["1111", first, "1100", "1000", "0000"], rate
+        assert doc["states"][-1] == "0000", rate
