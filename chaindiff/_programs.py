@@ -15,6 +15,12 @@ structure of its arguments with every static value (`repr`), and the shape and d
 of every array. A change to any of them is a new key; a stale program is never used.
 Arguments that are being traced (the function called inside another transformation,
 e.g. differentiated) and any failure to export fall back to plain `eqx.filter_jit`.
+
+Programs compile with `XLA_OPTIONS` where the backend takes them (`compiler_options`):
+on the CPU, XLA's older loop emitters instead of its fusion emitters, which compile
+chaindiff's programs (thousands of small ops in while loops) about 20 % faster on the
+2-core CPU machine, run them 10-15 % faster and use half the memory
+(docs/development.md, "XLA's fusion emitters").
 """
 
 from __future__ import annotations
@@ -74,10 +80,39 @@ def _directory() -> Path | None:
     return None if root is None else root / "programs"
 
 
+XLA_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+@functools.cache
+def compiler_options() -> dict:
+    """`XLA_OPTIONS` where the default backend is the CPU and takes them (a compilation
+    of a one-op program says so, once a process), else none: an XLA that no longer
+    knows an option rejects it, and chaindiff then compiles with XLA's defaults."""
+    if jax.default_backend() != "cpu":
+        return {}
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=XLA_OPTIONS).lower(np.float32(0)).compile()
+    except Exception:  # noqa: BLE001 (an unknown option, or a jax without compiler_options)
+        return {}
+    return dict(XLA_OPTIONS)
+
+
+def _jit(fn):
+    """`eqx.filter_jit(fn)` compiling with `compiler_options()`."""
+    options = compiler_options()
+    return eqx.filter_jit(fn, compiler_options=options) if options else eqx.filter_jit(fn)
+
+
 def program(fn):
-    """`eqx.filter_jit(fn)`, with its traced program kept on disk (module docstring)."""
-    jitted = eqx.filter_jit(fn)
+    """`eqx.filter_jit(fn)`, with its traced program kept on disk (module docstring);
+    `.jitted` is the `eqx.filter_jit` it falls back to, made at its first call (the
+    backend is not started at import)."""
     loaded: dict = {}  # (structure, static values, avals) -> a callable of the flat arrays
+
+    def jitted(*args, **kwargs):
+        if call.jitted is None:
+            call.jitted = _jit(fn)
+        return call.jitted(*args, **kwargs)
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
@@ -106,7 +141,7 @@ def program(fn):
         compiled, out_tree = entry
         return jax.tree.unflatten(out_tree, compiled(*leaves))
 
-    call.jitted = jitted
+    call.jitted = None
     return call
 
 
@@ -123,7 +158,7 @@ def _compile(exported, leaves, device):
     default one if None): it then takes them weakly typed or not, committed or not."""
     sharding = jax.sharding.SingleDeviceSharding(device or jax.devices()[0])
     specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding) for x in leaves]
-    return jax.jit(exported.call).lower(*specs).compile()
+    return jax.jit(exported.call, compiler_options=compiler_options() or None).lower(*specs).compile()
 
 
 def _load_or_export(fn, folder: Path, treedef, static, leaves, avals, statics, device):

@@ -74,3 +74,27 @@ def test_an_uncached_process_runs_programs_as_plain_jit():
     assert float(double(np.float64(1.5))) == 3.0
     assert float(double(np.float64(2.5))) == 5.0
     assert len(calls) == 1  # one trace per shape, as eqx.filter_jit
+
+
+def test_programs_compile_with_xla_options_only_where_xla_takes_them(monkeypatch):
+    """On the CPU, programs compile with `XLA_OPTIONS` (this jaxlib knows them); an
+    option that XLA rejects is dropped, not raised: the program compiles with XLA's
+    defaults and computes the same."""
+    import jax
+
+    from chaindiff import _programs
+
+    if jax.default_backend() == "cpu":
+        assert _programs.compiler_options() == _programs.XLA_OPTIONS
+    monkeypatch.setattr(_programs, "XLA_OPTIONS", {"xla_no_such_option": True})
+    _programs.compiler_options.cache_clear()
+    try:
+        assert _programs.compiler_options() == {}
+
+        @program
+        def triple(x):
+            return 3 * x
+
+        assert float(triple(np.float64(1.5))) == 4.5
+    finally:
+        _programs.compiler_options.cache_clear()

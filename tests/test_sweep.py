@@ -46,8 +46,8 @@ def test_sweeps_of_any_small_size_either_way_share_one_compiled_batch(quintic_pa
     (`bucket`, at least 64) with the direction traced: one compilation serves them all."""
     from chaindiff._sweep import _sweep_batch
 
-    compiled = _sweep_batch.jitted._cached._cache_size
     cd.sweep(quintic_pair, np.linspace(5.0, 60.0, 41), "extend")
+    compiled = _sweep_batch.jitted._cached._cache_size
     before = compiled()
     cd.sweep(quintic_pair, np.geomspace(1.0, 1000.0, 48), "extend")
     cd.sweep(quintic_pair, [20.0, 30.0, 40.0], "contract")
