@@ -104,10 +104,13 @@ def _jit(fn):
 
 
 def program(fn):
-    """`eqx.filter_jit(fn)`, with its traced program kept on disk (module docstring);
-    `.jitted` is the `eqx.filter_jit` it falls back to, made at its first call (the
-    backend is not started at import)."""
+    """`eqx.filter_jit(fn)`, with its traced program kept on disk (module docstring).
+    `.jitted` is the `eqx.filter_jit` that compiles it with `compiler_options()` where
+    it is not loaded, made at its first call (the backend is not started at import);
+    called inside another trace, it is a plain `eqx.filter_jit` (JAX takes compile
+    options only at the top level)."""
     loaded: dict = {}  # (structure, static values, avals) -> a callable of the flat arrays
+    nested = eqx.filter_jit(fn)
 
     def jitted(*args, **kwargs):
         if call.jitted is None:
@@ -116,13 +119,13 @@ def program(fn):
 
     @functools.wraps(fn)
     def call(*args, **kwargs):
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
+            return nested(*args, **kwargs)
         folder = _directory()
         if folder is None or kwargs:
             return jitted(*args, **kwargs)
         dynamic, static = eqx.partition(args, eqx.is_array)
         leaves, treedef = jax.tree.flatten(dynamic)
-        if any(isinstance(x, jax.core.Tracer) for x in leaves):
-            return jitted(*args)
         statics = jax.tree.leaves(static)
         avals = tuple((tuple(x.shape), str(x.dtype)) for x in leaves)
         # uncommitted arrays run on the default device: the same key as arrays
