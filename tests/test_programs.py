@@ -98,3 +98,18 @@ def test_programs_compile_with_xla_options_only_where_xla_takes_them(monkeypatch
         assert float(triple(np.float64(1.5))) == 4.5
     finally:
         _programs.compiler_options.cache_clear()
+
+
+def test_a_program_runs_inside_another_trace():
+    """Called under jit, vmap or a derivative (as the design step calls `complete_stage`
+    under jvp), a program is a plain nested `eqx.filter_jit`: JAX rejects compile options
+    below the top level."""
+    import jax
+
+    @program
+    def cube(x):
+        return x**3
+
+    assert float(jax.jit(cube)(np.float64(2.0))) == 8.0
+    assert float(jax.grad(cube)(np.float64(2.0))) == 12.0
+    np.testing.assert_array_equal(jax.vmap(cube)(np.arange(3.0)), [0.0, 1.0, 8.0])
