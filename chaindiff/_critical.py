@@ -39,6 +39,7 @@ from ._start import (
     start_phases,
     start_state,
 )
+from ._stiffness import fallback, first_choice
 from ._sweep import bucket, sweep
 
 # Newton stops when a step is shorter than X_TOL of the speed, or when the margin is
@@ -179,7 +180,7 @@ def critical_speeds(
     args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, budget)]
     args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
     args[-1][m:] = 0  # padded members take no step
-    speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in args), solver)
+    speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in args), first_choice(solver))
     return np.asarray(speed)[:m], np.asarray(converged)[:m]
 
 
@@ -255,7 +256,7 @@ def critical_rates(
     base = sweep(chain, speeds, d, init, solver)
     _raise_failed(base)
     roots: list[tuple[float, int, int]] = []
-    _resolve(chain, init, d, solver, base.rates, base.element, roots, depth=0)
+    _resolve(chain, init, d, solver, base.rates, base.element, roots, depth=0, implicit=base.implicit)
     roots.sort()
     crit = [d * r for r, _, _ in roots]
     winners = [int(base.element[0])] + [b for _, _, b in roots]
@@ -294,10 +295,12 @@ def _raise_failed(result) -> None:
         )
 
 
-def _resolve(chain, initial, d, solver, rates, element, roots, depth):
+def _resolve(chain, initial, d, solver, rates, element, roots, depth, implicit=None):
     """Refine every change of winner between consecutive swept rates into `roots`: all
-    brackets in one vmapped call, all checks in one sweep; brackets that hide a third
-    winner are swept finer, all together."""
+    brackets in one vmapped call (two where some are stiff: a bracket whose slow end
+    the sweep solved implicitly, `Sweep.implicit`, is refined with that solver), all
+    checks in one sweep; brackets that hide a third winner are swept finer, all
+    together."""
     speeds = np.abs(rates)
     ks = np.flatnonzero(element[1:] != element[:-1])
     if ks.size == 0:
@@ -307,7 +310,13 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth):
     y0 = np.broadcast_to(np.asarray(start_state(chain, d, initial)), (ks.size, chain.state_size))
     mask = np.zeros((ks.size, chain.n), bool)
     mask[np.arange(ks.size), a] = mask[np.arange(ks.size), b] = True
-    found, _ = critical_speeds(chain, y0, mask, a, np.full(ks.size, d), lo, hi, solver=solver)
+    stiff = np.zeros(ks.size, bool) if implicit is None or fallback(solver) is None else implicit[ks]
+    found = np.full(ks.size, np.nan)
+    for group, chosen in ((~stiff, solver), (stiff, fallback(solver))):
+        if group.any():
+            found[group], _ = critical_speeds(
+                chain, y0[group], mask[group], a[group], np.full(group.sum(), d), lo[group], hi[group], solver=chosen
+            )
     bad = ~np.isfinite(found)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
@@ -329,4 +338,7 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth):
         # each group of 9 is its own sweep; changes between groups are not brackets
         for g in range(len(fine)):
             part = slice(9 * g, 9 * g + 9)
-            _resolve(chain, initial, d, solver, result.rates[part], result.element[part], roots, depth + 1)
+            _resolve(
+                chain, initial, d, solver, result.rates[part], result.element[part], roots, depth + 1,
+                implicit=result.implicit[part],
+            )  # fmt: skip

@@ -44,7 +44,7 @@ from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
 from ._mechanism import ThreeLink
 from ._schedule import DEFAULT_MOTOR, Schedule
-from ._solver import SOLVERS, Solver
+from ._solver import NAMES, Solver
 
 _TOP = {"name", "description", "chain", "input", "solver", "critical", "motor", "design", "mechanism"}
 _CHAIN = {"damping", "elements", "masses"}
@@ -290,8 +290,8 @@ def _solver(value):
     _keys(s, "solver", required=set(), allowed=_SOLVER)
     kw = {}
     if "name" in s:
-        if not isinstance(s["name"], str) or s["name"] not in SOLVERS:
-            raise SceneError("solver.name", f"must be one of {', '.join(SOLVERS)}, got {s['name']!r}")
+        if not isinstance(s["name"], str) or s["name"] not in NAMES:
+            raise SceneError("solver.name", f"must be one of {', '.join(NAMES)}, got {s['name']!r}")
         kw["name"] = s["name"]
     for k in ("rtol", "atol"):
         if k in s:

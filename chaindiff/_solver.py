@@ -26,6 +26,11 @@ SOLVERS = {
 # The order of each solver's local error estimate, as diffrax's step control uses it.
 ERROR_ORDER = {"tsit5": 5, "dopri5": 5, "dopri8": 8, "kvaerno5": 5}
 
+# The default: Tsit5, and Kvaerno5 for the stages that reach Tsit5's step budget
+# (`_stiffness`); where nothing chooses (a single solve), Tsit5.
+AUTO = "auto"
+NAMES = (AUTO, *SOLVERS)
+
 
 class RESULTS(dfx.RESULTS):
     """diffrax's result codes, and the outcomes chaindiff adds to them."""
@@ -44,9 +49,10 @@ class Solver(eqx.Module):
     """How to integrate the chain: a diffrax solver, tolerances and a step budget.
 
     **Arguments:**
-    - `name`: one of `SOLVERS` ("tsit5" default: the cheapest at equal accuracy in
-      benchmarks/work_precision.py; "kvaerno5" is implicit, for stiff
-      chains such as folding series springs).
+    - `name`: "auto" (default) or one of `SOLVERS`. "auto" is Tsit5 (the cheapest at
+      equal accuracy in benchmarks/work_precision.py), and sweeps and critical-rate
+      searches solve the stages that reach Tsit5's step budget (slow, stiff rates)
+      again with the implicit Kvaerno5 (`_stiffness`). A named solver is always used.
     - `rtol`, `atol`: PID step-size controller tolerances (atol in mm).
     - `max_steps`: step budget of one solve; reaching it is reported as an error.
     - `event_tol`: tolerance (s) of the Newton root find that locates threshold
@@ -55,15 +61,15 @@ class Solver(eqx.Module):
 
     # Tolerances are (numpy) arrays, so a new tolerance does not recompile; the
     # solver's name and step budget fix the compiled program and are static.
-    name: str = eqx.field(static=True, default="tsit5")
+    name: str = eqx.field(static=True, default=AUTO)
     rtol: Float[np.ndarray, ""] = eqx.field(default=1e-11, converter=_scalar)
     atol: Float[np.ndarray, ""] = eqx.field(default=1e-13, converter=_scalar)
     max_steps: int = eqx.field(static=True, default=16384)
     event_tol: Float[np.ndarray, ""] = eqx.field(default=1e-12, converter=_scalar)
 
     def __check_init__(self):
-        if self.name not in SOLVERS:
-            raise ValueError(f"unknown solver {self.name!r}; choose one of {', '.join(SOLVERS)}")
+        if self.name not in NAMES:
+            raise ValueError(f"unknown solver {self.name!r}; choose one of {', '.join(NAMES)}")
         if isinstance(self.rtol, np.ndarray) and not (self.rtol > 0 and self.atol > 0):
             raise ValueError("rtol and atol must be positive")
         if not (isinstance(self.max_steps, int) and self.max_steps > 0):
@@ -80,7 +86,7 @@ class Solver(eqx.Module):
             # rejected over and over (a slow stage: 48679 steps, against 380).
             tol = 100 * _resolvable(self.rtol), 100 * _resolvable(self.atol)
             return dfx.Kvaerno5(root_finder=dfx.VeryChord(rtol=tol[0], atol=tol[1]))
-        return SOLVERS[self.name]()
+        return SOLVERS.get(self.name, dfx.Tsit5)()
 
     def controller(self) -> dfx.PIDController:
         # A PI controller: at low rates the explicit step is held at its stability
@@ -109,7 +115,7 @@ class Solver(eqx.Module):
         h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
         d2 = rms(field(t0 + h0, y0 + h0 * f0, args) - f0) / h0
         d = jnp.maximum(d1, d2)
-        order = ERROR_ORDER[self.name]
+        order = ERROR_ORDER.get(self.name, 5)
         h1 = jnp.where(d <= 1e-15, jnp.maximum(1e-6, 1e-3 * h0), (0.01 / jnp.where(d <= 1e-15, 1.0, d)) ** (1 / order))
         return jax.lax.stop_gradient(jnp.minimum(100 * h0, h1))
 
@@ -149,7 +155,7 @@ def result_message(result) -> str:
 # 12-16 ms per 1000 rates; "default" gives ~1e-11 at ~3 ms; "precise" is the reference
 # setting of the tests (~1e-13, about twice the default's cost).
 ACCURACY = {
-    "fast": Solver(name="tsit5", rtol=1e-6, atol=1e-8),
+    "fast": Solver(rtol=1e-6, atol=1e-8),
     "default": Solver(),
-    "precise": Solver(name="tsit5", rtol=1e-13, atol=1e-15),
+    "precise": Solver(rtol=1e-13, atol=1e-15),
 }

@@ -25,6 +25,7 @@ from ._sharding import padded_size, sharded_map
 from ._solver import RESULTS, Solver, _resolvable, result_message
 from ._stage import Crossing, first_crossing, law_range_message
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
+from ._stiffness import fallback, first_choice, reached_budget
 from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
@@ -77,6 +78,8 @@ class Sweep:
       of its own threshold when the winner crossed: a near tie that the solver's
       error could decide either way (the rate is within about that of a critical
       rate). The winner is still reported; trust it only with a tighter solver.
+    - `implicit`: where the solver is "auto", the rates whose stage was too stiff for
+      Tsit5's step budget and was solved with Kvaerno5 (`_stiffness`).
     """
 
     initial_state: str
@@ -88,6 +91,7 @@ class Sweep:
     result: list[str]
     ambiguous: np.ndarray
     reason: list[str] = field(default_factory=list)
+    implicit: np.ndarray | None = None
 
 
 def sweep(
@@ -148,10 +152,11 @@ def sweep(
     code = np.empty(speeds.size, int)
     runner_up = np.empty(speeds.size)
     p_end = np.empty((speeds.size, chain.n))
+    implicit = np.empty(speeds.size, bool)
     bar = _Progress(len(chunks), speeds.size) if show else None
     for done, (k, out) in enumerate(results, 1):
         idx = chunks[k]
-        for target, values in zip((winner, time_, ok, code, runner_up, p_end), out):
+        for target, values in zip((winner, time_, ok, code, runner_up, p_end, implicit), out):
             target[idx] = values[: idx.size]
         if bar is not None:
             bar.update(done)
@@ -171,6 +176,7 @@ def sweep(
             "" if good else failure_reason(chain, int(c), p, d * v, t)
             for good, c, p, v, t in zip(ok, code, p_end, speeds, time_)
         ],
+        implicit=implicit,
     )
 
 
@@ -189,14 +195,15 @@ def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
     """Winner, crossing time, ok, result code and the runner-up's distance (numpy,
     shape `(size,)`) for one batch of speeds, over every device of this process."""
     m = batch.size
-    crossing = crossings(
+    crossing, implicit = _crossings(
         chain, np.broadcast_to(y0, (m, *np.shape(y0))), np.broadcast_to(mask, (m, chain.n)), batch,
         np.full(m, int(direction)), solver,
     )  # fmt: skip
     dist = np.sort(crossing.distances, axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(m, np.inf)
     p_end = np.asarray(jax.vmap(chain.phase_coordinates)(crossing.y))
-    return crossing.winner, crossing.time, crossing.ok, np.asarray(crossing.result._value), runner_up, p_end
+    code = np.asarray(crossing.result._value)
+    return crossing.winner, crossing.time, crossing.ok, code, runner_up, p_end, implicit
 
 
 def crossings(
@@ -209,7 +216,15 @@ def crossings(
 
     `chain` is the chain of every member, or where `batched` one chain per member
     (every array of it with the leading axis m, e.g. drawn by `jax.vmap`); `extrema`
-    are its extrema (default `chain.extrema()`), batched likewise."""
+    are its extrema (default `chain.extrema()`), batched likewise.
+
+    A `solver` named "auto" is Tsit5, and the members that reach its step budget (slow,
+    stiff stages) are solved again with Kvaerno5 (`_stiffness`)."""
+    return _crossings(chain, y0, mask, speeds, direction, solver, extrema, batched)[0]
+
+
+def _crossings(chain, y0, mask, speeds, direction, solver, extrema=None, batched=False):
+    """`crossings`, and which members were solved again implicitly (numpy `(m,)`)."""
     m = len(speeds)
     if extrema is None:
         extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
@@ -217,13 +232,33 @@ def crossings(
         chain, extrema = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (m, *np.shape(x))), (chain, extrema))
     leaves, treedef = jax.tree.flatten((chain, extrema))
     args = [np.asarray(y0, float), np.asarray(mask, bool), np.asarray(speeds, float), np.asarray(direction, int)]
+    members = [np.asarray(x) for x in leaves] + args
     k = len(leaves)
 
-    def call(*a):
-        chains, ext = jax.tree.unflatten(treedef, a[:k])
-        return _sweep_batch(chains, ext, *a[k:], solver)
+    def solve(solver, members):
+        def call(*a):
+            chains, ext = jax.tree.unflatten(treedef, a[:k])
+            return _sweep_batch(chains, ext, *a[k:], solver)
 
-    return sharded_map(call, *[np.asarray(x) for x in leaves], *args)
+        return sharded_map(call, *members)
+
+    out = solve(first_choice(solver), members)
+    implicit = fallback(solver)
+    stuck = np.flatnonzero(reached_budget(out.result)) if implicit is not None else np.zeros(0, int)
+    if len(stuck):
+        # the stuck members only, padded with the last of them to a few batch shapes
+        # (implicit steps run one member at a time: each padded member costs a solve)
+        size = min(padded_size(bucket(len(stuck), least=8)), m)
+        idx = np.concatenate([stuck, np.full(size - len(stuck), stuck[-1])])
+        again = solve(implicit, [x[idx] for x in members])
+        out = jax.tree.map(lambda a, b: _with_rows(a, stuck, b[: len(stuck)]), out, again)
+    return out, np.isin(np.arange(m), stuck)
+
+
+def _with_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a[rows] = values
+    return a
 
 
 def crossings_by_speed(

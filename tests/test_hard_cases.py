@@ -301,7 +301,9 @@ SLOW = cd.Solver(max_steps=65536)
 def test_stable_intermediate_at_a_thousandth_of_a_millimetre_per_second(trilinear_pair):
     """At 1e-3 mm/s element 1 creeps through "s0" for ~1665 s. Measured: t1 and t2 to
     7e-11 and 3.5e-10 (simulate), the sweep's crossing time to 9e-13. The default
-    step budget is too small for explicit tsit5 and is reported, never misclassified."""
+    step budget is too small for explicit tsit5: named, it is reported, never
+    misclassified; the default solver ("auto") solves the stage again implicitly
+    (Kvaerno5), to the exact time within 1e-8 as `test_implicit_solver_...` below."""
     t1, t2 = _slow_times(1e-3)
     sim = cd.simulate(trilinear_pair, cd.Schedule.constant(1e-3, 5000.0), solver=SLOW, samples=11)
     assert sim.states == ["00", "s0", "10"]
@@ -309,8 +311,11 @@ def test_stable_intermediate_at_a_thousandth_of_a_millimetre_per_second(trilinea
     swept = cd.sweep(trilinear_pair, [1e-3], "extend", solver=SLOW)
     assert swept.ok.all() and list(swept.element) == [1]
     np.testing.assert_allclose(swept.time, [t1], rtol=1e-10)
+    named = cd.sweep(trilinear_pair, [1e-3], "extend", solver=cd.Solver(name="tsit5"))
+    assert not named.ok[0] and named.element[0] == 0 and named.result[0] == "max_steps_reached"
     default = cd.sweep(trilinear_pair, [1e-3], "extend")
-    assert not default.ok[0] and default.element[0] == 0 and default.result[0] == "max_steps_reached"
+    assert default.ok[0] and default.implicit[0] and default.element[0] == 1
+    np.testing.assert_allclose(default.time, [t1], rtol=1e-8)
 
 
 def test_implicit_solver_handles_slow_stiff_stages(trilinear_pair):

@@ -33,8 +33,11 @@ def test_contraction_sweep_from_an_explicit_start(trilinear_pair):
 
 
 def test_failed_members_are_masked_not_classified(trilinear_pair):
-    result = cd.sweep(trilinear_pair, [0.01, 50.0], "extend", solver=cd.Solver(max_steps=400))
-    assert list(result.ok) == [False, True]  # the slow rate needs more than 400 steps
+    # A named explicit solver is held to its budget: the slow rate needs more than
+    # 400 Tsit5 steps (the default "auto" would re-solve it implicitly).
+    solver = cd.Solver(name="tsit5", max_steps=400)
+    result = cd.sweep(trilinear_pair, [0.01, 50.0], "extend", solver=solver)
+    assert list(result.ok) == [False, True]
     assert result.element[0] == 0 and result.next_state[0] == ""
     assert result.result[0] == "max_steps_reached"
     assert result.element[1] == 2

@@ -1,0 +1,68 @@
+"""Slow, stiff stages with the default solver ("auto", `chaindiff._stiffness`): the
+members of a batch that reach Tsit5's step budget are solved again with Kvaerno5, so a
+sweep down to 1e-4 f_max/c answers, and agrees with an independent stiff solver
+(scipy's Radau with the exact Jacobian, a terminal event per element)."""
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import chaindiff as cd
+from chaindiff._scene import load_scene
+
+DESIGNED = Path(__file__).parent / "data" / "four_element_designed.yaml"
+
+
+@pytest.fixture(scope="module")
+def quintic_four():
+    """The designed four-element quintic chain (c = 0.015 N s/mm, f_max/c = 17 mm/s)."""
+    return load_scene(DESIGNED).chain
+
+
+def radau_crossing(chain, speed):
+    """Extension from rest at `speed` mm/s to the first element at its eps_max: (winner
+    1-based, time s), by scipy's Radau at rtol 1e-10 with the exact Jacobian."""
+    field = jax.jit(lambda y: chain.vector_field(0.0, y, speed))
+    jac = jax.jit(jax.jacfwd(field))
+    e_max = np.asarray(chain.extrema().eps_max)
+    events = []
+    for i in range(chain.n):
+        event = lambda t, y, i=i: e_max[i] - y[i]  # noqa: E731
+        event.terminal, event.direction = True, -1
+        events.append(event)
+    sol = solve_ivp(
+        lambda t, y: np.asarray(field(y)), (0.0, 1e7), np.zeros(chain.n), method="Radau",
+        jac=lambda t, y: np.asarray(jac(y)), events=events, rtol=1e-10, atol=1e-12,
+    )  # fmt: skip
+    fired = [i for i, t in enumerate(sol.t_events) if t.size]
+    assert len(fired) == 1
+    return fired[0] + 1, float(sol.t_events[fired[0]][0])
+
+
+def test_slow_stages_are_solved_implicitly_and_agree_with_a_stiff_reference(quintic_four):
+    """At 1e-4 and 3e-4 f_max/c the stage lasts hours of model time (4000 s and more):
+    Tsit5 reaches its budget, Kvaerno5 answers. Its crossing time agrees with Radau's to
+    1e-7 relative (the default rtol is 1e-11; the reference's own error is ~1e-9, and
+    the event is located on the dense interpolant), with the same winner. A fast rate
+    in the same sweep stays explicit."""
+    f_max_over_c = float(np.min(quintic_four.extrema().f_max)) / float(np.min(quintic_four.damping))
+    speeds = np.array([1e-4, 3e-4]) * f_max_over_c
+    swept = cd.sweep(quintic_four, [*speeds, 30.0], "extend")
+    assert swept.ok.all()
+    np.testing.assert_array_equal(swept.implicit, [True, True, False])
+    for k, v in enumerate(speeds):
+        winner, t = radau_crossing(quintic_four, v)
+        assert swept.element[k] == winner
+        np.testing.assert_allclose(swept.time[k], t, rtol=1e-7)
+
+
+def test_a_named_explicit_solver_keeps_its_limit(quintic_four):
+    """The choice is chaindiff's only where the solver is "auto": a scene that names
+    Tsit5 gets Tsit5, and its step budget is reported as such."""
+    swept = cd.sweep(quintic_four, [0.0017], "extend", solver=cd.Solver(name="tsit5"))
+    assert not swept.ok[0]
+    assert "max_steps" in swept.reason[0]
+    assert not swept.implicit[0]
