@@ -28,6 +28,7 @@ from ._simulate import Simulation, ramp_term, simulate
 from ._solver import RESULTS, Solver, result_message
 from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard
 from ._start import Handoff, next_state, stage_candidates, state_string
+from ._stiffness import solve_stiff_again
 
 
 class PlanError(ChainDiffError):
@@ -211,8 +212,11 @@ class StageRunner:
         with a motor ramp, ramping there from the rate `v_from` the motor had."""
         rate = direction * choose_rate(interval)
         ramp = None if self.ramp == 0 else (jnp.asarray(float(v_from)), jnp.asarray(self.ramp))
-        t, y, ok, result = complete_stage(
-            self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, self.solver, ramp
+        t, y, ok, result = solve_stiff_again(
+            lambda chosen: complete_stage(
+                self.chain, start.y, jnp.asarray(rate), jnp.asarray(element - 1), direction, chosen, ramp
+            ),
+            self.solver,
         )
         state = state_string(start.phases)
         if not bool(ok):

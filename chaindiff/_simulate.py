@@ -29,6 +29,7 @@ from ._schedule import Schedule
 from ._solver import RESULTS, Solver, result_message
 from ._stage import edge_offset, guarded, law_range_message, outcome, range_guard
 from ._start import check_default_contraction_start, state_string
+from ._stiffness import solve_stiff_again
 
 MAX_TRANSITIONS = 10_000
 
@@ -154,8 +155,9 @@ def simulate(
     The default start follows MODEL.md: rest at e = 0 if the first non-zero rate
     extends, rest in 1...1 at zero force if it contracts.
 
-    `samples` uniform output times, plus the state at every transition. Raises
-    `SolverError` if a solve fails.
+    `samples` uniform output times, plus the state at every transition. With the
+    default solver ("auto"), a piece that reaches Tsit5's step budget (a slow, stiff
+    one) is solved again with Kvaerno5. Raises `SolverError` if a solve fails.
     """
     if initial is None:
         first = next((seg.rate for seg in schedule.segments if seg.rate != 0), 1.0)
@@ -184,16 +186,9 @@ def simulate(
         if schedule.ramp > 0:
             ramp = (jnp.asarray(v_from), jnp.asarray(piece.t_start), jnp.asarray(schedule.ramp))
         while True:
-            ts, ys, t_end, y_end, j, event, ok, result = _solve_piece(
-                chain,
-                y,
-                jnp.asarray(t),
-                jnp.asarray(piece.t_end),
-                jnp.asarray(piece.rate),
-                jnp.asarray(phase),
-                grid,
-                solver,
-                ramp,
+            args = (chain, y, jnp.asarray(t), jnp.asarray(piece.t_end), jnp.asarray(piece.rate), jnp.asarray(phase))
+            ts, ys, t_end, y_end, j, event, ok, result = solve_stiff_again(
+                lambda chosen, a=args, r=ramp: _solve_piece(*a, grid, chosen, r), solver
             )
             ts, ys = np.asarray(ts), np.asarray(ys)
             if not bool(ok):

@@ -50,3 +50,14 @@ def reached_budget(result) -> np.ndarray:
     """Which members' result codes (numpy, or a `RESULTS` holding them) say the solve
     reached its step budget: a boolean mask."""
     return np.asarray(getattr(result, "_value", result)) == _MAX_STEPS
+
+
+def solve_stiff_again(solve, solver):
+    """`solve(first_choice(solver))`, and where its result (the last of what it returns)
+    reached the step budget and `solver` is "auto", `solve(fallback(solver))` instead:
+    for one solve at a time (a simulation's pieces, a plan's stages)."""
+    out = solve(first_choice(solver))
+    again = fallback(solver)
+    if again is not None and reached_budget(out[-1]).any():
+        out = solve(again)
+    return out

@@ -20,7 +20,9 @@ compiled instead of compiling them at the same time (demo 2 of the design tool,
 cold: the checks before its loop 86 s -> 65 s, one run each). Workers run on the CPU in the
 parent's float precision; results equal the in-process sweep's (tests/test_workers.py).
 Workers are started with "spawn", which re-imports the main script: as with any
-multiprocessing pool, keep a script's work under `if __name__ == "__main__":`.
+multiprocessing pool, keep a script's work under `if __name__ == "__main__":`. A
+script without it would start a pool inside each worker; `Workers` refuses that in
+the worker, and the parent's error says what is missing.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import hashlib
 import multiprocessing
 import os
 import pickle
+import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -52,6 +55,11 @@ class Workers:
     def __init__(self, count: int | None = None):
         import jax
 
+        if _importing_main():
+            # this is a worker re-importing the parent's script (spawn), and the script
+            # starts a pool at import: the parent reports it (`_broken`)
+            raise ChainDiffError(_NO_MAIN_GUARD.format(script=_main_script()))
+
         cores = available_cores()
         count = len(cores) if count is None else int(count)
         if count < 1:
@@ -61,13 +69,16 @@ class Workers:
         slots = ctx.Queue()
         for k in range(count):
             slots.put(cores[k] if pin else None)
+        self._started = ctx.Event()  # set by the first worker that starts
         x64 = bool(jax.config.jax_enable_x64)
         cache = bool(jax.config.jax_compilation_cache_dir)  # workers keep the parent's choice
         self.count = count
         self.pinned = pin
         self._closed = False
         self._first = True
-        self._pool = ProcessPoolExecutor(count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64, cache))
+        self._pool = ProcessPoolExecutor(
+            count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64, cache, self._started)
+        )
 
     def run(self, fn, shared, batches):
         """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
@@ -101,12 +112,22 @@ class Workers:
                 for future in done:
                     yield futures[future], future.result()
         except BrokenProcessPool as err:
-            raise ChainDiffError(
-                f"a worker process died ({err}); it may have run out of memory: use fewer workers or smaller chunks"
-            ) from err
+            raise self._broken(err) from err
         finally:
             for future in futures:
                 future.cancel()
+
+    def _broken(self, err) -> ChainDiffError:
+        """The error for a pool whose process died: one that never started (it failed
+        while re-importing the main script), or one that died at work."""
+        if not self._started.is_set():
+            script = _main_script()
+            if script is not None:
+                return ChainDiffError(_NO_MAIN_GUARD.format(script=script))
+            return ChainDiffError(f"the worker processes failed to start ({err}); see the errors they printed above")
+        return ChainDiffError(
+            f"a worker process died ({err}); it may have run out of memory: use fewer workers or smaller chunks"
+        )
 
     def close(self) -> None:
         """Stop the workers (pending tasks are cancelled)."""
@@ -118,6 +139,26 @@ class Workers:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+_NO_MAIN_GUARD = (
+    "the worker processes could not start: each one re-imports the main script "
+    "({script}), and the script starts its work (a Workers pool) at import. Put the "
+    "script's work under `if __name__ == \"__main__\":` (multiprocessing's spawn start "
+    "method, which Workers uses, requires it)"
+)
+
+
+def _importing_main() -> bool:
+    """Whether this process is a spawned worker still importing its parent's main
+    module (multiprocessing's own test, `spawn._check_not_importing_main`)."""
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
+def _main_script() -> str | None:
+    """The file of the main module, where it is a script (not a REPL or `-c`)."""
+    path = getattr(sys.modules.get("__main__"), "__file__", None)
+    return os.path.basename(path) if path else None
 
 
 def _cache_on() -> bool:
@@ -136,9 +177,11 @@ def run_tasks(workers: Workers | None, fn, shared: tuple, items):
             yield k, fn(*shared, item)
 
 
-def _start_worker(slots, x64: bool, cache: bool = False) -> None:
+def _start_worker(slots, x64: bool, cache: bool = False, started=None) -> None:
     """Pin this worker to its core and configure JAX, before JAX makes its CPU client
     (whose thread pool is sized by the cores the process may use)."""
+    if started is not None:
+        started.set()
     core = slots.get()
     if core is not None:
         # Every thread of the process (sched_setaffinity(0) pins only the calling one),

@@ -66,3 +66,46 @@ def test_a_named_explicit_solver_keeps_its_limit(quintic_four):
     assert not swept.ok[0]
     assert "max_steps" in swept.reason[0]
     assert not swept.implicit[0]
+
+
+def graded_chain(n):
+    """n quintic elements, f_max rising from 0.30 N with growing gaps (the quasi-steady
+    design rule), |f_min| = f_max, eps_max = 2 mm, eps_min = 6 mm, c = 0.015 N s/mm."""
+    f = 0.30 + 0.02 * np.arange(n) + 0.004 * np.arange(n) ** 2
+    return cd.Chain([cd.polynomial_with_extrema(2.0, fi, 6.0, -fi) for fi in f], 0.015)
+
+
+def f_max_over_c(chain):
+    return float(np.min(chain.extrema().f_max)) / float(np.min(chain.damping))
+
+
+@pytest.mark.parametrize("n", [4, 32])
+def test_both_ends_of_the_rate_range_answer_for_four_and_thirty_two_elements(n):
+    """|v| = 1e-4 and 1e4 f_max/c (the weakest element's f_max over the smallest
+    damping): the slow end is stiff (solved implicitly), the fast end is a snap of
+    the driven element in about eps_max / |v|. Winner and crossing time against Radau
+    (rtol 1e-10) to 1e-7, as above."""
+    chain = graded_chain(n)
+    speeds = np.array([1e-4, 1e4]) * f_max_over_c(chain)
+    swept = cd.sweep(chain, speeds, "extend")
+    assert swept.ok.all(), swept.reason
+    np.testing.assert_array_equal(swept.implicit, [True, False])
+    for k, v in enumerate(speeds):
+        winner, t = radau_crossing(chain, v)
+        assert swept.element[k] == winner
+        np.testing.assert_allclose(swept.time[k], t, rtol=1e-7)
+    assert swept.element[1] == n  # the driven end snaps first when damping dominates
+
+
+def test_a_slow_simulation_switches_to_the_implicit_solver(quintic_four):
+    """`simulate` at 1e-4 f_max/c: a named Tsit5 stops at its step budget, the default
+    re-solves the piece with Kvaerno5; its first transition is the stage's crossing
+    (Radau, 1e-7 as above)."""
+    v = 1e-4 * f_max_over_c(quintic_four)
+    winner, t = radau_crossing(quintic_four, v)
+    schedule = cd.Schedule.constant(v, 1.02 * t)
+    with pytest.raises(cd.SolverError, match="max_steps"):
+        cd.simulate(quintic_four, schedule, solver=cd.Solver(name="tsit5"), samples=11)
+    sim = cd.simulate(quintic_four, schedule, samples=11)
+    assert sim.transitions[0].element == winner and sim.transitions[0].before == "0"
+    np.testing.assert_allclose(sim.transitions[0].time, t, rtol=1e-7)

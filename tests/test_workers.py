@@ -58,3 +58,24 @@ def test_a_closed_pool_or_no_workers_is_refused(quintic_pair):
     pool.close()
     with pytest.raises(cd.ChainDiffError, match="closed"):
         cd.sweep(quintic_pair, [10.0, 20.0], workers=pool)
+
+
+def test_a_script_without_a_main_guard_is_told_what_is_missing(tmp_path):
+    # Workers spawn processes that re-import the main script; without the guard each
+    # would start a pool of its own at import. The parent must say so, not blame memory.
+    import subprocess
+    import sys
+
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import chaindiff as cd\n"
+        f"chain = cd.load_scene({str(CONFIGS / 'three_element.yaml')!r}).chain\n"
+        "with cd.Workers(1) as workers:\n"
+        "    cd.sweep(chain, [10.0, 20.0], workers=workers, progress=False)\n"
+    )
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0
+    last = run.stderr.strip().splitlines()[-1]
+    assert last.startswith("chaindiff._errors.ChainDiffError") or "ChainDiffError" in last
+    assert "unguarded.py" in last and 'if __name__ == "__main__":' in last
+    assert "out of memory" not in run.stderr
