@@ -9,9 +9,17 @@ for the quintic pair (paper_two_element_poly.yaml), a chaindiff solve at rtol 1e
 repeats after a warm-up (compilation reported apart). scipy's sweep is timed on 100
 of the 1000 rates (its cost per rate does not depend on the batch) and scaled.
 
-    python benchmarks/work_precision.py [--quick]
+The slow-rate panel (`--slow`): a sweep of 40 rates log-spaced over 0.001-1 mm/s on
+the quintic pair, where the stages are stiff (they last about 4 to 4000 s against a
+relaxation time c / k0 of 0.03-0.05 s): chaindiff's default `auto` (Tsit5, and
+Kvaerno5 for the rates that reach Tsit5's step budget), Tsit5 with a budget of 10^6
+steps, and Kvaerno5, against scipy's LSODA and Radau in a loop; crossing times against
+Radau at rtol 1e-12.
 
-Writes benchmarks/out/work_precision.csv and work_precision.png.
+    python benchmarks/work_precision.py [--quick] [--slow]
+
+Writes benchmarks/out/work_precision.csv and work_precision.png (with `--slow`,
+work_precision_slow.csv and work_precision_slow.png).
 """
 
 from __future__ import annotations
@@ -164,7 +172,68 @@ def plot(rows, n_rates):
     fig.savefig(OUT / "work_precision.png", dpi=110)
 
 
+def slow_panel(quick: bool):
+    """Work against precision of a sweep at slow (stiff) rates: see the docstring."""
+    OUT.mkdir(parents=True, exist_ok=True)
+    rtols = [1e-4, 1e-7, 1e-10] if quick else [1e-4, 1e-6, 1e-8, 1e-10]
+    chain = cd.load_scene(ROOT / "configs/paper_two_element_poly.yaml").chain
+    rates = np.geomspace(1e-3, 1.0, 40)
+    base = NumpyChain(chain)
+    ref = np.array([base.first_crossing(v, "Radau", 1e-12, 1e-14)[1] for v in rates])
+    rows = []
+
+    def add(tool, method, rtol, times, seconds, compile_s=0.0):
+        ok = np.isfinite(times)
+        err = float(np.max(np.abs(times[ok] / ref[ok] - 1))) if ok.any() else np.nan
+        rows.append(
+            dict(tool=tool, method=method, rtol=rtol, failed=int((~ok).sum()), sweep_error=err, sweep_s=seconds,
+                 compile_s=compile_s)
+        )  # fmt: skip
+        r = rows[-1]
+        print(
+            f"slow {tool:9s} {method:8s} rtol={rtol:.0e}: err {err:.1e} in {seconds:8.3f} s "
+            f"({r['failed']} of {rates.size} failed)",
+            flush=True,
+        )
+
+    for method, max_steps in (("auto", 16384), ("tsit5", 1_000_000), ("kvaerno5", 16384)):
+        for rtol in rtols:
+            solver = cd.Solver(name=method, rtol=rtol, atol=rtol * 1e-2, max_steps=max_steps)
+
+            def run(s=solver):
+                swept = cd.sweep(chain, rates, solver=s, progress=False)
+                return np.where(swept.ok, swept.time, np.nan)
+
+            times, seconds, compile_s = best_of(run, repeats=1)
+            add("chaindiff", method, rtol, times, seconds, compile_s)
+    for method in ("LSODA", "Radau"):
+        for rtol in rtols:
+            t0 = time.perf_counter()
+            times = np.array([base.first_crossing(v, method, rtol, rtol * 1e-2)[1] for v in rates])
+            add("scipy", method, rtol, times, time.perf_counter() - t0)
+    with open(OUT / "work_precision_slow.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for tool, method in sorted({(r["tool"], r["method"]) for r in rows}):
+        sel = [r for r in rows if r["tool"] == tool and r["method"] == method and not r["failed"]]
+        style = "o-" if tool == "chaindiff" else "s--"
+        ax.loglog([r["sweep_s"] for r in sel], [max(r["sweep_error"], 1e-16) for r in sel], style,
+                  label=f"{tool} {method}", ms=4)  # fmt: skip
+    ax.set_title(f"quintic pair: sweep of {rates.size} slow rates (0.001-1 mm/s)")
+    ax.set_xlabel("wall time (s, after compilation)")
+    ax.set_ylabel("relative error of the crossing time")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(OUT / "work_precision_slow.png", dpi=110)
+    print(f"wrote {OUT / 'work_precision_slow.csv'} and .png")
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true")
-    main(parser.parse_args().quick)
+    parser.add_argument("--slow", action="store_true", help="the slow-rate panel only")
+    args = parser.parse_args()
+    slow_panel(args.quick) if args.slow else main(args.quick)
