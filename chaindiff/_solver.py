@@ -26,8 +26,8 @@ SOLVERS = {
 # The order of each solver's local error estimate, as diffrax's step control uses it.
 ERROR_ORDER = {"tsit5": 5, "dopri5": 5, "dopri8": 8, "kvaerno5": 5}
 
-# The default: Tsit5, and Kvaerno5 for the stages that reach Tsit5's step budget
-# (`_stiffness`); where nothing chooses (a single solve), Tsit5.
+# The default: Tsit5, and Kvaerno5 for the stages that fail with Tsit5 as stiff stages
+# do (`_stiffness`); where nothing chooses (a single solve), Tsit5.
 AUTO = "auto"
 NAMES = (AUTO, *SOLVERS)
 
@@ -51,8 +51,8 @@ class Solver(eqx.Module):
     **Arguments:**
     - `name`: "auto" (default) or one of `SOLVERS`. "auto" is Tsit5 (the cheapest at
       equal accuracy in benchmarks/work_precision.py), and sweeps and critical-rate
-      searches solve the stages that reach Tsit5's step budget (slow, stiff rates)
-      again with the implicit Kvaerno5 (`_stiffness`). A named solver is always used.
+      searches, simulations and plans solve the stages that fail with Tsit5 as stiff
+      stages do (the step budget reached: slow rates) again with the implicit Kvaerno5 (`_stiffness`). A named solver is always used.
     - `rtol`, `atol`: PID step-size controller tolerances (atol in mm).
     - `max_steps`: step budget of one solve; reaching it is reported as an error.
     - `event_tol`: tolerance (s) of the Newton root find that locates threshold

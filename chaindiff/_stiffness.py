@@ -7,9 +7,10 @@ the explicit step count grows as 1 / |v|, and at slow enough rates it exceeds an
 budget, while an implicit method's steps follow the slow quasi-static solution.
 
 A solver named "auto" (the default `Solver`) is Tsit5 first (`first_choice`), and the
-members of a batch that reach Tsit5's step budget are solved again with the implicit
-Kvaerno5 (`fallback`), as LSODA detects stiffness from the solve itself rather than
-from a model of it. Callers sort rates into batches by speed (sweeps, critical-rate
+members of a batch that fail with it as stiff stages do (its step budget reached, or
+the event's root find defeated by steps at the stability limit: `failed_as_stiff`)
+are solved again with the implicit Kvaerno5 (`fallback`), as LSODA detects stiffness
+from the solve itself rather than from a model of it. Callers sort rates into batches by speed (sweeps, critical-rate
 searches), so a batch is all fast or all slow, and a sweep of fast rates never pays
 for an implicit solve. A solver that the scene or the caller names is kept.
 
@@ -31,7 +32,15 @@ import numpy as np
 from ._solver import AUTO, RESULTS
 
 EXPLICIT, IMPLICIT = "tsit5", "kvaerno5"
-_MAX_STEPS = int(RESULTS.max_steps_reached._value)
+# How an explicit solve of a stiff stage fails: the step budget runs out, or steps held
+# at the stability limit make the dense interpolant too rough for the event's root find
+# (measured: Tsit5 at rtol 1e-4 on the quintic pair at 0.001-0.002 mm/s), or blow up.
+# Not among them: leaving a law's valid range, or a stage that never crosses (physics).
+STIFF_FAILURES = tuple(
+    int(getattr(RESULTS, name)._value)
+    for name in ("max_steps_reached", "max_steps_rejected", "nonlinear_max_steps_reached", "nonlinear_divergence",
+                 "nonfinite")
+)  # fmt: skip
 
 
 def first_choice(solver):
@@ -40,24 +49,24 @@ def first_choice(solver):
 
 
 def fallback(solver):
-    """The solver for the members that `first_choice` left at its step budget:
+    """The solver for the members that failed with `first_choice` as stiff stages do:
     Kvaerno5 (same tolerances and budget) for "auto", else None (a named solver's
     failure is reported as it is)."""
     return dataclasses.replace(solver, name=IMPLICIT) if solver.name == AUTO else None
 
 
-def reached_budget(result) -> np.ndarray:
-    """Which members' result codes (numpy, or a `RESULTS` holding them) say the solve
-    reached its step budget: a boolean mask."""
-    return np.asarray(getattr(result, "_value", result)) == _MAX_STEPS
+def failed_as_stiff(result) -> np.ndarray:
+    """Which members' result codes (numpy, or a `RESULTS` holding them) are failures
+    that a stiff stage gives an explicit method (`STIFF_FAILURES`): a boolean mask."""
+    return np.isin(np.asarray(getattr(result, "_value", result)), STIFF_FAILURES)
 
 
 def solve_stiff_again(solve, solver):
     """`solve(first_choice(solver))`, and where its result (the last of what it returns)
-    reached the step budget and `solver` is "auto", `solve(fallback(solver))` instead:
-    for one solve at a time (a simulation's pieces, a plan's stages)."""
+    failed as a stiff stage does and `solver` is "auto", `solve(fallback(solver))`
+    instead: for one solve at a time (a simulation's pieces, a plan's stages)."""
     out = solve(first_choice(solver))
     again = fallback(solver)
-    if again is not None and reached_budget(out[-1]).any():
+    if again is not None and failed_as_stiff(out[-1]).any():
         out = solve(again)
     return out

@@ -25,7 +25,7 @@ from ._sharding import padded_size, sharded_map
 from ._solver import RESULTS, Solver, _resolvable, result_message
 from ._stage import Crossing, first_crossing, law_range_message
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
-from ._stiffness import fallback, first_choice, reached_budget
+from ._stiffness import failed_as_stiff, fallback, first_choice
 from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
@@ -218,8 +218,8 @@ def crossings(
     (every array of it with the leading axis m, e.g. drawn by `jax.vmap`); `extrema`
     are its extrema (default `chain.extrema()`), batched likewise.
 
-    A `solver` named "auto" is Tsit5, and the members that reach its step budget (slow,
-    stiff stages) are solved again with Kvaerno5 (`_stiffness`)."""
+    A `solver` named "auto" is Tsit5, and the members that fail with it as stiff stages
+    do (`_stiffness.failed_as_stiff`: slow rates) are solved again with Kvaerno5."""
     return _crossings(chain, y0, mask, speeds, direction, solver, extrema, batched)[0]
 
 
@@ -244,7 +244,7 @@ def _crossings(chain, y0, mask, speeds, direction, solver, extrema=None, batched
 
     out = solve(first_choice(solver), members)
     implicit = fallback(solver)
-    stuck = np.flatnonzero(reached_budget(out.result)) if implicit is not None else np.zeros(0, int)
+    stuck = np.flatnonzero(failed_as_stiff(out.result)) if implicit is not None else np.zeros(0, int)
     if len(stuck):
         # the stuck members only, padded with the last of them to a few batch shapes
         # (implicit steps run one member at a time: each padded member costs a solve)

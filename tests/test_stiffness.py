@@ -22,6 +22,12 @@ def quintic_four():
     return load_scene(DESIGNED).chain
 
 
+@pytest.fixture(scope="module")
+def paper_poly():
+    """The paper's quintic pair (configs/paper_two_element_poly.yaml)."""
+    return load_scene(Path(__file__).parents[1] / "configs" / "paper_two_element_poly.yaml").chain
+
+
 def radau_crossing(chain, speed):
     """Extension from rest at `speed` mm/s to the first element at its eps_max: (winner
     1-based, time s), by scipy's Radau at rtol 1e-10 with the exact Jacobian."""
@@ -109,3 +115,19 @@ def test_a_slow_simulation_switches_to_the_implicit_solver(quintic_four):
     sim = cd.simulate(quintic_four, schedule, samples=11)
     assert sim.transitions[0].element == winner and sim.transitions[0].before == "0"
     np.testing.assert_allclose(sim.transitions[0].time, t, rtol=1e-7)
+
+
+def test_an_event_root_find_defeated_by_stiff_steps_falls_back_too(paper_poly):
+    """At rtol 1e-4 and 0.001 mm/s Tsit5 (with budget to spare) reaches the crossing,
+    but its steps at the stability limit leave the event's root find unconverged
+    (`nonlinear_max_steps_reached`); "auto" takes that as stiffness too, and
+    Kvaerno5's crossing agrees with Radau's to the tolerance (3e-4: rtol 1e-4, with
+    the event located on the interpolant)."""
+    loose = dict(rtol=1e-4, atol=1e-6, max_steps=1_000_000)
+    named = cd.sweep(paper_poly, [1e-3], solver=cd.Solver(name="tsit5", **loose), progress=False)
+    assert named.result == ["nonlinear_max_steps_reached"]
+    swept = cd.sweep(paper_poly, [1e-3], solver=cd.Solver(**loose), progress=False)
+    assert swept.ok[0] and swept.implicit[0]
+    winner, t = radau_crossing(paper_poly, 1e-3)
+    assert swept.element[0] == winner
+    np.testing.assert_allclose(swept.time[0], t, rtol=3e-4)
