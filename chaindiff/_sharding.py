@@ -27,8 +27,8 @@ def sharded_map(fn, *batches: np.ndarray):
     leading axis, a multiple of the device count), results gathered into numpy arrays
     of the whole batch (in every process). `fn` returns a PyTree of arrays with the
     batch as their leading axis."""
-    if device_count() == 1:
-        return jax.tree.map(np.asarray, fn(*[jax.numpy.asarray(b) for b in batches]))
+    if device_count() == 1:  # (a jitted `fn` takes numpy arrays as they are)
+        return jax.tree.map(np.asarray, fn(*batches))
     size, d = batches[0].shape[0], device_count()
     order = np.concatenate([np.arange(k, size, d) for k in range(d)])  # interleave
     placed = [shard_batch(np.asarray(b)[order]) for b in batches]

@@ -12,8 +12,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float
 
@@ -144,7 +144,10 @@ def sweep(
     size = size if workers is not None else padded_size(size)
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
-    results = run_tasks(workers, _classify, (chain, y0, jnp.asarray(mask), jnp.asarray(d), solver), batches)
+    # once per sweep, in numpy: every batch reuses them (and workers unpickle them once)
+    extrema = jax.tree.map(np.asarray, chain.extrema())
+    shared = (chain, extrema, np.asarray(y0), np.asarray(mask), int(d), solver)
+    results = run_tasks(workers, _classify, shared, batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
     time_ = np.empty(speeds.size)
@@ -191,19 +194,25 @@ def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float
     return f"{_result_messages()[name]} (|v| = {abs(rate):.6g} mm/s)"
 
 
-def _classify(chain, y0, mask, direction, solver, batch: np.ndarray):
+def _classify(chain, extrema, y0, mask, direction, solver, batch: np.ndarray):
     """Winner, crossing time, ok, result code and the runner-up's distance (numpy,
     shape `(size,)`) for one batch of speeds, over every device of this process."""
     m = batch.size
     crossing, implicit = _crossings(
         chain, np.broadcast_to(y0, (m, *np.shape(y0))), np.broadcast_to(mask, (m, chain.n)), batch,
-        np.full(m, int(direction)), solver,
+        np.full(m, int(direction)), solver, extrema,
     )  # fmt: skip
     dist = np.sort(crossing.distances, axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(m, np.inf)
-    p_end = np.asarray(jax.vmap(chain.phase_coordinates)(crossing.y))
+    p_end = np.asarray(_phase_coordinates(chain, crossing.y))
     code = np.asarray(crossing.result._value)
     return crossing.winner, crossing.time, crossing.ok, code, runner_up, p_end, implicit
+
+
+@eqx.filter_jit
+def _phase_coordinates(chain: Chain, y):
+    """`chain.phase_coordinates` of every row of `y` `(m, state)`: one compiled call."""
+    return jax.vmap(chain.phase_coordinates)(y)
 
 
 def crossings(

@@ -58,7 +58,7 @@ class Workers:
         if _importing_main():
             # this is a worker re-importing the parent's script (spawn), and the script
             # starts a pool at import: the parent reports it (`_broken`)
-            raise ChainDiffError(_NO_MAIN_GUARD.format(script=_main_script()))
+            raise ChainDiffError(_no_main_guard(_main_script()))
 
         cores = available_cores()
         count = len(cores) if count is None else int(count)
@@ -123,7 +123,7 @@ class Workers:
         if not self._started.is_set():
             script = _main_script()
             if script is not None:
-                return ChainDiffError(_NO_MAIN_GUARD.format(script=script))
+                return ChainDiffError(_no_main_guard(script))
             return ChainDiffError(f"the worker processes failed to start ({err}); see the errors they printed above")
         return ChainDiffError(
             f"a worker process died ({err}); it may have run out of memory: use fewer workers or smaller chunks"
@@ -141,12 +141,14 @@ class Workers:
         self.close()
 
 
-_NO_MAIN_GUARD = (
-    "the worker processes could not start: each one re-imports the main script "
-    "({script}), and the script starts its work (a Workers pool) at import. Put the "
-    "script's work under `if __name__ == \"__main__\":` (multiprocessing's spawn start "
-    "method, which Workers uses, requires it)"
-)
+def _no_main_guard(script: str | None) -> str:
+    where = f"the main script ({script})" if script else "the main script"
+    return (
+        f"the worker processes could not start: each one re-imports {where}, and the "
+        "script starts its work (a Workers pool) at import. Put the script's work under "
+        '`if __name__ == "__main__":` (multiprocessing\'s spawn start method, which '
+        "Workers uses, requires it)"
+    )
 
 
 def _importing_main() -> bool:
@@ -156,7 +158,8 @@ def _importing_main() -> bool:
 
 
 def _main_script() -> str | None:
-    """The file of the main module, where it is a script (not a REPL or `-c`)."""
+    """The file name of the main module, where it is a script (not a REPL or `-c`, nor
+    a worker still importing it, whose main module has no file yet)."""
     path = getattr(sys.modules.get("__main__"), "__file__", None)
     return os.path.basename(path) if path else None
 

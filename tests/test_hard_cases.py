@@ -330,22 +330,53 @@ def test_implicit_solver_handles_slow_stiff_stages(trilinear_pair):
 
 @pytest.mark.parametrize("scale", [1.0, 1e-5])
 @pytest.mark.parametrize("direction", [+1, -1])
-def test_rates_from_1e_minus_3_to_1e4_times_the_characteristic_rate(scale, direction):
+def test_rates_from_1e_minus_4_to_1e4_times_the_characteristic_rate(scale, direction):
     """Winners and crossing times against the closed-form linear solution at
-    m * f_max,1/c, m = 1e-3 ... 1e4 (default tsit5). Measured time errors <= 2e-11;
-    asserted 1e-9. At m = 1e-5 the stage needs more steps than the default budget:
-    that must come back as ok False, never as a winner."""
+    m * f_max,1/c, m = 1e-4 ... 1e4 (default solver), with the paper's damping and with
+    1e-5 of it. Measured time errors <= 2e-11; asserted 1e-9. At m = 1e-5 (paper's
+    damping) the stage needs more Tsit5 steps than the default budget: a named Tsit5
+    reports it, never a winner, and the default ("auto") solves it with Kvaerno5,
+    asserted 1e-8 as the other implicit cases. (With 1e-5 of the damping Kvaerno5
+    does not finish that stage within its budget either: docs/development.md.)"""
     c = PAPER_C * scale
     chain = paper_pair(damping=c)
-    multiples = np.array([1e-5, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4])
+    multiples = np.array([1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4])
     rates = multiples * PAPER_F_MAX[0] / c
     swept = cd.sweep(chain, rates, direction)
     k, a = paper_linear(direction)
     ref = [linear_pair_crossing(v, k, a, c) for v in rates]
-    assert _right_or_flagged(swept, [w for w, _ in ref])
-    assert swept.ok[1:].all()
-    np.testing.assert_array_equal(swept.element[1:], [w for w, _ in ref[1:]])
-    np.testing.assert_allclose(swept.time[1:], [t for _, t in ref[1:]], rtol=1e-9)
+    assert swept.ok.all()
+    np.testing.assert_array_equal(swept.element, [w for w, _ in ref])
+    np.testing.assert_allclose(swept.time, [t for _, t in ref], rtol=1e-9)
+    if scale == 1.0:
+        slow = 1e-5 * PAPER_F_MAX[0] / c
+        named = cd.sweep(chain, [slow], direction, solver=cd.Solver(name="tsit5"))
+        assert not named.ok[0] and named.element[0] == 0 and named.result[0] == "max_steps_reached"
+        default = cd.sweep(chain, [slow], direction)
+        assert default.ok[0] and default.implicit[0]
+        winner, t = linear_pair_crossing(slow, k, a, c)
+        assert default.element[0] == winner
+        np.testing.assert_allclose(default.time[0], t, rtol=1e-8)
+
+
+@pytest.mark.parametrize("k1_factor", [1e2, 1e4])
+def test_stiff_phase_one_branches_at_both_ends_of_the_rate_range(k1_factor):
+    """Contraction from rest in 11 on phase-1 branches k1 = 1e2 and 1e4 k0 (relaxation
+    times c / k1 down to 1e-5 s) at 1e-4 and 1e4 f_max,1/c: both answer with the
+    default solver (Tsit5 within its budget: the stage is short, |f_min| / k1), against
+    the closed-form linear solution.
+    The error grows with k1/k0 as in `test_stiff_branches_match_the_closed_form`
+    (2.2e-8 at 1e4 there); asserted 2e-7."""
+    k0 = [f / 2.0 for f in PAPER_F_MAX]
+    k1 = [k1_factor * k for k in k0]
+    chain = cd.Chain([cd.Trilinear(2.0, PAPER_F_MAX[i], 6.0, PAPER_F_MIN[i], k1=k1[i]) for i in range(2)], PAPER_C)
+    rates = np.array([1e-4, 1e4]) * PAPER_F_MAX[0] / PAPER_C
+    swept = cd.sweep(chain, rates, "contract")
+    k, a = paper_linear(-1, k1=k1)
+    ref = [linear_pair_crossing(v, k, a, PAPER_C) for v in rates]
+    assert swept.ok.all(), swept.reason
+    np.testing.assert_array_equal(swept.element, [w for w, _ in ref])
+    np.testing.assert_allclose(swept.time, [t for _, t in ref], rtol=2e-7)
 
 
 # -- 6. a quintic past its working range ----------------------------------------------

@@ -33,14 +33,15 @@ def radau_crossing(chain, speed):
     1-based, time s), by scipy's Radau at rtol 1e-10 with the exact Jacobian."""
     field = jax.jit(lambda y: chain.vector_field(0.0, y, speed))
     jac = jax.jit(jax.jacfwd(field))
+    phase = jax.jit(lambda y: chain.phase_coordinates(y))  # the bistable parts' elongations
     e_max = np.asarray(chain.extrema().eps_max)
     events = []
     for i in range(chain.n):
-        event = lambda t, y, i=i: e_max[i] - y[i]  # noqa: E731
+        event = lambda t, y, i=i: e_max[i] - float(phase(y)[i])  # noqa: E731
         event.terminal, event.direction = True, -1
         events.append(event)
     sol = solve_ivp(
-        lambda t, y: np.asarray(field(y)), (0.0, 1e7), np.zeros(chain.n), method="Radau",
+        lambda t, y: np.asarray(field(y)), (0.0, 1e7), np.zeros(chain.state_size), method="Radau",
         jac=lambda t, y: np.asarray(jac(y)), events=events, rtol=1e-10, atol=1e-12,
     )  # fmt: skip
     fired = [i for i, t in enumerate(sol.t_events) if t.size]
@@ -131,3 +132,20 @@ def test_an_event_root_find_defeated_by_stiff_steps_falls_back_too(paper_poly):
     winner, t = radau_crossing(paper_poly, 1e-3)
     assert swept.element[0] == winner
     np.testing.assert_allclose(swept.time[0], t, rtol=3e-4)
+
+
+def test_folding_series_springs_at_both_ends_of_the_rate_range():
+    """The paper's pair behind series springs below their spinodal stiffness (k_s =
+    0.1 N/mm: both fold, each with an internal state and damping 1e-2 c), at 1e-4 and
+    1e4 f_max/c, against Radau on the same state (1e-7, as above)."""
+    laws = [cd.Trilinear(2.0, f, 6.0, -f) for f in (0.32936, 0.57969)]
+    chain = cd.Chain([cd.Element(law, series_spring=0.1) for law in laws], 0.015)
+    assert chain.fold_index == (0, 1)
+    speeds = np.array([1e-4, 1e4]) * f_max_over_c(chain)
+    swept = cd.sweep(chain, speeds, "extend")
+    assert swept.ok.all(), swept.reason
+    assert swept.implicit[0]
+    for k, v in enumerate(speeds):
+        winner, t = radau_crossing(chain, v)
+        assert swept.element[k] == winner
+        np.testing.assert_allclose(swept.time[k], t, rtol=1e-7)
