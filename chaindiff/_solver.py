@@ -93,11 +93,19 @@ class Solver(eqx.Module):
         return SOLVERS.get(self.name, dfx.Tsit5)()
 
     def controller(self) -> dfx.PIDController:
-        # A PI controller: at low rates the explicit step is held at its stability
-        # limit, where the default integral-only controller keeps rejecting steps;
-        # pcoeff = 0.4, icoeff = 0.3 measured 18 % faster on a 16-element sweep with
-        # the same error (benchmarks/sweep_throughput.py).
-        return dfx.PIDController(rtol=_resolvable(self.rtol), atol=_resolvable(self.atol), pcoeff=0.4, icoeff=0.3)
+        # Explicit: a PI controller. At low rates the explicit step is held at its
+        # stability limit, where the default integral-only controller keeps rejecting
+        # steps; pcoeff = 0.4, icoeff = 0.3 measured 18 % faster on a 16-element sweep
+        # with the same error (benchmarks/sweep_throughput.py).
+        # Implicit: diffrax's integral controller. With the PI one Kvaerno5 took 4-15
+        # times more steps on slow stages (the paper's pair at 1e-5 f_max/c: 237-886
+        # against 55-61) and, with small damping, never finished (16384 steps
+        # reached, depending on the first step), where the integral one took 49-101
+        # (docs/development.md).
+        rtol, atol = _resolvable(self.rtol), _resolvable(self.atol)
+        if self.implicit:
+            return dfx.PIDController(rtol=rtol, atol=atol)
+        return dfx.PIDController(rtol=rtol, atol=atol, pcoeff=0.4, icoeff=0.3)
 
     def initial_step(self, field, t0, y0, args) -> Float[np.ndarray, ""]:
         """The first step (s) to try from `y0`, by Hairer's rule (Hairer, Norsett &

@@ -330,33 +330,28 @@ def test_implicit_solver_handles_slow_stiff_stages(trilinear_pair):
 
 @pytest.mark.parametrize("scale", [1.0, 1e-5])
 @pytest.mark.parametrize("direction", [+1, -1])
-def test_rates_from_1e_minus_4_to_1e4_times_the_characteristic_rate(scale, direction):
+def test_rates_from_1e_minus_5_to_1e4_times_the_characteristic_rate(scale, direction):
     """Winners and crossing times against the closed-form linear solution at
-    m * f_max,1/c, m = 1e-4 ... 1e4 (default solver), with the paper's damping and with
-    1e-5 of it. Measured time errors <= 2e-11; asserted 1e-9. At m = 1e-5 (paper's
-    damping) the stage needs more Tsit5 steps than the default budget: a named Tsit5
+    m * f_max,1/c, m = 1e-5 ... 1e4 (default solver), with the paper's damping and with
+    1e-5 of it. Measured time errors <= 2e-11 where Tsit5 answers, asserted 1e-9. At
+    m = 1e-5 the stage needs more Tsit5 steps than the default budget: a named Tsit5
     reports it, never a winner, and the default ("auto") solves it with Kvaerno5,
-    asserted 1e-8 as the other implicit cases. (With 1e-5 of the damping Kvaerno5
-    does not finish that stage within its budget either: docs/development.md.)"""
+    asserted 1e-8 as the other implicit cases (with 1e-5 of the damping this needed
+    Kvaerno5's own step controller: docs/development.md)."""
     c = PAPER_C * scale
     chain = paper_pair(damping=c)
-    multiples = np.array([1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4])
+    multiples = np.array([1e-5, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1e4])
     rates = multiples * PAPER_F_MAX[0] / c
     swept = cd.sweep(chain, rates, direction)
     k, a = paper_linear(direction)
     ref = [linear_pair_crossing(v, k, a, c) for v in rates]
     assert swept.ok.all()
+    np.testing.assert_array_equal(swept.implicit, multiples < 1e-4)
     np.testing.assert_array_equal(swept.element, [w for w, _ in ref])
-    np.testing.assert_allclose(swept.time, [t for _, t in ref], rtol=1e-9)
-    if scale == 1.0:
-        slow = 1e-5 * PAPER_F_MAX[0] / c
-        named = cd.sweep(chain, [slow], direction, solver=cd.Solver(name="tsit5"))
-        assert not named.ok[0] and named.element[0] == 0 and named.result[0] == "max_steps_reached"
-        default = cd.sweep(chain, [slow], direction)
-        assert default.ok[0] and default.implicit[0]
-        winner, t = linear_pair_crossing(slow, k, a, c)
-        assert default.element[0] == winner
-        np.testing.assert_allclose(default.time[0], t, rtol=1e-8)
+    np.testing.assert_allclose(swept.time[1:], [t for _, t in ref[1:]], rtol=1e-9)
+    np.testing.assert_allclose(swept.time[0], ref[0][1], rtol=1e-8)
+    named = cd.sweep(chain, rates[:1], direction, solver=cd.Solver(name="tsit5"))
+    assert not named.ok[0] and named.element[0] == 0 and named.result[0] == "max_steps_reached"
 
 
 @pytest.mark.parametrize("k1_factor", [1e2, 1e4])
