@@ -22,8 +22,8 @@ Writes benchmarks/out/sweep_baseline.csv and sweep_baseline.md.
 
 from __future__ import annotations
 
-import csv
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -35,9 +35,11 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit, prange  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _tables import write_tables  # noqa: E402
+
 import chaindiff as cd  # noqa: E402
 
-OUT = Path(__file__).resolve().parent / "out"
 N, C, RATES = 16, 0.015, np.linspace(20.0, 32.0, 1000)
 K = 1.0 + 0.2 * np.arange(N) / 15
 EPS_MAX = 1.0 - 1.0 / np.sqrt(3.0)
@@ -197,7 +199,6 @@ def best_of(fn, repeat):
 
 
 def main():
-    OUT.mkdir(parents=True, exist_ok=True)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     chain = cd.Chain([cd.Polynomial([0.0, k, -1.5 * k, 0.5 * k]) for k in K], C)
     assert np.allclose(chain.extrema().eps_max, EPS_MAX, rtol=1e-12)
@@ -237,23 +238,18 @@ def main():
     ]
     for row in rows:
         row["x_threaded_numba"] = row["ms"] / (1e3 * threaded)
-    with open(OUT / "sweep_baseline.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    lines = [
+    caption = (
         f"1000 rates, N = {N} cubic chain, {cores} CPU cores; kernel {int(np.median(steps))} DP5 steps a stage "
-        f"(median); tight solves agree to {agree:.1e}",
-        "",
-        "| method | rtol | max rel. error of t | time (ms) | x threaded numba |",
-        "|---|---|---|---|---|",
+        f"(median); tight solves agree to {agree:.1e}"
+    )
+    columns = [
+        ("method", "{method}"),
+        ("rtol", "{rtol:.0e}"),
+        ("max rel. error of t", "{max_rel_err:.1e}"),
+        ("time (ms)", "{ms:.2f}"),
+        ("x threaded numba", "{x_threaded_numba:.2f}"),
     ]
-    lines += [
-        f"| {r['method']} | {r['rtol']:.0e} | {r['max_rel_err']:.1e} | {r['ms']:.2f} | {r['x_threaded_numba']:.2f} |"
-        for r in rows
-    ]
-    (OUT / "sweep_baseline.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_tables("sweep_baseline", rows, caption, columns)
 
 
 if __name__ == "__main__":

@@ -32,11 +32,11 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _baseline import NumpyChain  # noqa: E402
+from _tables import write_tables  # noqa: E402
 
 import chaindiff as cd  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "benchmarks" / "out"
 SCENE = ROOT / "configs" / "four_element.yaml"
 LO, HI, COUNT, EVERY = 1.0, 500.0, 20_000, 100
 
@@ -55,7 +55,6 @@ def whole_process(cache: Path, out: Path, workers: bool) -> tuple[float, np.ndar
 
 
 def main():
-    OUT.mkdir(parents=True, exist_ok=True)
     chain = cd.load_scene(SCENE).chain
     rates = np.geomspace(LO, HI, COUNT)
     pick = np.arange(0, COUNT, EVERY)
@@ -86,23 +85,19 @@ def main():
                     )
                 )
                 print(rows[-1], flush=True)
-    with open(OUT / "wide_sweep.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    lines = [
+    caption = (
         f"{COUNT} rates log-spaced over {LO:g}-{HI:g} mm/s, {SCENE.name}, whole process; scipy LSODA loop "
-        f"(rtol 1e-8) {lsoda_s:.1f} s for all of them (timed on {sub.size}), max rel. error {lsoda_err:.1e}",
-        "",
-        "| chaindiff | cache | wall (s) | rates/s | x LSODA loop | max rel. error |",
-        "|---|---|---|---|---|---|",
+        f"(rtol 1e-8) {lsoda_s:.1f} s for all of them (timed on {sub.size}), max rel. error {lsoda_err:.1e}"
+    )
+    columns = [
+        ("chaindiff", "{path}"),
+        ("cache", "{cache}"),
+        ("wall (s)", "{wall_s:.1f}"),
+        ("rates/s", "{rates_per_s:.0f}"),
+        ("x LSODA loop", "{x_lsoda:.1f}"),
+        ("max rel. error", "{max_rel_err:.1e}"),
     ]
-    lines += [
-        f"| {r['path']} | {r['cache']} | {r['wall_s']:.1f} | {r['rates_per_s']:.0f} | {r['x_lsoda']:.1f} | {r['max_rel_err']:.1e} |"
-        for r in rows
-    ]
-    (OUT / "wide_sweep.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_tables("wide_sweep", rows, caption, columns)
 
 
 if __name__ == "__main__":

@@ -156,8 +156,9 @@ def simulate(
     extends, rest in 1...1 at zero force if it contracts.
 
     `samples` uniform output times, plus the state at every transition. With the
-    default solver ("auto"), a piece that fails with Tsit5 as a stiff one does
-    (its step budget reached) is solved again with Kvaerno5. Raises `SolverError` if a solve fails.
+    default solver ("auto"), a piece that fails with Tsit5 as a stiff one does (slow
+    rates: `_stiffness`) is solved again with Kvaerno5. Raises `SolverError` if a
+    solve fails.
     """
     if initial is None:
         first = next((seg.rate for seg in schedule.segments if seg.rate != 0), 1.0)

@@ -31,7 +31,7 @@ SOLVERS = {
 ERROR_ORDER = {"tsit5": 5, "dopri5": 5, "dopri8": 8, "kvaerno5": 5}
 
 # The default: Tsit5, and Kvaerno5 for the stages that fail with Tsit5 as stiff stages
-# do (`_stiffness`); where nothing chooses (a single solve), Tsit5.
+# do (`_stiffness`); where nothing chooses (inside a traced loss), Tsit5.
 AUTO = "auto"
 NAMES = (AUTO, *SOLVERS)
 
@@ -54,9 +54,10 @@ class Solver(eqx.Module):
 
     **Arguments:**
     - `name`: "auto" (default) or one of `SOLVERS`. "auto" is Tsit5 (the cheapest at
-      equal accuracy in benchmarks/work_precision.py), and sweeps and critical-rate
+      equal accuracy in benchmarks/work_precision.py), and sweeps, critical-rate
       searches, simulations and plans solve the stages that fail with Tsit5 as stiff
-      stages do (the step budget reached: slow rates) again with the implicit Kvaerno5 (`_stiffness`). A named solver is always used.
+      stages do (slow rates: `_stiffness`) again with the implicit Kvaerno5. A named
+      solver is always used.
     - `rtol`, `atol`: PID step-size controller tolerances (atol in mm).
     - `max_steps`: step budget of one solve; reaching it is reported as an error.
     - `event_tol`: tolerance (s) of the Newton root find that locates threshold
@@ -83,6 +84,12 @@ class Solver(eqx.Module):
     def implicit(self) -> bool:
         return self.name == "kvaerno5"
 
+    @property
+    def method(self) -> str:
+        """The entry of `SOLVERS` that integrates: the name, or Tsit5 for "auto"
+        (where a caller solves stiff stages again, `_stiffness`, it names Kvaerno5)."""
+        return "tsit5" if self.name == AUTO else self.name
+
     def diffrax_solver(self) -> dfx.AbstractSolver:
         if self.implicit:
             # Its Newton iteration (VeryChord) to 100 x the step tolerances: at the
@@ -90,7 +97,7 @@ class Solver(eqx.Module):
             # rejected over and over (a slow stage: 48679 steps, against 380).
             tol = 100 * _resolvable(self.rtol), 100 * _resolvable(self.atol)
             return dfx.Kvaerno5(root_finder=dfx.VeryChord(rtol=tol[0], atol=tol[1]))
-        return SOLVERS.get(self.name, dfx.Tsit5)()
+        return SOLVERS[self.method]()
 
     def controller(self) -> dfx.PIDController:
         # Explicit: a PI controller. At low rates the explicit step is held at its
@@ -127,7 +134,7 @@ class Solver(eqx.Module):
         h0 = jnp.where(small, 1e-6, 0.01 * d0 / jnp.where(small, 1.0, d1))
         d2 = rms(field(t0 + h0, y0 + h0 * f0, args) - f0) / h0
         d = jnp.maximum(d1, d2)
-        order = ERROR_ORDER.get(self.name, 5)
+        order = ERROR_ORDER[self.method]
         h1 = jnp.where(d <= 1e-15, jnp.maximum(1e-6, 1e-3 * h0), (0.01 / jnp.where(d <= 1e-15, 1.0, d)) ** (1 / order))
         return jax.lax.stop_gradient(jnp.minimum(100 * h0, h1))
 

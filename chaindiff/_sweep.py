@@ -78,8 +78,8 @@ class Sweep:
       of its own threshold when the winner crossed: a near tie that the solver's
       error could decide either way (the rate is within about that of a critical
       rate). The winner is still reported; trust it only with a tighter solver.
-    - `implicit`: where the solver is "auto", the rates whose stage was too stiff for
-      Tsit5's step budget and was solved with Kvaerno5 (`_stiffness`).
+    - `implicit`: where the solver is "auto", the rates whose stage failed with Tsit5
+      as stiff stages do and was solved again with Kvaerno5 (`_stiffness`).
     """
 
     initial_state: str
