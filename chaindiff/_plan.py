@@ -25,6 +25,7 @@ from ._errors import ChainDiffError
 from ._programs import program
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, ramp_term, simulate
+from ._solve import solve_until
 from ._solver import RESULTS, Solver, result_message
 from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard
 from ._start import Handoff, next_state, stage_candidates, state_string
@@ -111,34 +112,15 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
         return jnp.where(direction > 0, up, down)
 
     stop = guarded(guard, entered)
-
-    def cond_fn(t, y, args, **kwargs):
-        return stop(y)
-
     if ramp is None:
         term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
     else:
         v_from, tau = ramp
         term, args = ramp_term(chain), (v_from, rate, 0.0, tau)
         t1 = tau + horizon(chain, y0, jnp.abs(rate), ext)
-    sol = dfx.diffeqsolve(
-        term,
-        solver.diffrax_solver(),
-        t0=0.0,
-        t1=t1,
-        dt0=jnp.minimum(solver.initial_step(term.vf, 0.0, y0, args), t1),
-        y0=y0,
-        args=args,
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=solver.controller(),
-        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
-        max_steps=solver.max_steps,
-        throw=False,
-        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
-    )
-    y = sol.ys[0]
-    event, result = outcome(sol, y, sol.ts[0], guard, entered(y))
-    return sol.ts[0], y, event, result
+    t, y, sol = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
+    event, result = outcome(sol, y, t, guard, entered(y))
+    return t, y, event, result
 
 
 def choose_rate(interval: tuple[float, float]) -> float:

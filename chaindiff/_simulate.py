@@ -26,6 +26,7 @@ from ._errors import ChainDiffError, SolverError
 from ._laws import PHASE_LABELS, Extrema, phase_of
 from ._programs import program
 from ._schedule import Schedule
+from ._solve import solve_until
 from ._solver import RESULTS, Solver, result_message
 from ._stage import edge_offset, guarded, law_range_message, outcome, range_guard
 from ._start import check_default_contraction_start, state_string
@@ -64,31 +65,14 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     guard = range_guard(chain, y0, extrema)  # the range where each law is valid bounds every region
     stop = guarded(guard, lambda y: jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset))
 
-    def cond_fn(t, y, args, **kwargs):
-        return stop(y)
-
     ts = jnp.clip(grid, t0, t1)
     if ramp is None:
         term, args = dfx.ODETerm(chain.vector_field), rate
     else:
         v_from, t_start, tau = ramp
         term, args = ramp_term(chain), (v_from, rate, t_start, tau)
-    sol = dfx.diffeqsolve(
-        term,
-        solver.diffrax_solver(),
-        t0=t0,
-        t1=t1,
-        dt0=jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, jnp.maximum(t1 - t0, 1e-12)),
-        y0=y0,
-        args=args,
-        saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)]),
-        stepsize_controller=solver.controller(),
-        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
-        max_steps=solver.max_steps,
-        throw=False,
-    )
-    (ts_out, t_end), (ys_out, y_end) = sol.ts, sol.ys
-    t_end, y_end = t_end[0], y_end[0]
+    t_end, y_end, sol = solve_until(term, solver, t0, t1, y0, args, stop, ts=ts)
+    ts_out, ys_out = sol.ts[0], sol.ys[0]
     dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
     event, result = outcome(sol, y_end, t_end, guard, jnp.min(dist))
     ok = event | (result == RESULTS.successful)

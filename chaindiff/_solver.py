@@ -92,11 +92,23 @@ class Solver(eqx.Module):
 
     def diffrax_solver(self) -> dfx.AbstractSolver:
         if self.implicit:
-            # Its Newton iteration (VeryChord) to 100 x the step tolerances: at the
-            # step tolerances themselves (1e-11) it stalls on rounding and steps are
-            # rejected over and over (a slow stage: 48679 steps, against 380).
-            tol = 100 * _resolvable(self.rtol), 100 * _resolvable(self.atol)
-            return dfx.Kvaerno5(root_finder=dfx.VeryChord(rtol=tol[0], atol=tol[1]))
+            # Newton's method for its stages, stopped by Hairer and Wanner's rate test
+            # (`cauchy_termination=False`, which asks 1e-2 of its tolerance), at 1 % of
+            # the step tolerances but no tighter than 1e-9 relative and 1e-11 mm:
+            # - at the step tolerances the stage error is of the step error's size
+            #   (rtol 1e-6 on slow stages: crossing times off by 3e-5, against 2e-6
+            #   at 1 %);
+            # - below the floor the test asks for less than rounding leaves through
+            #   the Newton matrix (its condition grows with h k / c), and steps fail
+            #   over and over (max_steps: at 1e-13 the tri-linear pair at 0.0022
+            #   mm/s, at 1e-10 the pair with 1e-5 of its damping, contracting).
+            # Newton, not diffrax's default chord iteration (VeryChord, the Jacobian
+            # of the step's start reused): on a stage that relaxes after a snap, the
+            # chord iteration failed every other step and held the step near 1e-3 s
+            # (16384 steps for 76 s of a 187 s stage at rtol 1e-11), where Newton took
+            # 1038 (docs/development.md, "Kvaerno5's stage iteration").
+            tol = _resolvable(jnp.maximum(0.01 * self.rtol, 1e-9)), _resolvable(jnp.maximum(0.01 * self.atol, 1e-11))
+            return dfx.Kvaerno5(root_finder=optx.Newton(rtol=tol[0], atol=tol[1], cauchy_termination=False))
         return SOLVERS[self.method]()
 
     def controller(self) -> dfx.PIDController:

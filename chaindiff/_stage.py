@@ -25,6 +25,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._chain import Chain
 from ._laws import Extrema
+from ._solve import solve_until
 from ._solver import RESULTS, Solver
 
 EXTEND, CONTRACT = 1, -1
@@ -192,34 +193,16 @@ def first_crossing(
         return jnp.where(mask, d, jnp.inf)
 
     stop = guarded(guard, lambda y: jnp.min(stage_distances(y)))
-
-    def cond_fn(t, y, args, **kwargs):
-        return stop(y)
-
     t1 = horizon(chain, y0, jnp.abs(rate), extrema)
     args = (rate, branch_codes(mask, direction))
-    sol = dfx.diffeqsolve(
-        dfx.ODETerm(chain.stage_vector_field),
-        solver.diffrax_solver(),
-        t0=0.0,
-        t1=t1,
-        dt0=jnp.minimum(solver.initial_step(chain.stage_vector_field, 0.0, y0, args), t1),
-        y0=y0,
-        args=args,
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=solver.controller(),
-        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
-        max_steps=solver.max_steps,
-        throw=False,
-        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
-    )
-    y = sol.ys[0]
+    term = dfx.ODETerm(chain.stage_vector_field)
+    t, y, sol = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
     d = stage_distances(y)
     # (a non-finite end state is a failure too: with equinox's checks returning NaN,
     # see `_cache`, that is how a failed inner solve shows)
-    ok, result = outcome(sol, y, sol.ts[0], guard, jnp.min(d))
+    ok, result = outcome(sol, y, t, guard, jnp.min(d))
     winner = jnp.where(ok, jnp.argmin(d), -1)
-    return Crossing(winner, sol.ts[0], y, d, result, ok)
+    return Crossing(winner, t, y, d, result, ok)
 
 
 def stage_margin(

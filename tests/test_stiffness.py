@@ -28,9 +28,10 @@ def paper_poly():
     return load_scene(Path(__file__).parents[1] / "configs" / "paper_two_element_poly.yaml").chain
 
 
-def radau_crossing(chain, speed):
+def radau_crossing(chain, speed, rtol=1e-10):
     """Extension from rest at `speed` mm/s to the first element at its eps_max: (winner
-    1-based, time s), by scipy's Radau at rtol 1e-10 with the exact Jacobian."""
+    1-based, time s), by scipy's Radau at `rtol` (atol rtol / 100 mm) with the exact
+    Jacobian."""
     field = jax.jit(lambda y: chain.vector_field(0.0, y, speed))
     jac = jax.jit(jax.jacfwd(field))
     phase = jax.jit(lambda y: chain.phase_coordinates(y))  # the bistable parts' elongations
@@ -42,7 +43,7 @@ def radau_crossing(chain, speed):
         events.append(event)
     sol = solve_ivp(
         lambda t, y: np.asarray(field(y)), (0.0, 1e7), np.zeros(chain.state_size), method="Radau",
-        jac=lambda t, y: np.asarray(jac(y)), events=events, rtol=1e-10, atol=1e-12,
+        jac=lambda t, y: np.asarray(jac(y)), events=events, rtol=rtol, atol=rtol / 100,
     )  # fmt: skip
     fired = [i for i, t in enumerate(sol.t_events) if t.size]
     assert len(fired) == 1
@@ -149,3 +150,37 @@ def test_folding_series_springs_at_both_ends_of_the_rate_range():
         winner, t = radau_crossing(chain, v)
         assert swept.element[k] == winner
         np.testing.assert_allclose(swept.time[k], t, rtol=1e-7)
+
+
+def test_the_implicit_crossing_is_not_the_interpolants():
+    """Kvaerno5's dense output is a cubic Hermite, and its steps on a slow stage last
+    seconds: at 0.001 mm/s on the quintic pair the interpolated crossing was off by
+    1.6e-9 relative at rtol 1e-10. The refined end (`_solve`: the solve again to the
+    event's time, and a Newton step on the event) agrees with Radau at rtol 1e-12 to
+    2e-10 (rtol 1e-10 with a factor two for the reference's and the event's errors)."""
+    chain = load_scene(Path(__file__).parents[1] / "configs" / "paper_two_element_poly.yaml").chain
+    solver = cd.Solver(name="kvaerno5", rtol=1e-10, atol=1e-12)
+    swept = cd.sweep(chain, [1e-3], solver=solver, progress=False)
+    winner, t = radau_crossing(chain, 1e-3, rtol=1e-12)
+    assert swept.element[0] == winner
+    np.testing.assert_allclose(swept.time[0], t, rtol=2e-10)
+
+
+def test_a_designed_pair_simulates_through_a_slow_relaxation():
+    """Demo 1's designed pair extended at 0.05 mm/s (about 2e-3 f_max/c): element 1
+    snaps, is pushed back into its spinodal region, and the chain relaxes for 190 s in
+    which Kvaerno5's chord iteration failed every other step (max_steps). With Newton
+    it answers; its states agree with Radau over the whole run (rtol 1e-10, exact
+    Jacobian) to 1e-6 mm (a snap moves an element at up to 25 mm/s, so this is the
+    snap times to 4e-8 s)."""
+    chain = load_scene(Path(__file__).parent / "data" / "paper_pair_designed.yaml").chain
+    sim = cd.simulate(chain, cd.Schedule.constant(0.05, 440.0), samples=201)
+    assert sim.binary_states[:2] == ["00", "10"] and sim.states[-1] == "11"
+    field = jax.jit(lambda y: chain.vector_field(0.0, y, 0.05))
+    jac = jax.jit(jax.jacfwd(field))
+    ref = solve_ivp(
+        lambda t, y: np.asarray(field(y)), (0.0, 440.0), np.zeros(chain.state_size), method="Radau",
+        jac=lambda t, y: np.asarray(jac(y)), rtol=1e-10, atol=1e-12, dense_output=True,
+    )  # fmt: skip
+    elongations = np.stack([np.asarray(chain.elongations(y)) for y in ref.sol(sim.times).T])
+    np.testing.assert_allclose(sim.elongations, elongations, atol=1e-6)

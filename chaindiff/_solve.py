@@ -1,0 +1,108 @@
+"""The one integration of a chain: from `y0` at `t0` until an event distance reaches
+zero or `t1`, the path of every stage solve, plan stage and simulation piece.
+
+`solve_until(term, solver, t0, t1, y0, args, stop)` stops at the first zero of
+`stop(y)` (a scalar distance, positive before it), located by diffrax's event root
+find on the step's dense interpolant.
+
+Where the solver is implicit, the end state is refined. Kvaerno5's interpolant is a
+cubic Hermite (error O(h^4) in the last step h), and its steps on slow stages are long
+(seconds), so the interpolated state at the event was off by about 4e-9 mm, and the
+crossing time by 1.6e-9 relative, at rtol 1e-10 on the quintic pair at 0.001 mm/s
+(docs/development.md, "Kvaerno5's stage iteration"). The refined end is the solve
+again to the event's time without the event (diffrax then steps to that time exactly,
+to the step tolerances), moved by one Newton step on `stop` along the vector field:
+the event time's error enters squared. It costs a second solve of the same stage,
+paid only by the stiff stages the implicit method is chosen for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import diffrax as dfx
+import jax
+import jax.numpy as jnp
+
+from ._solver import Solver
+
+
+def solve_until(
+    term: dfx.ODETerm,
+    solver: Solver,
+    t0,
+    t1,
+    y0,
+    args,
+    stop: Callable,
+    *,
+    ts=None,
+    adjoint: dfx.AbstractAdjoint | None = None,
+):
+    """Integrate `term` from `(t0, y0)` until `stop(y)` (scalar) reaches zero from above,
+    or `t1` (s). `ts`: times at which to save the solution as well.
+
+    Returns `(t, y, sol)`: the end time and state (refined for implicit solvers, see
+    the module docstring) and diffrax's `Solution` (its `result` says whether the event
+    fired; with `ts`, `sol.ts[0]`, `sol.ys[0]` are the saved times and states)."""
+    adjoint = dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    saveat = dfx.SaveAt(t1=True) if ts is None else dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)])
+
+    def cond_fn(t, y, args, **kwargs):
+        return stop(y)
+
+    sol = dfx.diffeqsolve(
+        term,
+        solver.diffrax_solver(),
+        t0=t0,
+        t1=t1,
+        dt0=_first_step(term, solver, t0, t1, y0, args),
+        y0=y0,
+        args=args,
+        saveat=saveat,
+        stepsize_controller=solver.controller(),
+        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
+        max_steps=solver.max_steps,
+        throw=False,
+        adjoint=adjoint,
+    )
+    t_end, y_end = (sol.ts, sol.ys) if ts is None else (sol.ts[1], sol.ys[1])
+    t, y = t_end[0], y_end[0]
+    if solver.implicit:
+        fired = sol.result == dfx.RESULTS.event_occurred
+        t, y = _refined(term, solver, t0, y0, args, t, y, stop, fired, adjoint)
+    return t, y, sol
+
+
+def _first_step(term, solver: Solver, t0, t1, y0, args):
+    span = jnp.maximum(t1 - t0, 1e-12)
+    return jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, span)
+
+
+def _refined(term, solver: Solver, t0, y0, args, t, y, stop, fired, adjoint):
+    """The end of an implicit solve whose event `fired` at `(t, y)` (interpolated):
+    the solve to `t` without the event, and one Newton step on `stop` along the field.
+    Unchanged where the event did not fire, or where the second solve fails."""
+    t_to = jnp.where(fired, t, t0)  # no second solve's steps where nothing fired
+    sol = dfx.diffeqsolve(
+        term,
+        solver.diffrax_solver(),
+        t0=t0,
+        t1=t_to,
+        dt0=_first_step(term, solver, t0, t_to, y0, args),
+        y0=y0,
+        args=args,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=solver.controller(),
+        max_steps=solver.max_steps,
+        throw=False,
+        adjoint=adjoint,
+    )
+    y_at = sol.ys[0]
+    velocity = term.vf(t, y_at, args)
+    g, rate = jax.jvp(stop, (y_at,), (velocity,))
+    # the correction is of the interpolant's error: a tiny fraction of the stage
+    dt = jnp.where(rate < 0, -g / jnp.where(rate < 0, rate, -1.0), 0.0)
+    dt = jnp.clip(dt, -1e-6 * jnp.abs(t - t0), 1e-6 * jnp.abs(t - t0))
+    good = fired & (sol.result == dfx.RESULTS.successful) & jnp.all(jnp.isfinite(y_at))
+    return jnp.where(good, t + dt, t), jnp.where(good, y_at + dt * velocity, y)
