@@ -45,6 +45,27 @@ class RESULTS(dfx.RESULTS):
     )
 
 
+class StageNewton(optx.Newton):
+    """Newton's method for an implicit Runge-Kutta stage, stopped by Hairer and Wanner's
+    rate test (`cauchy_termination=False`), which also takes an increment already below
+    `kappa` (in units of the tolerances) as converged.
+
+    optimistix's test needs two increments and reads their ratio as the contraction
+    rate; a stage whose predictor is already right to rounding (slow, quasi-static
+    motion) has two increments of rounding noise, whose ratio is random, and a ratio
+    above 2 is taken as divergence: the step is rejected. That rejected every other
+    step of slow stages, so that whether a solve finished depended on rounding (the
+    pair with 1e-5 of its damping, contracting at 1e-5 f_max/c: 16384 steps from a
+    first step of 1e-9 s, 21 from 1e-7 s; vmapped or not, which changes the rounding,
+    one finished and the other did not). With the first increment small enough, 19-22
+    steps from either (docs/development.md, "Kvaerno5's stage iteration")."""
+
+    def terminate(self, fn, y, args, options, state, tags):
+        terminate, result = super().terminate(fn, y, args, options, state, tags)
+        small = (state.step >= 1) & (state.diffsize < self.kappa)
+        return terminate | small, optx.RESULTS.where(small, optx.RESULTS.successful, result)
+
+
 def _scalar(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
@@ -108,7 +129,7 @@ class Solver(eqx.Module):
             # (16384 steps for 76 s of a 187 s stage at rtol 1e-11), where Newton took
             # 1038 (docs/development.md, "Kvaerno5's stage iteration").
             tol = _resolvable(jnp.maximum(0.01 * self.rtol, 1e-9)), _resolvable(jnp.maximum(0.01 * self.atol, 1e-11))
-            return dfx.Kvaerno5(root_finder=optx.Newton(rtol=tol[0], atol=tol[1], cauchy_termination=False))
+            return dfx.Kvaerno5(root_finder=StageNewton(rtol=tol[0], atol=tol[1], cauchy_termination=False))
         return SOLVERS[self.method]()
 
     def controller(self) -> dfx.PIDController:

@@ -54,12 +54,7 @@ def _sweep_batch(
     def one(chain, extrema, y0, mask, s, direction):
         return first_crossing(chain, y0, direction * s, mask, direction, solver, extrema)
 
-    args = (chains, extrema, y0, mask, speeds, direction)
-    if solver.implicit:
-        # Under vmap diffrax's implicit steps take ~100 x more steps than alone (the
-        # batch's Newton iterations run in lock step): one member at a time.
-        return jax.lax.map(lambda a: one(*a), args)
-    return jax.vmap(one)(*args)
+    return jax.vmap(one)(chains, extrema, y0, mask, speeds, direction)
 
 
 @dataclass(frozen=True)
@@ -256,7 +251,7 @@ def _crossings(chain, y0, mask, speeds, direction, solver, extrema=None, batched
     stuck = np.flatnonzero(failed_as_stiff(out.result)) if implicit is not None else np.zeros(0, int)
     if len(stuck):
         # the stuck members only, padded with the last of them to a few batch shapes
-        # (implicit steps run one member at a time: each padded member costs a solve)
+        # (vmapped like the first solve: a padded member runs in lock step with the rest)
         size = min(padded_size(bucket(len(stuck), least=8)), m)
         idx = np.concatenate([stuck, np.full(size - len(stuck), stuck[-1])])
         again = solve(implicit, [x[idx] for x in members])
