@@ -317,8 +317,11 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     phase) against central differences, at fixed sample speeds inside each winner's
     interval of the rest-start stages (from their critical rates at u = 0): a random
     combination of the used samples' margins, so that every one is tested (the loss
-    term is a hinge of them). Solves at rtol 1e-11, differences at h = 1e-5: 1e-4
-    relative."""
+    term is a hinge of them). Solves at rtol 1e-11, differences at h = 1e-6 (at 1e-5
+    their truncation error was 1e-4 relative on the second direction: -1.265464 at
+    h = 1e-5, -1.2654268 at 1e-6, forward mode -1.2654282). Forward mode, which the
+    step uses, to 1e-5 relative; reverse mode to 1e-4: it is 8e-5 off (-1.265329),
+    open (docs/development.md)."""
     from chaindiff._design._loss import cascade_speeds
 
     problem = cycle_problem
@@ -341,10 +344,61 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     assert float(jnp.linalg.norm(grad)) > 0
     for _ in range(2):
         d = jnp.asarray(rng.normal(size=u0.shape))
-        h = 1e-5
+        h = 1e-6
         fd = (float(f(u0 + h * d)[0]) - float(f(u0 - h * d)[0])) / (2 * h)
+        np.testing.assert_allclose(float(fwd(u0, d)), fd, rtol=1e-5)  # forward mode, as the step uses it
         np.testing.assert_allclose(float(jnp.vdot(grad, d)), fd, rtol=1e-4)
-        np.testing.assert_allclose(float(fwd(u0, d)), fd, rtol=1e-4)  # forward mode, as the step uses it
+
+
+def test_cascade_tangents_are_taken_only_where_the_loss_has_a_gradient(cycle_problem, monkeypatch):
+    """The step differentiates only the live cascade samples (`_loop._cascade_margins`),
+    in batches. Its derivatives equal those of one forward-mode solve of all samples
+    (to rounding, 1e-12 of their scale) on the live rows and are zero elsewhere. Run
+    with a chosen live set (every third used sample) and batches of 4, so that several
+    batches and a padded one run. (Margins to 1e-12; derivatives to 1e-7 of their
+    scale: an event's root find runs in lock step over a batch, so a member takes
+    Newton iterations past its own convergence, depending on its batch-mates; measured
+    9e-9.) And the loss's gradient in the cascade margins is
+    zero exactly off `live_cascades`, so nothing the loss sees is left out."""
+    from chaindiff._design._loss import (
+        CLEAN_CAP,
+        CLEAN_MARGIN,
+        Observed,
+        cascade_speeds,
+        live_cascades,
+        loss_terms,
+        margins_and_tangents,
+    )
+
+    problem = cycle_problem
+    _, report = step(problem, DesignState.init(problem))
+    speeds, use = cascade_speeds(problem, report.roots, report.found)
+    chosen = np.asarray(use) & (np.arange(use.size) % 3 == 0)
+    assert chosen.sum() > 8
+    monkeypatch.setattr(loop, "live_cascades", lambda clean, use: jnp.asarray(chosen))
+    monkeypatch.setattr(loop, "CASCADE_BATCH", 4)
+    u = jnp.asarray(np.random.default_rng(3).normal(scale=0.02, size=problem.shape))
+    clean, du = jax.jit(lambda u: loop._cascade_margins(problem, u, speeds, use))(u)
+    fn = lambda c, v, adj: clean_margins(problem, c, v, adj)  # noqa: E731
+    full, full_du, _ = margins_and_tangents(problem, u, fn, speeds)
+    np.testing.assert_allclose(clean, full, rtol=0, atol=1e-12)
+    scale = float(np.max(np.abs(full_du[chosen])))
+    np.testing.assert_allclose(du[chosen], full_du[chosen], rtol=0, atol=1e-7 * scale)
+    assert not np.any(du[~chosen])
+
+    # the loss's gradient in the margins, over the whole range of a margin
+    n = use.size
+    values = jnp.linspace(CLEAN_MARGIN - 2 * CLEAN_CAP, 2 * CLEAN_MARGIN, n)
+    obs = Observed(
+        jnp.zeros(len(problem.samples)), report.roots, report.found, jnp.zeros(2 * len(problem.pairs)),
+        jnp.zeros(2 * len(problem.pairs), bool), jnp.zeros(2 * len(problem.pairs)), values, use,
+    )  # fmt: skip
+    g = jax.grad(lambda c: loss_terms(problem, jnp.zeros(problem.shape), obs._replace(clean=c))["cycle_cascades"])(
+        values
+    )
+    live = np.asarray(live_cascades(values, use))
+    assert live.any() and not live.all()
+    assert np.all(np.asarray(g)[~live] == 0) and np.all(np.asarray(g)[live & (values > CLEAN_MARGIN - CLEAN_CAP)] != 0)
 
 
 def test_an_error_inside_compiled_code_is_reported_by_its_message(monkeypatch):

@@ -50,6 +50,7 @@ from ._loss import (
     Observed,
     cascade_speeds,
     clean_margins,
+    live_cascades,
     loss_terms,
     margins_and_tangents,
     member_margins,
@@ -68,6 +69,7 @@ SEARCH_STEPS = 12  # Newton evaluations of a lost root from its grid cell: a roo
 # in 2-6 (measured, four-element demo), a margin that jumps across zero would bisect
 # its cell 32 times, holding the batch, before it is taken as the jump it is
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
+CASCADE_BATCH = 16  # cascade samples differentiated at a time (only the live ones are)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
 TRUST_REGION = optax.clip_by_global_norm(CASCADE_STEP)
@@ -236,6 +238,33 @@ def _win_members(problem: DesignProblem, status, roots, anchor):
     return both, speeds, use.reshape(-1), kind.reshape(-1)
 
 
+def _cascade_margins(problem: DesignProblem, u, speeds, use):
+    """The cascade margins `(c,)` at u and their derivatives `(c, t, d)`, tangents
+    only where the loss has a gradient (`live_cascades`: a few of the samples; 4 of
+    168 in demo 2), `CASCADE_BATCH` at a time: the margins of all in one plain batched
+    solve, then forward-mode solves of the live ones only, in as many batches as they
+    need. Where a sample is not live its derivative is zero: the loss does not see it."""
+    clean = clean_margins(problem, problem.chain_of(u), speeds)
+    live = live_cascades(clean, use)
+    n = clean.shape[0]
+    size = min(CASCADE_BATCH, n)
+    order = jnp.argsort(~live, stable=True)  # the live samples first
+    order = jnp.concatenate([order, order[: (-n) % size]])
+    count = jnp.sum(live)
+
+    def batch(k, du):
+        at = k * size + jnp.arange(size)
+        rows = jax.lax.dynamic_slice(order, (k * size,), (size,))
+        fn = lambda c, v, adj: clean_margins(problem, c, v, adj, rows=rows)  # noqa: E731
+        _, dm_du, _ = margins_and_tangents(problem, u, fn, speeds[rows])
+        keep = (at < count)[:, None, None]  # the padding and the samples past the live ones
+        return du.at[rows].add(jnp.where(keep, jnp.nan_to_num(dm_du), 0.0))
+
+    batches = (count + size - 1) // size
+    du = jax.lax.fori_loop(0, batches, batch, jnp.zeros((n, *u.shape), u.dtype))
+    return clean, du
+
+
 def _maybe(pred, fn, shapes):
     """`fn()` where `pred`, else zeros shaped like `shapes` (a `lax.cond`: under jit
     only one branch runs)."""
@@ -298,8 +327,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
         clean_use = clean_use & cascades
 
         def cascade_margins():
-            fn = lambda c, v, adj: clean_margins(problem, c, v, adj)  # noqa: E731
-            return margins_and_tangents(problem, u, fn, speeds)[:2]
+            return _cascade_margins(problem, u, speeds, clean_use)
 
         clean, clean_du = _maybe(jnp.any(clean_use), cascade_margins, (clean, clean_du))
 

@@ -115,12 +115,13 @@ def member_margins(problem: DesignProblem, chain: Chain, members: Members, speed
     return jax.vmap(one)(chains, extrema, y0, m.direction, m.mask, m.element, speeds)
 
 
-def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None):
-    """At each cascade sample: the stage from rest, at |v| = `speeds[i]`, run until its
-    winner has entered its new phase; the smallest normalised distance of any other
-    element to the edge of its own phase then (-1 where the solve failed)."""
+def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None, rows=None):
+    """At each cascade sample (or at the samples `rows`, `speeds` being theirs): the
+    stage from rest, at |v| = `speeds[i]`, run until its winner has entered its new
+    phase; the smallest normalised distance of any other element to the edge of its
+    own phase then (-1 where the solve failed)."""
     extrema = chain.extrema()
-    c = problem.cascades
+    c = problem.cascades if rows is None else jax.tree.map(lambda x: x[rows], problem.cascades)
 
     def one(direction, initial, element, phases, speed):
         y0 = chain.state_from_elongations(initial)
@@ -131,6 +132,12 @@ def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None):
         return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d)), -1.0)
 
     return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
+
+
+def live_cascades(clean, use):
+    """The cascade samples where the loss has a gradient: used, and with a shortfall
+    below the cap (`loss_terms`: lack = clip(CLEAN_MARGIN - clean, 0, CLEAN_CAP))."""
+    return use & (clean < CLEAN_MARGIN) & (clean >= CLEAN_MARGIN - CLEAN_CAP)
 
 
 def margins_and_tangents(problem: DesignProblem, u, fn, speeds, speed_tangent: bool = False):
