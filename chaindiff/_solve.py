@@ -51,21 +51,8 @@ def solve_until(
     def cond_fn(t, y, args, **kwargs):
         return stop(y)
 
-    sol = dfx.diffeqsolve(
-        term,
-        solver.diffrax_solver(),
-        t0=t0,
-        t1=t1,
-        dt0=_first_step(term, solver, t0, t1, y0, args),
-        y0=y0,
-        args=args,
-        saveat=saveat,
-        stepsize_controller=solver.controller(),
-        event=dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False),
-        max_steps=solver.max_steps,
-        throw=False,
-        adjoint=adjoint,
-    )
+    event = dfx.Event(cond_fn, root_finder=solver.root_finder(), direction=False)
+    sol = _diffeqsolve(term, solver, t0, t1, y0, args, saveat, event, adjoint)
     t_end, y_end = (sol.ts, sol.ys) if ts is None else (sol.ts[1], sol.ys[1])
     t, y = t_end[0], y_end[0]
     if solver.implicit:
@@ -74,9 +61,25 @@ def solve_until(
     return t, y, sol
 
 
-def _first_step(term, solver: Solver, t0, t1, y0, args):
+def _diffeqsolve(term, solver: Solver, t0, t1, y0, args, saveat, event, adjoint):
+    """`diffrax.diffeqsolve` with the solver's method, step control, budget and first
+    step (`Solver.initial_step`, clipped to the span), failures returned, not raised."""
     span = jnp.maximum(t1 - t0, 1e-12)
-    return jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, span)
+    return dfx.diffeqsolve(
+        term,
+        solver.diffrax_solver(),
+        t0=t0,
+        t1=t1,
+        dt0=jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, span),
+        y0=y0,
+        args=args,
+        saveat=saveat,
+        stepsize_controller=solver.controller(),
+        event=event,
+        max_steps=solver.max_steps,
+        throw=False,
+        adjoint=adjoint,
+    )
 
 
 def _refined(term, solver: Solver, t0, y0, args, t, y, stop, fired, adjoint):
@@ -84,20 +87,7 @@ def _refined(term, solver: Solver, t0, y0, args, t, y, stop, fired, adjoint):
     the solve to `t` without the event, and one Newton step on `stop` along the field.
     Unchanged where the event did not fire, or where the second solve fails."""
     t_to = jnp.where(fired, t, t0)  # no second solve's steps where nothing fired
-    sol = dfx.diffeqsolve(
-        term,
-        solver.diffrax_solver(),
-        t0=t0,
-        t1=t_to,
-        dt0=_first_step(term, solver, t0, t_to, y0, args),
-        y0=y0,
-        args=args,
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=solver.controller(),
-        max_steps=solver.max_steps,
-        throw=False,
-        adjoint=adjoint,
-    )
+    sol = _diffeqsolve(term, solver, t0, t_to, y0, args, dfx.SaveAt(t1=True), None, adjoint)
     y_at = sol.ys[0]
     velocity = term.vf(t, y_at, args)
     g, rate = jax.jvp(stop, (y_at,), (velocity,))

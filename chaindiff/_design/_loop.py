@@ -258,7 +258,7 @@ def _cascade_margins(problem: DesignProblem, u, speeds, use):
         fn = lambda c, v, adj: clean_margins(problem, c, v, adj, rows=rows)  # noqa: E731
         _, dm_du, _ = margins_and_tangents(problem, u, fn, speeds[rows])
         keep = (at < count)[:, None, None]  # the padding and the samples past the live ones
-        return du.at[rows].add(jnp.where(keep, jnp.nan_to_num(dm_du), 0.0))
+        return du.at[rows].add(jnp.where(keep, dm_du, 0.0))
 
     batches = (count + size - 1) // size
     du = jax.lax.fori_loop(0, batches, batch, jnp.zeros((n, *u.shape), u.dtype))
