@@ -401,6 +401,42 @@ def test_cascade_tangents_are_taken_only_where_the_loss_has_a_gradient(cycle_pro
     assert np.all(np.asarray(g)[~live] == 0) and np.all(np.asarray(g)[live & (values > CLEAN_MARGIN - CLEAN_CAP)] != 0)
 
 
+def test_target_tangents_are_taken_only_for_roots_and_short_samples(problem, monkeypatch):
+    """The step differentiates the target samples only where their margin is short of
+    the one asked (the loss's hinge) and every pair at its root (`_loop._member_margins`),
+    in batches of the pairs and `LIVE_SAMPLES` samples. With batches of one row (no
+    samples beside the one pair), so that the live sample and the root run in batches
+    of their own (a padded batch is in the cascade test): the margins equal one plain solve of
+    all rows, and the derivatives one forward-mode solve of all rows on the live rows
+    (to 1e-7 of their scale: an event's root find runs in lock step over a batch, as in
+    the cascade test above), and are zero elsewhere; the loss's gradient in a sample's
+    margin is zero exactly where that margin is not short."""
+    from chaindiff._design._loss import Observed, loss_terms, margins_and_tangents, member_margins
+    from chaindiff._design._problem import concat
+
+    monkeypatch.setattr(loop, "LIVE_SAMPLES", 0)
+    u = jnp.asarray(np.random.default_rng(0).normal(0, 0.01, problem.shape))
+    state = warm_state(problem, u)
+    members = concat(problem.samples, problem.pairs.members)
+    s = len(problem.samples)
+    at = jnp.concatenate([problem.sample_speeds, state.roots])
+    chain = problem.chain_of(u)
+    m, du, dv = jax.jit(lambda u: loop._member_margins(problem, u, chain, members, at, s))(u)
+    fn = lambda c, v, adj: member_margins(problem, c, members, v, adj)  # noqa: E731
+    full, full_du, full_dv = jax.jit(lambda u: margins_and_tangents(problem, u, fn, at, speed_tangent=True))(u)
+    np.testing.assert_allclose(m, full, rtol=0, atol=1e-12)
+    live = np.concatenate([np.asarray(full[:s]) < problem.spec.margin, np.ones(len(problem.pairs), bool)])
+    assert 1 <= live[:s].sum() < s  # a sample batch beside the root, and rows that are not live
+    scale = float(np.max(np.abs(full_du[live])))
+    np.testing.assert_allclose(du[live], full_du[live], rtol=0, atol=1e-7 * scale)
+    np.testing.assert_allclose(dv[live], full_dv[live], rtol=1e-7)
+    assert not np.any(du[~live]) and not np.any(dv[~live])
+
+    obs = Observed(m[:s], state.roots, jnp.isfinite(state.roots), *(jnp.zeros(0),) * 3, *(jnp.zeros(0),) * 2)
+    g = jax.grad(lambda x: loss_terms(problem, u, obs._replace(margins=x))["targets"])(m[:s])
+    assert np.all(np.asarray(g)[~live[:s]] == 0) and np.all(np.asarray(g)[live[:s]] != 0)
+
+
 def test_an_error_inside_compiled_code_is_reported_by_its_message(monkeypatch):
     """A NaN met inside a solve (equinox's runtime check, where it raises: with the
     compilation cache on it returns NaN instead, see `_cache`) reaches the DesignError

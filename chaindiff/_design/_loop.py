@@ -14,9 +14,10 @@ compiles little that its verification does not use too:
    batches: `crossings_by_speed`), then Newton from the bracket it shows (all of them in one
    call again, at most `SEARCH_STEPS` evaluations each), or an anchor, or a jump
    (`search`);
-3. one batched solve in forward mode gives every target margin and every root's
-   margin with their derivatives in u (and the roots' in v, so that the implicit
-   function theorem gives dv/du = -(dm/du)/(dm/dv));
+3. one batched solve gives every target margin and every root's margin, and one in
+   forward mode their derivatives in u (and the roots' in v, so that the implicit
+   function theorem gives dv/du = -(dm/du)/(dm/dv)) where the loss or the step needs
+   them: every root, and the samples short of the margin asked (`_live_tangents`);
 4. whole-cycle goals add the anchored and squeezed pairs and the cascade samples,
    each only where there are some (a `lax.cond`);
 5. the loss is assembled from what the solves observed (`_loss`), differentiated in
@@ -70,6 +71,8 @@ SEARCH_STEPS = 12  # Newton evaluations of a lost root from its grid cell: a roo
 # its cell 32 times, holding the batch, before it is taken as the jump it is
 SEARCH_PAIRS = 8  # lost roots refined at a time (where there are more pairs)
 CASCADE_BATCH = 16  # cascade samples differentiated at a time (only the live ones are)
+LIVE_SAMPLES = 4  # target samples differentiated with the pairs' roots in one batch
+# (only those short of the margin asked are: 0 to 2 of demo 1's 20 at every step)
 CASCADE_STEP = 0.02  # once the cascade term is on, no step moves u further (2-norm)
 # the trust region that enforces it: updates scaled down to that norm when longer
 TRUST_REGION = optax.clip_by_global_norm(CASCADE_STEP)
@@ -238,30 +241,74 @@ def _win_members(problem: DesignProblem, status, roots, anchor):
     return both, speeds, use.reshape(-1), kind.reshape(-1)
 
 
-def _cascade_margins(problem: DesignProblem, u, speeds, use):
-    """The cascade margins `(c,)` at u and their derivatives `(c, t, d)`, tangents
-    only where the loss has a gradient (`live_cascades`: a few of the samples; 4 of
-    168 in demo 2), `CASCADE_BATCH` at a time: the margins of all in one plain batched
-    solve, then forward-mode solves of the live ones only, in as many batches as they
-    need. Where a sample is not live its derivative is zero: the loss does not see it."""
-    clean = clean_margins(problem, problem.chain_of(u), speeds)
-    live = live_cascades(clean, use)
-    n = clean.shape[0]
-    size = min(CASCADE_BATCH, n)
-    order = jnp.argsort(~live, stable=True)  # the live samples first
+def _live_tangents(problem: DesignProblem, u, fn, speeds, live, size: int, speed_tangent: bool = False):
+    """The derivatives of the margins `fn(chain, speeds[rows], adjoint, rows)` in u
+    `(n, t, d)` (and, where `speed_tangent`, in each one's own speed `(n,)`), only for
+    the rows `live`: zero elsewhere, where the loss has no gradient. In forward mode
+    (`margins_and_tangents`), `size` rows at a time, the live rows first, in as many
+    batches as there are live rows (a `fori_loop`): exact, with no cap, and a
+    tangent's cost is per row, so a solve of the few live rows costs as much as their
+    share of one of all rows."""
+    n = live.shape[0]
+    size = min(size, n)
+    order = jnp.argsort(~live, stable=True)  # the live rows first
     order = jnp.concatenate([order, order[: (-n) % size]])
     count = jnp.sum(live)
 
-    def batch(k, du):
+    def batch(k, acc):
+        du, dv = acc
         at = k * size + jnp.arange(size)
         rows = jax.lax.dynamic_slice(order, (k * size,), (size,))
-        fn = lambda c, v, adj: clean_margins(problem, c, v, adj, rows=rows)  # noqa: E731
-        _, dm_du, _ = margins_and_tangents(problem, u, fn, speeds[rows])
-        keep = (at < count)[:, None, None]  # the padding and the samples past the live ones
-        return du.at[rows].add(jnp.where(keep, dm_du, 0.0))
+        _, dm_du, dm_dv = margins_and_tangents(
+            problem, u, lambda c, v, adj: fn(c, v, adj, rows), speeds[rows], speed_tangent=speed_tangent
+        )
+        keep = at < count  # the padding and the rows past the live ones
+        du = du.at[rows].add(jnp.where(keep[:, None, None], dm_du, 0.0))
+        if speed_tangent:
+            dv = dv.at[rows].add(jnp.where(keep, dm_dv, 0.0))
+        return du, dv
 
     batches = (count + size - 1) // size
-    du = jax.lax.fori_loop(0, batches, batch, jnp.zeros((n, *u.shape), u.dtype))
+    zeros = (jnp.zeros((n, *u.shape), u.dtype), jnp.zeros(n, u.dtype))
+    du, dv = jax.lax.fori_loop(0, batches, batch, zeros)
+    return du, (dv if speed_tangent else None)
+
+
+def _member_margins(problem: DesignProblem, u, chain, members, speeds, s: int):
+    """The target margins of the `s` samples and the pairs' margins at their roots
+    (`members`, at `speeds`), with their derivatives in u `(n, t, d)` and in the speed
+    `(n,)`: the margins of all in one plain batched solve, the derivatives only where
+    the loss or the step needs them (`_live_tangents`): a sample whose margin is short
+    of the one asked (the loss's hinge, `loss_terms`), and every pair's root (its
+    implicit-function gradient and the next step's warm start). Demo 1 asks 22 rows,
+    of which 2 to 4 are live."""
+    s_live = min(s, LIVE_SAMPLES)
+    p = len(members.element) - s
+    if s == 0:  # every row is a root: one forward-mode solve of them all
+        return margins_and_tangents(
+            problem, u, lambda c, v, adj: member_margins(problem, c, members, v, adj), speeds, speed_tangent=True
+        )
+    m = member_margins(problem, chain, members, speeds)
+    live = jnp.concatenate([jnp.isfinite(m[:s]) & (m[:s] < problem.spec.margin), jnp.ones(p, bool)])
+
+    def fn(c, v, adj, rows):
+        return member_margins(problem, c, jax.tree.map(lambda x: x[rows], members), v, adj)
+
+    dm_du, dm_dv = _live_tangents(problem, u, fn, speeds, live, p + s_live, speed_tangent=True)
+    return m, dm_du, dm_dv
+
+
+def _cascade_margins(problem: DesignProblem, u, speeds, use):
+    """The cascade margins `(c,)` at u and their derivatives `(c, t, d)`, tangents
+    only where the loss has a gradient (`live_cascades`: a few of the samples; 4 of
+    168 in demo 2), `CASCADE_BATCH` at a time (`_live_tangents`)."""
+    clean = clean_margins(problem, problem.chain_of(u), speeds)
+    live = live_cascades(clean, use)
+
+    def fn(c, v, adj, rows):
+        return clean_margins(problem, c, v, adj, rows=rows)
+
+    du, _ = _live_tangents(problem, u, fn, speeds, live, CASCADE_BATCH)
     return clean, du
 
 
@@ -291,9 +338,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     members = concat(samples, pairs) if len(samples) else pairs
     s = len(samples)
     at = jnp.concatenate([problem.sample_speeds, jnp.where(found, roots, 1.0)])
-    m, dm_du, dm_dv = margins_and_tangents(
-        problem, u, lambda c, v, adj: member_margins(problem, c, members, v, adj), at, speed_tangent=True
-    )
+    m, dm_du, dm_dv = _member_margins(problem, u, chain, members, at, s)
     good = found & (dm_dv[s:] < 0)
     found = found & good
     root_du = jnp.where(found[:, None, None], -dm_du[s:] / jnp.where(found, dm_dv[s:], 1.0)[:, None, None], 0.0)
