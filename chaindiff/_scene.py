@@ -11,6 +11,7 @@ chain:
     - {law: trilinear, eps_max: 2.0, f_max: 0.33, eps_min: 6.0, f_min: -0.35}
     - {law: polynomial, coeffs: [0.0, 0.60, -0.158, -0.00185, 0.00174], series_spring: 0.8}
     - {law: polynomial, fit: {points: [[0, 0], [1, 0.3], ...], degree: 5}}
+    - {law: polynomial, fit: {csv: test.csv, columns: {eps: Extension, force: Load}, units: {eps: mm, force: kN}}}
     - {law: trilinear, eps_max: 2.0, f_max: 0.4, eps_min: 6.0, f_min: -0.4, material_damping: 0.002}
 input:                          # optional
   rate: 26.0                    # constant rate, or
@@ -42,6 +43,7 @@ from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
 from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
+from ._measured import MeasuredDataError, read_force_curve
 from ._mechanism import ThreeLink
 from ._schedule import DEFAULT_MOTOR, Schedule
 from ._solver import NAMES, Solver
@@ -53,7 +55,7 @@ _LAW_KEYS = {
     "trilinear": ({"eps_max", "f_max", "eps_min", "f_min"}, {"k1"}),
     "polynomial": (set(), {"coeffs", "fit", "span"}),
 }
-_FIT = {"points", "csv", "degree", "through_origin"}
+_FIT = {"points", "csv", "columns", "units", "scale", "degree", "through_origin"}
 _INPUT = {"rate", "schedule", "duration", "initial"}
 _SOLVER = {"name", "rtol", "atol", "max_steps"}
 _CRITICAL = {"rates"}
@@ -235,12 +237,15 @@ def _polynomial(spec, path, base):
             if csv is None:
                 raise SceneError(f"{path}.fit.csv", "must be a file name")
             csv = csv if csv.is_absolute() or base is None else base / csv
+            columns = _mapping(fit.get("columns", {}), f"{path}.fit.columns")
+            _keys(columns, f"{path}.fit.columns", required=set(), allowed={"eps", "force"})
             try:
-                arr = np.loadtxt(csv, delimiter=",", ndmin=2, comments="#")
-            except (OSError, ValueError) as err:
-                raise SceneError(f"{path}.fit.csv", f"cannot read {csv}: {err}") from None
-            if arr.shape[1] != 2:
-                raise SceneError(f"{path}.fit.csv", "needs two columns: eps (mm), force (N)")
+                eps, force = read_force_curve(
+                    csv, columns.get("eps", 0), columns.get("force", 1), fit.get("units"), fit.get("scale")
+                )
+            except MeasuredDataError as err:
+                raise SceneError(f"{path}.fit", str(err)) from None
+            arr = np.stack([eps, force], axis=1)
         law = fit_polynomial(arr[:, 0], arr[:, 1], degree, origin)
         if span is not None:
             law = Polynomial(law.coeffs, span)
