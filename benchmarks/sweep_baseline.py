@@ -216,8 +216,9 @@ def main():
     numba.set_num_threads(cores)
     threaded = best_of(lambda: kernel(RATES), 5)
 
-    # chaindiff at the loosest tolerance no less accurate than the kernel
-    for rtol in (1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10):
+    # chaindiff at the loosest tolerance no less accurate than the kernel (from 1e-4 down:
+    # chaindiff's Tsit5 at the kernel's rtol is about 7 times more accurate than it)
+    for rtol in (1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 3e-7, 1e-7, 3e-8, 1e-8, 3e-9, 1e-9, 3e-10, 1e-10):
         solver = cd.Solver(rtol=rtol, atol=rtol * 1e-3)
         result = cd.sweep(chain, RATES, solver=solver, progress=False)
         err_cd = float(np.max(np.abs(result.time / tight.time - 1)))
