@@ -50,7 +50,9 @@ def whole_process(cache: Path, out: Path, workers: bool) -> tuple[float, np.ndar
     subprocess.run(cmd, env=env, check=True, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t0
     with open(out / "sweep_extend.csv") as f:
-        times = np.array([float(row["time_s"]) for row in csv.DictReader(f)])
+        times = np.array(
+            [float(row["time_s"]) for row in csv.DictReader(line for line in f if not line.startswith("#"))]
+        )
     return wall, times
 
 

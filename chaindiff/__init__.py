@@ -131,4 +131,4 @@ __all__ = [
     "two_element_linear",
 ]
 
-__version__ = "0.1.0"
+from ._provenance import VERSION as __version__  # noqa: E402, F401

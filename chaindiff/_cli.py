@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from ._provenance import comment, provenance
+
 USAGE_ERROR = 2
 RUN_ERROR = 1
 NOT_ACHIEVABLE = 3
@@ -124,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     from ._plan import PlanError
     from ._scene import load_scene
 
+    args.provenance = provenance(args.scene)
     try:
         scene = load_scene(args.scene)
         if getattr(args, "accuracy", None):
@@ -219,6 +222,17 @@ def _out_dir(args, scene) -> Path:
     return Path(args.out) if args.out else Path("results") / scene.name.replace(" ", "_")
 
 
+def _stamped(args, doc: dict) -> dict:
+    """A JSON document with the run's provenance (`_provenance`) under "provenance"."""
+    return {**doc, "provenance": args.provenance}
+
+
+def _stamp_csv(args, text: str) -> str:
+    """CSV text with the run's provenance as a first `#` comment line (read it with
+    `comment="#"` in pandas, or skip lines starting with `#`)."""
+    return comment(args.provenance) + "\n" + text
+
+
 def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
@@ -260,7 +274,7 @@ def _simulate(args, scene, initial) -> int:
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
     files = {"timeseries": str(out / "timeseries.csv")}
-    _write_text(out / "timeseries.csv", _timeseries_csv(sim))
+    _write_text(out / "timeseries.csv", _stamp_csv(args, _timeseries_csv(sim)))
     files["response"] = str(save(plot_response(sim, title=scene.name), out / "response.png"))
     files["laws"] = str(save(plot_laws(scene.chain), out / "laws.png"))
     if scene.chain.n == 2:
@@ -277,7 +291,7 @@ def _simulate(args, scene, initial) -> int:
         "files": files,
     }
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(f"states visited: {' -> '.join(sim.states)}")
         for name, path in files.items():
@@ -330,7 +344,7 @@ def _critical(args, scene, initial) -> int:
         path = _critical_figure(args, scene, initial, result)
         doc["files"] = {"figure": str(path)}
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(_critical_text(result))
         if "files" in doc:
@@ -423,7 +437,7 @@ def _sweep(args, scene, initial) -> int:
                 result.result[k],
             ]
         )
-    _write_text(out / f"sweep_{args.direction}.csv", buf.getvalue())
+    _write_text(out / f"sweep_{args.direction}.csv", _stamp_csv(args, buf.getvalue()))
     doc = {
         "direction": args.direction,
         "initial_state": result.initial_state,
@@ -437,7 +451,7 @@ def _sweep(args, scene, initial) -> int:
         "files": {"csv": str(out / f"sweep_{args.direction}.csv")},
     }
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         runs = []
         for r, e in zip(result.rates, result.element):
@@ -491,7 +505,7 @@ def _equilibria(args, scene, initial) -> int:
         "files": {"figure": str(fig)},
     }
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(f"equilibria of {scene.name} at L = {args.length:g} mm:")
         for q in eqs:
@@ -565,13 +579,13 @@ def _plan(args, scene, initial) -> int:
             write_scene(
                 scene_dict(scene, schedule=plan.schedule, duration=float(plan.replay.times[-1])),
                 out / f"{tag}.yaml",
-                header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}",
+                header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}\n{comment(args.provenance)}",
             )
         ),
     }
     doc = {**plan.to_dict(), "files": files}
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(f"verified plan: {' -> '.join(plan.states)}")
         for k, st in enumerate(plan.stages, 1):
@@ -620,7 +634,7 @@ def _atlas(args, scene, initial) -> int:
     )
     doc = {**result.to_dict(), "files": {"diagram": str(fig)}}
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(
             f"{len(result.achievable)} of {result.cycles_total} cycles achievable within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s"
@@ -679,7 +693,7 @@ def _mechanism(args, scene, initial) -> int:
         "files": {"joint_angles": str(figure)},
     }
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         for c in cycles:
             print(f"|v| = {c['rate']:g} mm/s: {' -> '.join(c['binary_states'])}")
@@ -730,7 +744,7 @@ def _compare(args, scene, initial) -> int:
     figure = save(plot_compare(runs, title=f"|v| = {args.rate:g} mm/s"), out / f"compare_{other.name}.png")
     doc = {"rate": args.rate, "scenes": rows, "files": {"compare": str(figure)}}
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         for r in rows:
             print(
@@ -788,7 +802,7 @@ def _design(args, scene, initial) -> int:
             write_scene(
                 scene_dict(dataclasses.replace(scene, design=None), chain=result.chain),
                 out,
-                header=f"# {scene.name}, designed by chaindiff ({result.stop_reason})",
+                header=f"# {scene.name}, designed by chaindiff ({result.stop_reason})\n{comment(args.provenance)}",
             )
         ),
         "laws": str(
@@ -818,10 +832,10 @@ def _design(args, scene, initial) -> int:
         "files": files,
     }
     report = Path(f"{stem}.report.json")
-    _write_text(report, json.dumps(doc, indent=1))
+    _write_text(report, json.dumps(_stamped(args, doc), indent=1))
     doc["files"]["report"] = str(report)
     if args.json:
-        print(json.dumps(doc))
+        print(json.dumps(_stamped(args, doc)))
     else:
         print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
         t = result.timings

@@ -2,6 +2,7 @@
 nothing written, and the files each command promises."""
 
 import csv
+import hashlib
 import json
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import chaindiff
 from chaindiff._cli import main
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -58,7 +60,9 @@ def test_simulate_writes_csv_and_figures(capsys, tmp_path):
     assert doc["binary_states"] == ["00", "10", "11", "01", "00"]
     for name in ("timeseries", "response", "laws", "plane"):
         assert Path(doc["files"][name]).exists()
-    rows = list(csv.reader(open(doc["files"]["timeseries"])))
+    with open(doc["files"]["timeseries"]) as f:
+        assert f.readline().startswith("# chaindiff ")  # the provenance (test_sweep_json)
+        rows = list(csv.reader(f))
     assert rows[0] == ["t_s", "rate_mm_per_s", "e1_mm", "e2_mm", "force1_N", "force2_N", "state"]
     assert len(rows) > 2000 and rows[1][-1] == "00"
 
@@ -134,6 +138,16 @@ def test_sweep_json(capsys, tmp_path):
     assert doc["element"] == [1] * 7 + [2] * 4  # the critical rate is 26.44
     assert doc["next_state"][0] == "10" and doc["next_state"][-1] == "01"
     assert doc["failed"] == 0 and Path(doc["files"]["csv"]).exists()
+    # every output records where it came from: the version and the scene file's digest
+    stamp = {
+        "chaindiff": chaindiff.__version__,
+        "scene": PAPER,
+        "scene_sha256": hashlib.sha256(Path(PAPER).read_bytes()).hexdigest(),
+    }
+    assert doc["provenance"] == stamp
+    first, header = Path(doc["files"]["csv"]).read_text().splitlines()[:2]
+    assert first == f"# chaindiff {stamp['chaindiff']}, from {PAPER} (sha256 {stamp['scene_sha256']})"
+    assert header.startswith("rate_mm_per_s,")
 
 
 def test_sweep_in_a_worker_process(capsys, tmp_path):

@@ -4,6 +4,7 @@ design sections are refused, and a short run through the command line writes a s
 every other command accepts."""
 
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 
@@ -272,6 +273,10 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
         assert Path(doc["files"][key]).exists()
     designed = cd.load_scene(out)
     assert designed.design is None and designed.chain.n == 2
+    # the designed scene and the report record the version and the input scene's digest
+    digest = hashlib.sha256(scene.read_bytes()).hexdigest()
+    assert f"# chaindiff {cd.__version__}, from {scene} (sha256 {digest})" in out.read_text().splitlines()[:3]
+    assert json.loads(Path(doc["files"]["report"]).read_text())["provenance"]["scene_sha256"] == digest
     assert main(["critical", str(out), "--json", "--no-figure"]) == 0
     crit = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
