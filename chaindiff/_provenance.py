@@ -7,7 +7,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-VERSION = "0.1.0"  # chaindiff's version (`chaindiff.__version__`, pyproject.toml)
+VERSION = "0.1.0"  # chaindiff's version: `chaindiff.__version__` and the package's (pyproject.toml reads it)
 
 
 def provenance(scene: str | Path) -> dict:
