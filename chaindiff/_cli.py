@@ -227,6 +227,11 @@ def _stamped(args, doc: dict) -> dict:
     return {**doc, "provenance": args.provenance}
 
 
+def _print_json(args, doc: dict) -> None:
+    """The command's one JSON document on stdout, with its provenance."""
+    print(json.dumps(_stamped(args, doc)))
+
+
 def _stamp_csv(args, text: str) -> str:
     """CSV text with the run's provenance as a first `#` comment line (read it with
     `comment="#"` in pandas, or skip lines starting with `#`)."""
@@ -291,7 +296,7 @@ def _simulate(args, scene, initial) -> int:
         "files": files,
     }
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(f"states visited: {' -> '.join(sim.states)}")
         for name, path in files.items():
@@ -344,7 +349,7 @@ def _critical(args, scene, initial) -> int:
         path = _critical_figure(args, scene, initial, result)
         doc["files"] = {"figure": str(path)}
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(_critical_text(result))
         if "files" in doc:
@@ -451,7 +456,7 @@ def _sweep(args, scene, initial) -> int:
         "files": {"csv": str(out / f"sweep_{args.direction}.csv")},
     }
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         runs = []
         for r, e in zip(result.rates, result.element):
@@ -505,7 +510,7 @@ def _equilibria(args, scene, initial) -> int:
         "files": {"figure": str(fig)},
     }
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(f"equilibria of {scene.name} at L = {args.length:g} mm:")
         for q in eqs:
@@ -585,7 +590,7 @@ def _plan(args, scene, initial) -> int:
     }
     doc = {**plan.to_dict(), "files": files}
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(f"verified plan: {' -> '.join(plan.states)}")
         for k, st in enumerate(plan.stages, 1):
@@ -634,7 +639,7 @@ def _atlas(args, scene, initial) -> int:
     )
     doc = {**result.to_dict(), "files": {"diagram": str(fig)}}
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(
             f"{len(result.achievable)} of {result.cycles_total} cycles achievable within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s"
@@ -693,7 +698,7 @@ def _mechanism(args, scene, initial) -> int:
         "files": {"joint_angles": str(figure)},
     }
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         for c in cycles:
             print(f"|v| = {c['rate']:g} mm/s: {' -> '.join(c['binary_states'])}")
@@ -744,7 +749,7 @@ def _compare(args, scene, initial) -> int:
     figure = save(plot_compare(runs, title=f"|v| = {args.rate:g} mm/s"), out / f"compare_{other.name}.png")
     doc = {"rate": args.rate, "scenes": rows, "files": {"compare": str(figure)}}
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         for r in rows:
             print(
@@ -835,7 +840,7 @@ def _design(args, scene, initial) -> int:
     _write_text(report, json.dumps(_stamped(args, doc), indent=1))
     doc["files"]["report"] = str(report)
     if args.json:
-        print(json.dumps(_stamped(args, doc)))
+        _print_json(args, doc)
     else:
         print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
         t = result.timings

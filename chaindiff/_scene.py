@@ -229,9 +229,9 @@ def _polynomial(spec, path, base):
             raise SceneError(f"{path}.fit.through_origin", "must be true or false")
         if "points" in fit:
             pts = fit["points"]
-            if not isinstance(pts, list) or not all(isinstance(p, list) and len(p) == 2 for p in pts):
+            if not isinstance(pts, list) or not pts or not all(isinstance(p, list) and len(p) == 2 for p in pts):
                 raise SceneError(f"{path}.fit.points", "must be a list of [eps, force] pairs")
-            arr = np.array([[_number(v, f"{path}.fit.points[{j}]") for v in p] for j, p in enumerate(pts)])
+            eps, force = np.array([[_number(v, f"{path}.fit.points[{j}]") for v in p] for j, p in enumerate(pts)]).T
         else:
             csv = Path(fit["csv"]) if isinstance(fit["csv"], str) else None
             if csv is None:
@@ -245,8 +245,7 @@ def _polynomial(spec, path, base):
                 )
             except MeasuredDataError as err:
                 raise SceneError(f"{path}.fit", str(err)) from None
-            arr = np.stack([eps, force], axis=1)
-        law = fit_polynomial(arr[:, 0], arr[:, 1], degree, origin)
+        law = fit_polynomial(eps, force, degree, origin)
         if span is not None:
             law = Polynomial(law.coeffs, span)
     return law

@@ -426,7 +426,9 @@ def test_target_tangents_are_taken_only_for_roots_and_short_samples(problem, mon
     s = len(problem.samples)
     at = jnp.concatenate([problem.sample_speeds, state.roots])
     chain = problem.chain_of(u)
-    m, du, dv = jax.jit(lambda u: loop._member_margins(problem, u, chain, members, at, s))(u)
+    found = jnp.isfinite(state.roots)
+    assert bool(found.all())
+    m, du, dv = jax.jit(lambda u: loop._member_margins(problem, u, chain, members, at, s, found))(u)
     fn = lambda c, v, adj: member_margins(problem, c, members, v, adj)  # noqa: E731
     full, full_du, full_dv = jax.jit(lambda u: margins_and_tangents(problem, u, fn, at, speed_tangent=True))(u)
     np.testing.assert_allclose(m, full, rtol=0, atol=1e-12)

@@ -22,7 +22,9 @@ QUINTIC = [0.0, 0.6, -0.158, -0.00185, 0.00174, -0.00001]
 def test_an_export_fits_back_the_law_it_was_written_from():
     eps, force = read_force_curve(EXPORT, eps="Extension", force="Load", units={"force": "kN"})
     assert eps.size == 164  # four cycles of 41 rows, loading and unloading
-    assert np.isclose(eps.max(), 9.0) and np.isclose(force[1], 1000 * 2.379075850969e-04)
+    assert eps.min() == 0.0 and eps.max() == 9.0
+    # every force in N, to the file's 13 digits, is the quintic's at its elongation
+    np.testing.assert_allclose(force, np.polynomial.polynomial.polyval(eps, QUINTIC), rtol=1e-12, atol=1e-15)
     law = cd.fit_polynomial(eps, force, degree=5)
     # 13 significant digits in the file: the coefficients to 1e-9 of the largest
     np.testing.assert_allclose(np.asarray(law.coeffs), QUINTIC, rtol=0, atol=1e-9 * 0.6)

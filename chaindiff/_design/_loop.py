@@ -52,6 +52,7 @@ from ._loss import (
     cascade_speeds,
     clean_margins,
     live_cascades,
+    live_targets,
     loss_terms,
     margins_and_tangents,
     member_margins,
@@ -274,12 +275,12 @@ def _live_tangents(problem: DesignProblem, u, fn, speeds, live, size: int, speed
     return du, (dv if speed_tangent else None)
 
 
-def _member_margins(problem: DesignProblem, u, chain, members, speeds, s: int):
+def _member_margins(problem: DesignProblem, u, chain, members, speeds, s: int, found):
     """The target margins of the `s` samples and the pairs' margins at their roots
     (`members`, at `speeds`), with their derivatives in u `(n, t, d)` and in the speed
     `(n,)`: the margins of all in one plain batched solve, the derivatives only where
     the loss or the step needs them (`_live_tangents`): a sample whose margin is short
-    of the one asked (the loss's hinge, `loss_terms`), and every pair's root (its
+    of the one asked (`live_targets`), and every pair with a root (`found`: its
     implicit-function gradient and the next step's warm start). Demo 1 asks 22 rows,
     of which 2 to 4 are live."""
     s_live = min(s, LIVE_SAMPLES)
@@ -289,7 +290,7 @@ def _member_margins(problem: DesignProblem, u, chain, members, speeds, s: int):
             problem, u, lambda c, v, adj: member_margins(problem, c, members, v, adj), speeds, speed_tangent=True
         )
     m = member_margins(problem, chain, members, speeds)
-    live = jnp.concatenate([jnp.isfinite(m[:s]) & (m[:s] < problem.spec.margin), jnp.ones(p, bool)])
+    live = jnp.concatenate([live_targets(m[:s], problem.spec.margin), found])
 
     def fn(c, v, adj, rows):
         return member_margins(problem, c, jax.tree.map(lambda x: x[rows], members), v, adj)
@@ -338,7 +339,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     members = concat(samples, pairs) if len(samples) else pairs
     s = len(samples)
     at = jnp.concatenate([problem.sample_speeds, jnp.where(found, roots, 1.0)])
-    m, dm_du, dm_dv = _member_margins(problem, u, chain, members, at, s)
+    m, dm_du, dm_dv = _member_margins(problem, u, chain, members, at, s, found)
     good = found & (dm_dv[s:] < 0)
     found = found & good
     root_du = jnp.where(found[:, None, None], -dm_du[s:] / jnp.where(found, dm_dv[s:], 1.0)[:, None, None], 0.0)

@@ -134,6 +134,12 @@ def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None, ro
     return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
 
 
+def live_targets(margins, margin):
+    """The target samples where the loss has a gradient: a finite margin short of the
+    one asked (`loss_terms`: relu(margin - m)^2; a failed solve counts as a constant)."""
+    return jnp.isfinite(margins) & (margins < margin)
+
+
 def live_cascades(clean, use):
     """The cascade samples where the loss has a gradient: used, and with a shortfall
     below the cap (`loss_terms`: lack = clip(CLEAN_MARGIN - clean, 0, CLEAN_CAP))."""
