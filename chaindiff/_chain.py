@@ -238,6 +238,7 @@ class Chain(eqx.Module):
             fields.append(out)
         return Extrema(*fields)
 
+    @eqx.filter_jit
     def law_range(self, extrema: Extrema | None = None) -> tuple[Float[Array, " n"], Float[Array, " n"]] | None:
         """Per element, the bistable-part elongations (mm) between which its law is
         valid (`AbstractLaw.valid_range`: it turns over beyond them), or None where no

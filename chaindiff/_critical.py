@@ -24,6 +24,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from ._analytic import two_element_closed_form
+from ._batch import bucket
 from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
 from ._programs import program
@@ -40,7 +41,7 @@ from ._start import (
     start_state,
 )
 from ._stiffness import fallback, first_choice
-from ._sweep import bucket, sweep
+from ._sweep import sweep
 
 # Newton stops when a step is shorter than X_TOL of the speed, or when the margin is
 # below its noise level: MARGIN_TOL, or 100 rtol for looser solver tolerances (the

@@ -71,10 +71,9 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     else:
         v_from, t_start, tau = ramp
         term, args = ramp_term(chain), (v_from, rate, t_start, tau)
-    t_end, y_end, sol = solve_until(term, solver, t0, t1, y0, args, stop, ts=ts)
-    ts_out, ys_out = sol.ts[0], sol.ys[0]
+    t_end, y_end, solved, (ts_out, ys_out) = solve_until(term, solver, t0, t1, y0, args, stop, ts=ts)
     dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
-    event, result = outcome(sol, y_end, t_end, guard, jnp.min(dist))
+    event, result = outcome(solved, y_end, t_end, guard, jnp.min(dist))
     ok = event | (result == RESULTS.successful)
     return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, result
 

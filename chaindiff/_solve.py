@@ -5,6 +5,16 @@ zero or `t1`, the path of every stage solve, plan stage and simulation piece.
 `stop(y)` (a scalar distance, positive before it), located by diffrax's event root
 find on the step's dense interpolant.
 
+Two loops integrate, with the same steps:
+- Tsit5 (the "auto" solver's first choice, and "tsit5"), where nothing is saved on
+  the way, runs chaindiff's lean loop (`_tsit5.tsit5_until`): diffrax's method, step
+  control and event, about twice as cheap per step in a vmapped sweep on the CPU.
+  Differentiable as diffrax's solve is: in reverse mode by default (a checkpointed
+  loop, as `RecursiveCheckpointAdjoint`), in forward mode with `adjoint=ForwardMode()`.
+  Every sweep, critical-rate search, plan stage and design solve takes it.
+- Every other solve is `diffrax.diffeqsolve`: the other solvers (Kvaerno5 for stiff
+  stages), saved times (simulations), another `adjoint`.
+
 Where the solver is implicit, the end state is refined. Kvaerno5's interpolant is a
 cubic Hermite (error O(h^4) in the last step h), and its steps on slow stages are long
 (seconds), so the interpolated state at the event was off by about 4e-9 mm, and the
@@ -25,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from ._solver import Solver
+from ._tsit5 import tsit5_until
 
 
 def solve_until(
@@ -40,11 +51,19 @@ def solve_until(
     adjoint: dfx.AbstractAdjoint | None = None,
 ):
     """Integrate `term` from `(t0, y0)` until `stop(y)` (scalar) reaches zero from above,
-    or `t1` (s). `ts`: times at which to save the solution as well.
+    or `t1` (s). `ts`: times at which to save the solution as well. `adjoint`:
+    diffrax's; None is `RecursiveCheckpointAdjoint` (reverse mode), `ForwardMode()`
+    for jvp.
 
-    Returns `(t, y, sol)`: the end time and state (refined for implicit solvers, see
-    the module docstring) and diffrax's `Solution` (its `result` says whether the event
-    fired; with `ts`, `sol.ts[0]`, `sol.ys[0]` are the saved times and states)."""
+    Returns `(t, y, result, saved)`: the end time and state (refined for implicit
+    solvers, see the module docstring), diffrax's result code (`event_occurred` where
+    the event fired) and, with `ts`, the saved `(times, states)` (else None)."""
+    if ts is None and solver.method == "tsit5" and (adjoint is None or isinstance(adjoint, dfx.ForwardMode)):
+        dt0 = _first_step(term, solver, t0, t1, y0, args)
+        control, budget, root_finder = solver.controller(), solver.max_steps, solver.root_finder()
+        reverse = adjoint is None
+        t, y, result, _ = tsit5_until(term.vf, t0, t1, y0, args, stop, dt0, control, budget, root_finder, reverse)
+        return t, y, result, None
     adjoint = dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     saveat = dfx.SaveAt(t1=True) if ts is None else dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)])
 
@@ -58,19 +77,25 @@ def solve_until(
     if solver.implicit:
         fired = sol.result == dfx.RESULTS.event_occurred
         t, y = _refined(term, solver, t0, y0, args, t, y, stop, fired, adjoint)
-    return t, y, sol
+    saved = None if ts is None else (sol.ts[0], sol.ys[0])
+    return t, y, sol.result, saved
+
+
+def _first_step(term, solver: Solver, t0, t1, y0, args):
+    """`Solver.initial_step`, clipped to the span."""
+    span = jnp.maximum(t1 - t0, 1e-12)
+    return jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, span)
 
 
 def _diffeqsolve(term, solver: Solver, t0, t1, y0, args, saveat, event, adjoint):
     """`diffrax.diffeqsolve` with the solver's method, step control, budget and first
     step (`Solver.initial_step`, clipped to the span), failures returned, not raised."""
-    span = jnp.maximum(t1 - t0, 1e-12)
     return dfx.diffeqsolve(
         term,
         solver.diffrax_solver(),
         t0=t0,
         t1=t1,
-        dt0=jnp.clip(solver.initial_step(term.vf, t0, y0, args), 1e-12, span),
+        dt0=_first_step(term, solver, t0, t1, y0, args),
         y0=y0,
         args=args,
         saveat=saveat,

@@ -76,10 +76,11 @@ class RangeGuard(eqx.Module):
         return jnp.min(d + self.offset)
 
 
-def range_guard(chain: Chain, y0, extrema: Extrema) -> RangeGuard | None:
+def range_guard(chain: Chain, y0, extrema: Extrema, bounds=None) -> RangeGuard | None:
     """The guard of solves from `y0`, or None where no law of the chain can turn over
-    (then a solve carries no guard at all)."""
-    bounds = chain.law_range(extrema)
+    (then a solve carries no guard at all). `bounds`: `chain.law_range(extrema)`
+    where already computed (computed here if None)."""
+    bounds = chain.law_range(extrema) if bounds is None else bounds
     if bounds is None:
         return None
     offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
@@ -94,14 +95,14 @@ def guarded(guard: RangeGuard | None, own):
     return lambda y: jnp.minimum(own(y), guard.distance(y))
 
 
-def outcome(sol, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
-    """`(event, result)` of a guarded solve that ended at `(t, y)`: `event` where its
-    own event stopped it at a finite state, `result` a chaindiff result code
+def outcome(solved, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
+    """`(event, result)` of a guarded solve that ended at `(t, y)` with diffrax's result
+    code `solved`: `event` where its own event stopped it at a finite state, `result` a chaindiff result code
     (`RESULTS.nonfinite` for a non-finite end, `RESULTS.law_range_left` where the guard
     stopped it first, `own` being the event's own distance at `y`)."""
     finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(t)
-    event = (sol.result == dfx.RESULTS.event_occurred) & finite
-    result = RESULTS.where(finite, RESULTS.promote(sol.result), RESULTS.nonfinite)
+    event = (solved == dfx.RESULTS.event_occurred) & finite
+    result = RESULTS.where(finite, RESULTS.promote(solved), RESULTS.nonfinite)
     if guard is not None:
         left = event & (guard.distance(y) < own)
         result = RESULTS.where(left, RESULTS.law_range_left, result)
@@ -174,19 +175,23 @@ def first_crossing(
     solver: Solver,
     extrema: Extrema | None = None,
     adjoint: dfx.AbstractAdjoint | None = None,
+    bounds: tuple | None = None,
 ) -> Crossing:
     """Integrate at constant `rate` (mm/s, sign must match `direction`, +1 / -1 as an
     int or a traced array) from `y0` until the first element in `mask` reaches its
     threshold. `extrema` may be passed in when already computed (it is
     `chain.extrema()`). `adjoint`: diffrax's (default `RecursiveCheckpointAdjoint`, for
-    reverse mode; `ForwardMode` for jvp).
+    reverse mode; `ForwardMode` for jvp; `_solve.solve_until`). `bounds`: `chain.law_range(extrema)` where already
+    computed: a batch of members of one chain computes it once, not per member (256
+    grid points per side of every polynomial law: 0.7 ms of a 64-member batch's 1.9 ms
+    when it was computed per member).
 
     Where a law of the chain can turn over (`Chain.law_range`), the same event also
     stops the solve when an element leaves the range where its law is valid: the
     result is then `RESULTS.law_range_left`, not a runaway to max_steps."""
     extrema = chain.extrema() if extrema is None else extrema
     offset = edge_offset(distances(chain.phase_coordinates(y0), extrema, direction))
-    guard = range_guard(chain, y0, extrema)
+    guard = range_guard(chain, y0, extrema, bounds)
 
     def stage_distances(y):
         d = distances(chain.phase_coordinates(y), extrema, direction) + offset
@@ -196,11 +201,11 @@ def first_crossing(
     t1 = horizon(chain, y0, jnp.abs(rate), extrema)
     args = (rate, branch_codes(mask, direction))
     term = dfx.ODETerm(chain.stage_vector_field)
-    t, y, sol = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
+    t, y, solved, _ = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
     d = stage_distances(y)
     # (a non-finite end state is a failure too: with equinox's checks returning NaN,
     # see `_cache`, that is how a failed inner solve shows)
-    ok, result = outcome(sol, y, t, guard, jnp.min(d))
+    ok, result = outcome(solved, y, t, guard, jnp.min(d))
     winner = jnp.where(ok, jnp.argmin(d), -1)
     return Crossing(winner, t, y, d, result, ok)
 

@@ -26,10 +26,12 @@ solves fast rates implicitly, 10-40 times slower than Tsit5 (docs/development.md
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
 from ._solver import AUTO, RESULTS
+from ._solver import Solver as _SOLVER
 
 EXPLICIT, IMPLICIT = "tsit5", "kvaerno5"
 # How an explicit solve of a stiff stage fails: the step budget runs out, or steps held
@@ -45,14 +47,30 @@ STIFF_FAILURES = tuple(
 
 def first_choice(solver):
     """The solver a batch is solved with first: Tsit5 for "auto", else `solver`."""
-    return dataclasses.replace(solver, name=EXPLICIT) if solver.name == AUTO else solver
+    return _renamed(solver, EXPLICIT) if solver.name == AUTO else solver
 
 
 def fallback(solver):
     """The solver for the members that failed with `first_choice` as stiff stages do:
     Kvaerno5 (same tolerances and budget) for "auto", else None (a named solver's
     failure is reported as it is)."""
-    return dataclasses.replace(solver, name=IMPLICIT) if solver.name == AUTO else None
+    return _renamed(solver, IMPLICIT) if solver.name == AUTO else None
+
+
+def _renamed(solver, name: str):
+    """`solver` with another method (made once per setting: a sweep asks for it in
+    every batch, and building a `Solver` checks and converts every field)."""
+    fields = {f.name: getattr(solver, f.name) for f in dataclasses.fields(solver)}
+    try:
+        key = tuple((k, v if isinstance(v, (str, int)) else float(v)) for k, v in fields.items())
+    except TypeError:  # a traced tolerance
+        return dataclasses.replace(solver, name=name)
+    return _made(key, name)
+
+
+@functools.lru_cache(maxsize=64)
+def _made(key: tuple, name: str):
+    return _SOLVER(**{**dict(key), "name": name})
 
 
 def failed_as_stiff(result) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Batched rate sweeps: classify many rates of one stage in one compiled call.
 
-Three layers: `sweep` validates and converts; `_sweep_batch` is jitted and vmaps;
-`first_crossing` (in `_stage`) is the core for one rate. With several devices each
-chunk's batch axis is split over all of them (`_sharding`).
+Three layers: `sweep` validates and converts; `_batch.stage_batch` is jitted and
+vmaps; `first_crossing` (in `_stage`) is the core for one rate. With several devices
+each chunk's batch axis is split over all of them (`_sharding`).
 """
 
 from __future__ import annotations
@@ -15,17 +15,15 @@ from dataclasses import dataclass, field
 import equinox as eqx
 import jax
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Float
+from jaxtyping import ArrayLike
 
+from ._batch import Members, bucket, solve_members
 from ._chain import Chain
 from ._errors import ChainDiffError
-from ._laws import Extrema
-from ._programs import program
-from ._sharding import padded_size, sharded_map
+from ._sharding import padded_size
 from ._solver import RESULTS, Solver, _resolvable, result_message
-from ._stage import Crossing, first_crossing, law_range_message
+from ._stage import law_range_message
 from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
-from ._stiffness import failed_as_stiff, fallback, first_choice
 from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
@@ -33,28 +31,6 @@ from ._workers import Workers, run_tasks
 # out to ~0.03 rtol in distance; README "Accuracy and cost"), so this flags only rates
 # within about 10 rtol / (d margin / d ln v) of a critical rate.
 AMBIGUITY = 10.0
-
-
-@program
-def _sweep_batch(
-    chains: Chain,
-    extrema: Extrema,
-    y0: Float[Array, "m state"],
-    mask: Bool[Array, "m n"],
-    speeds: Float[Array, " m"],
-    direction,
-    solver,
-) -> Crossing:
-    """The stage of member k, on chain `chains[k]` with its `extrema[k]` (every array
-    with a leading member axis), from `y0[k]` over the candidates `mask[k]` at
-    `speeds[k]` in `direction[k]` (traced +1 / -1), for every k: one compilation per
-    batch shape serves sweeps of either direction, the design's searches, whose members
-    come from many stages, and the Monte-Carlo check, whose members are drawn chains."""
-
-    def one(chain, extrema, y0, mask, s, direction):
-        return first_crossing(chain, y0, direction * s, mask, direction, solver, extrema)
-
-    return jax.vmap(one)(chains, extrema, y0, mask, speeds, direction)
 
 
 @dataclass(frozen=True)
@@ -140,8 +116,9 @@ def sweep(
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
     # once per sweep, in numpy: every batch reuses them (and workers unpickle them once)
-    extrema = jax.tree.map(np.asarray, chain.extrema())
-    shared = (chain, extrema, np.asarray(y0), np.asarray(mask), int(d), solver)
+    members = Members(chain, size)
+    starts = (np.broadcast_to(np.asarray(y0), (size, y0.shape[0])), np.broadcast_to(np.asarray(mask), (size, chain.n)))
+    shared = (chain, members, *map(np.ascontiguousarray, starts), np.full(size, int(d)), solver)
     results = run_tasks(workers, _classify, shared, batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
@@ -189,16 +166,13 @@ def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float
     return f"{_result_messages()[name]} (|v| = {abs(rate):.6g} mm/s)"
 
 
-def _classify(chain, extrema, y0, mask, direction, solver, batch: np.ndarray):
-    """Winner, crossing time, ok, result code and the runner-up's distance (numpy,
-    shape `(size,)`) for one batch of speeds, over every device of this process."""
-    m = batch.size
-    crossing, implicit = _crossings(
-        chain, np.broadcast_to(y0, (m, *np.shape(y0))), np.broadcast_to(mask, (m, chain.n)), batch,
-        np.full(m, int(direction)), solver, extrema,
-    )  # fmt: skip
+def _classify(chain, members: Members, y0, mask, direction, solver, batch: np.ndarray):
+    """Winner, crossing time, ok, result code, the runner-up's distance, the end's
+    elongations and whether it was solved implicitly (numpy, shape `(size,)`) for one
+    batch of speeds, over every device of this process."""
+    crossing, implicit = solve_members(members, y0, mask, batch, direction, solver)
     dist = np.sort(crossing.distances, axis=1)
-    runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(m, np.inf)
+    runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
     p_end = np.asarray(_phase_coordinates(chain, crossing.y))
     code = np.asarray(crossing.result._value)
     return crossing.winner, crossing.time, crossing.ok, code, runner_up, p_end, implicit
@@ -208,97 +182,6 @@ def _classify(chain, extrema, y0, mask, direction, solver, batch: np.ndarray):
 def _phase_coordinates(chain: Chain, y):
     """`chain.phase_coordinates` of every row of `y` `(m, state)`: one compiled call."""
     return jax.vmap(chain.phase_coordinates)(y)
-
-
-def crossings(
-    chain: Chain, y0, mask, speeds, direction, solver: Solver, extrema: Extrema | None = None, batched: bool = False
-) -> Crossing:
-    """The first crossing of every member of a batch (numpy arrays with a leading axis of
-    one size: start states `(m, state)`, candidates `(m, n)`, speeds |v| `(m,)` in mm/s,
-    directions `(m,)`, +1 / -1), as a `Crossing` of numpy arrays, over every device of
-    this process. `m` must be a multiple of the device count (`padded_size`).
-
-    `chain` is the chain of every member, or where `batched` one chain per member
-    (every array of it with the leading axis m, e.g. drawn by `jax.vmap`); `extrema`
-    are its extrema (default `chain.extrema()`), batched likewise.
-
-    A `solver` named "auto" is Tsit5, and the members that fail with it as stiff stages
-    do (`_stiffness.failed_as_stiff`: slow rates) are solved again with Kvaerno5."""
-    return _crossings(chain, y0, mask, speeds, direction, solver, extrema, batched)[0]
-
-
-def _crossings(chain, y0, mask, speeds, direction, solver, extrema=None, batched=False):
-    """`crossings`, and which members were solved again implicitly (numpy `(m,)`)."""
-    m = len(speeds)
-    if extrema is None:
-        extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
-    if not batched:
-        chain, extrema = jax.tree.map(lambda x: np.broadcast_to(np.asarray(x), (m, *np.shape(x))), (chain, extrema))
-    leaves, treedef = jax.tree.flatten((chain, extrema))
-    args = [np.asarray(y0, float), np.asarray(mask, bool), np.asarray(speeds, float), np.asarray(direction, int)]
-    members = [np.asarray(x) for x in leaves] + args
-    k = len(leaves)
-
-    def solve(solver, members):
-        def call(*a):
-            chains, ext = jax.tree.unflatten(treedef, a[:k])
-            return _sweep_batch(chains, ext, *a[k:], solver)
-
-        return sharded_map(call, *members)
-
-    out = solve(first_choice(solver), members)
-    implicit = fallback(solver)
-    stuck = np.flatnonzero(failed_as_stiff(out.result)) if implicit is not None else np.zeros(0, int)
-    if len(stuck):
-        # the stuck members only, padded with the last of them to a few batch shapes
-        # (vmapped like the first solve: a padded member runs in lock step with the rest)
-        size = min(padded_size(bucket(len(stuck), least=8)), m)
-        idx = np.concatenate([stuck, np.full(size - len(stuck), stuck[-1])])
-        again = solve(implicit, [x[idx] for x in members])
-        out = jax.tree.map(lambda a, b: _with_rows(a, stuck, b[: len(stuck)]), out, again)
-    return out, np.isin(np.arange(m), stuck)
-
-
-def _with_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a[rows] = values
-    return a
-
-
-def crossings_by_speed(
-    chain: Chain, y0, mask, speeds, direction, solver: Solver, extrema: Extrema | None = None, batched: bool = False
-) -> Crossing:
-    """`crossings` of any number of members (the same arguments), sorted by speed into
-    batches of the sweeps' smallest shape (`bucket`, padded to the devices): a batch
-    runs in lock step until its slowest member is done, and no new batch shape is
-    compiled. Returned in the members' order."""
-    m = len(speeds)
-    if extrema is None:
-        extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
-    members = (np.asarray(y0), np.asarray(mask), np.asarray(speeds, float), np.asarray(direction))
-    if batched:
-        members += (jax.tree.map(np.asarray, chain), jax.tree.map(np.asarray, extrema))
-    size = padded_size(bucket(1))
-    order = np.argsort(members[2], kind="stable")
-    taken, outs = [], []
-    for start in range(0, m, size):
-        idx = order[start : start + size]
-        idx = np.concatenate([idx, np.full(size - idx.size, idx[-1])])  # padded with the last one
-        part = jax.tree.map(lambda x, idx=idx: x[idx], members)
-        if batched:
-            outs.append(crossings(part[4], *part[:4], solver, part[5], batched=True))
-        else:
-            outs.append(crossings(chain, *part, solver, extrema))
-        taken.append(idx)
-    _, first = np.unique(np.concatenate(taken), return_index=True)  # each member's own row
-    return jax.tree.map(lambda *xs: np.concatenate(xs)[first], *outs)
-
-
-def bucket(size: int, least: int = 64) -> int:
-    """The batch shape `size` rates run in: the next power of two, at least `least`.
-    A sweep of 2, 9, 24 or 41 rates pays some padded members (a few milliseconds), not
-    a compilation (seconds): every small sweep shares one shape."""
-    return max(least, 1 << (int(size) - 1).bit_length())
 
 
 def default_chunk(state_size: int, count: int | None = None) -> int:

@@ -114,8 +114,8 @@ def test_a_step_compiles_once():
     programs it shares with `critical_rates` and the sweeps (its Newton iterations and
     its searches' grid) compile nothing new for it, nor for `critical_rates` of the
     designed chain afterwards."""
+    from chaindiff._batch import stage_batch as _sweep_batch
     from chaindiff._critical import _roots_batch
-    from chaindiff._sweep import _sweep_batch
 
     problem = problem_of({**DESIGN, "samples": 2})
     state = DesignState.init(problem)

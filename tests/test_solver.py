@@ -76,3 +76,87 @@ def test_stage_newton_does_not_read_rounding_noise_as_divergence():
             assert bool(fired) and int(steps) < 100
             times.append(float(t))
     np.testing.assert_allclose(times, times[0], rtol=1e-12)
+
+
+def _stage(chain, rate, max_steps=16384, first=1.0):
+    """The extension stage of `chain` from rest at `rate` (mm/s): its vector field,
+    arguments, event distance and first step (times `first`), as `_solve.solve_until`
+    sets them up."""
+    import chaindiff as cd
+    from chaindiff._stage import branch_codes, distances
+
+    mask = jnp.ones(chain.n, bool)
+    ext = chain.extrema()
+    solver = cd.Solver(max_steps=max_steps)
+    args = (rate, branch_codes(mask, 1))
+    y0 = jnp.zeros(chain.state_size)
+    dt0 = first * jnp.clip(solver.initial_step(chain.stage_vector_field, 0.0, y0, args), 1e-12, 100.0)
+    stop = lambda y: jnp.min(distances(chain.phase_coordinates(y), ext, 1))  # noqa: E731
+    return solver, args, y0, dt0, stop
+
+
+def _lean(chain, rate, t1=100.0, max_steps=16384, never=False, first=1.0, reverse=True):
+    from chaindiff._tsit5 import tsit5_until
+
+    solver, args, y0, dt0, stop = _stage(chain, rate, max_steps, first)
+    stop = (lambda y: 1.0 + 0 * y[0]) if never else stop
+    return tsit5_until(
+        chain.stage_vector_field,
+        0.0,
+        t1,
+        y0,
+        args,
+        stop,
+        dt0,
+        solver.controller(),
+        max_steps,
+        solver.root_finder(),
+        reverse,
+    )
+
+
+def _diffrax(chain, rate, t1=100.0, max_steps=16384, never=False, first=1.0, adjoint=dfx.RecursiveCheckpointAdjoint()):
+    solver, args, y0, dt0, stop = _stage(chain, rate, max_steps, first)
+    event = None if never else dfx.Event(lambda t, y, args, **kw: stop(y), solver.root_finder(), direction=False)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(chain.stage_vector_field), Tsit5Unrolled(), 0.0, t1, dt0, y0, args,
+        stepsize_controller=solver.controller(), event=event, max_steps=max_steps, throw=False, adjoint=adjoint,
+    )  # fmt: skip
+    return sol.ts[-1], sol.ys[-1], sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"]
+
+
+def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
+    """`_tsit5.tsit5_until` is `diffeqsolve` with Tsit5, the PI controller and the
+    terminal event, step for step: the same number of steps (rejected ones included:
+    a first step 1e4 times too long is rejected until it fits), the same crossing time and state to rounding (1e-13:
+    the same arithmetic in another order), the same result codes where the event
+    fires, where `t1` comes first and where the step budget runs out; and its
+    derivatives are diffrax's, in forward mode (`ForwardMode`) and in reverse mode
+    (the checkpointed loop) alike (to 1e-9: the step sizes are not differentiated in
+    either, but the event root's tangent is found by different linear solves)."""
+    rates, first = jnp.array([0.3, 5.0, 20.0, 60.0]), jnp.array([1.0, 1.0, 1e4, 1.0])
+    t, y, result, steps = jax.vmap(lambda v, f: _lean(quintic_pair, v, first=f))(rates, first)
+    t_d, y_d, result_d, steps_d, rejected = jax.vmap(lambda v, f: _diffrax(quintic_pair, v, first=f))(rates, first)
+    assert np.all(result == dfx.RESULTS.event_occurred) and np.all(result_d == dfx.RESULTS.event_occurred)
+    np.testing.assert_array_equal(steps, steps_d)
+    assert int(np.max(rejected)) > 0  # the rejection path is exercised
+    np.testing.assert_allclose(t, t_d, rtol=1e-13)
+    np.testing.assert_allclose(y, y_d, rtol=1e-13, atol=1e-13)
+    # t1 before the event, no event at all, and the budget spent
+    for kwargs in (dict(t1=0.01), dict(never=True, t1=0.5), dict(max_steps=5)):
+        ours, theirs = _lean(quintic_pair, 20.0, **kwargs), _diffrax(quintic_pair, 20.0, **kwargs)
+        assert ours[2] == theirs[2], kwargs
+        np.testing.assert_allclose(ours[1], theirs[1], rtol=1e-13, atol=1e-13)
+    assert _lean(quintic_pair, 20.0, max_steps=5)[2] == dfx.RESULTS.max_steps_reached
+    tangents = [
+        jax.jvp(lambda v: _lean(quintic_pair, v, reverse=False)[0], (20.0,), (1.0,))[1],
+        jax.jvp(lambda v: _diffrax(quintic_pair, v, adjoint=dfx.ForwardMode())[0], (20.0,), (1.0,))[1],
+    ]
+    np.testing.assert_allclose(tangents[0], tangents[1], rtol=1e-9)
+    # and reverse mode, through the checkpointed loop, as diffrax's checkpointed adjoint
+    grads = [
+        jax.grad(lambda v: _lean(quintic_pair, v)[0])(20.0),
+        jax.grad(lambda v: _diffrax(quintic_pair, v)[0])(20.0),
+    ]
+    np.testing.assert_allclose(grads[0], grads[1], rtol=1e-9)
+    np.testing.assert_allclose(grads[0], tangents[0], rtol=1e-9)

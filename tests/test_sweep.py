@@ -47,7 +47,7 @@ def test_sweeps_of_any_small_size_either_way_share_one_compiled_batch(quintic_pa
     """The verification's 41-rate sweeps, a critical-rate search's 48 rates and a
     handful of check rates, extending or contracting, are padded to one batch shape
     (`bucket`, at least 64) with the direction traced: one compilation serves them all."""
-    from chaindiff._sweep import _sweep_batch
+    from chaindiff._batch import stage_batch as _sweep_batch
 
     cd.sweep(quintic_pair, np.linspace(5.0, 60.0, 41), "extend")
     compiled = _sweep_batch.jitted._cached._cache_size

@@ -39,12 +39,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._batch import bucket, crossings_by_speed
 from .._chain import Chain
 from .._critical import critical_speeds
 from .._programs import program
 from .._root import MAX_STEPS
 from .._stage import winning_margin
-from .._sweep import bucket, crossings_by_speed
 from ._loss import (
     CLEAN_MARGIN,
     MARGIN_SCALE,

@@ -27,13 +27,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._batch import crossings_by_speed
 from .._chain import Chain
 from .._errors import ChainDiffError
 from .._laws import Extrema, Polynomial, Trilinear
 from .._programs import program
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state
-from .._sweep import crossings_by_speed
 from ._spec import Robust, Target
 
 
