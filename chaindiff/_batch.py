@@ -58,22 +58,40 @@ class Members:
     chain, its extrema and its law range (`Chain.law_range`), each array with a
     leading member axis (numpy). `chain` is the chain of every member, or where
     `batched` one chain per member (every array with the leading axis `size`, e.g.
-    drawn by `jax.vmap`); `extrema` its extrema where already computed."""
+    drawn by `jax.vmap`); `extrema` its extrema where already computed.
+
+    Broadcast to the batch on first use in each process, and pickled without the
+    broadcast arrays (a sweep sends it to its workers with every batch)."""
 
     def __init__(self, chain: Chain, size: int, extrema: Extrema | None = None, batched: bool = False):
         if extrema is None:
             extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
         bounds = _law_ranges(chain, extrema) if batched else chain.law_range(extrema)
-        shared = (chain, extrema, bounds)
-        if not batched:
-            shared = jax.tree.map(lambda x: np.ascontiguousarray(np.broadcast_to(x, (size, *np.shape(x)))), shared)
-        self.shared = jax.tree.map(np.asarray, shared)  # (a tree of numpy arrays pickles; a treedef does not)
-        self.size = size
+        self.own = jax.tree.map(np.asarray, (chain, extrema, bounds))
+        self.size, self.batched = size, batched
+        self._shared = None
+
+    def __getstate__(self):
+        return {**self.__dict__, "_shared": None}
+
+    @property
+    def shared(self):
+        """`(chains, extrema, bounds)` with the leading member axis."""
+        if self._shared is None:
+            if self.batched:
+                self._shared = self.own
+            else:
+                size = self.size
+                self._shared = jax.tree.map(
+                    lambda x: np.ascontiguousarray(np.broadcast_to(x, (size, *x.shape))), self.own
+                )
+        return self._shared
 
     def rows(self, idx: np.ndarray) -> Members:
         """The members `idx` only."""
         out = object.__new__(Members)
-        out.shared, out.size = jax.tree.map(lambda x: x[idx], self.shared), len(idx)
+        out.own = jax.tree.map(lambda x: x[idx], self.shared)
+        out.size, out.batched, out._shared = len(idx), True, None
         return out
 
     def solve(self, solver: Solver, y0, mask, speeds, direction) -> Crossing:

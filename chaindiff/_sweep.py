@@ -81,7 +81,7 @@ def sweep(
     - `direction`: "extend" or "contract"; the sign of `rates` is ignored.
     - `initial`: start configuration at rest (mm, `(N,)`), a `Handoff` state, or
       `None` for the direction's default start.
-    - `chunk`: rates per compiled call (default `default_chunk(state size, m)`, rounded
+    - `chunk`: rates per compiled call (default `default_chunk(state size, m, rates, workers)`, rounded
       up to a power of two, `bucket`: a few batch shapes serve every sweep). The rates are
       sorted before chunking, so each lock-step vmapped batch holds rates of similar
       cost, and memory stays bounded; the last chunk is padded to the same shape, so
@@ -109,16 +109,15 @@ def sweep(
     # length share their compilations. Workers have one device each; in process a
     # batch is split over every device.
     if chunk is None:
-        size = bucket(min(default_chunk(chain.state_size, speeds.size), speeds.size))
+        count = 1 if workers is None else workers.count
+        size = bucket(min(default_chunk(chain.state_size, speeds.size, speeds, count), speeds.size))
     else:
         size = min(chunk, speeds.size)
     size = size if workers is not None else padded_size(size)
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
     # once per sweep, in numpy: every batch reuses them (and workers unpickle them once)
-    members = Members(chain, size)
-    starts = (np.broadcast_to(np.asarray(y0), (size, y0.shape[0])), np.broadcast_to(np.asarray(mask), (size, chain.n)))
-    shared = (chain, members, *map(np.ascontiguousarray, starts), np.full(size, int(d)), solver)
+    shared = (chain, Members(chain, size), np.asarray(y0), np.asarray(mask), int(d), solver)
     results = run_tasks(workers, _classify, shared, batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
@@ -138,19 +137,22 @@ def sweep(
     if bar is not None:
         bar.close()
     state0 = state_string(phases)
+    # (strings per distinct winner and code, not per rate: a sweep has many rates)
+    after = {int(w): next_state(state0, int(w), d) for w in np.unique(winner[ok])}
+    texts = {int(c): _result_text(c) for c in np.unique(code)}
+    reason = [""] * speeds.size
+    for i in np.flatnonzero(~ok):
+        reason[i] = failure_reason(chain, int(code[i]), p_end[i], d * speeds[i], time_[i])
     return Sweep(
         initial_state=state0,
         rates=d * speeds,
         element=np.where(ok, winner + 1, 0),
-        next_state=[next_state(state0, int(w), d) if good else "" for w, good in zip(winner, ok)],
+        next_state=[after[w] if good else "" for w, good in zip(winner.tolist(), ok.tolist())],
         time=time_,
         ok=ok,
-        result=[_result_text(c) for c in code],
+        result=[texts[c] for c in code.tolist()],
         ambiguous=ok & (runner_up < AMBIGUITY * float(_resolvable(solver.rtol))),
-        reason=[
-            "" if good else failure_reason(chain, int(c), p, d * v, t)
-            for good, c, p, v, t in zip(ok, code, p_end, speeds, time_)
-        ],
+        reason=reason,
         implicit=implicit,
     )
 
@@ -166,11 +168,14 @@ def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float
     return f"{_result_messages()[name]} (|v| = {abs(rate):.6g} mm/s)"
 
 
-def _classify(chain, members: Members, y0, mask, direction, solver, batch: np.ndarray):
+def _classify(chain, members: Members, y0, mask, direction: int, solver, batch: np.ndarray):
     """Winner, crossing time, ok, result code, the runner-up's distance, the end's
     elongations and whether it was solved implicitly (numpy, shape `(size,)`) for one
-    batch of speeds, over every device of this process."""
-    crossing, implicit = solve_members(members, y0, mask, batch, direction, solver)
+    batch of speeds from `y0` over the candidates `mask`, over every device of this
+    process."""
+    m = batch.size
+    y0s, masks = np.broadcast_to(y0, (m, y0.size)), np.broadcast_to(mask, (m, mask.size))
+    crossing, implicit = solve_members(members, y0s, masks, batch, np.full(m, direction), solver)
     dist = np.sort(crossing.distances, axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
     p_end = np.asarray(_phase_coordinates(chain, crossing.y))
@@ -184,20 +189,45 @@ def _phase_coordinates(chain: Chain, y):
     return jax.vmap(chain.phase_coordinates)(y)
 
 
-def default_chunk(state_size: int, count: int | None = None) -> int:
-    """Rates per vmapped batch: about 1024 state entries, or a twentieth of a large
-    sweep (`count` rates) if that is more, within 64 to 512 rates.
+# A batch's rates run in lock step until its slowest is done. A batch whose fastest
+# rate is at most SPREAD times its slowest wastes little (a stage's step count changes
+# more slowly than its rate: 17-20 steps over 20-32 mm/s on the baseline chain of
+# benchmarks/sweep_baseline.py), so such a sweep runs in batches of up to MAX_CHUNK.
+SPREAD = 1.25
+MAX_CHUNK = 1024
+
+
+def default_chunk(state_size: int, count: int | None = None, speeds=None, workers: int = 1) -> int:
+    """Rates per vmapped batch (64 to `MAX_CHUNK`): about 1024 state entries, or a
+    twentieth of a large sweep (`count` rates, up to 512) if that is more, or, where the sorted
+    `speeds` (|v|, mm/s) are given, the largest power of two whose batches each span
+    at most a ratio `SPREAD` of speeds if that is more; no more than a `workers`-th
+    of the sweep, so that every worker has a batch.
 
     A batch runs in lock step until its slowest rate is done, so a batch should span a
     narrow band of the sorted rates; a wide one wastes steps (N = 16: 560 rates/s at
     4096 rates per batch against 2000-3500 at 64-256), a small one pays per-step
-    overhead. A twentieth of the sweep keeps the band narrow. Measured on 2 CPU cores
-    (benchmarks/sweep_throughput.py chains, 10^4 rates, same run): N = 4, 500 rates per
-    batch 25700 rates/s against 20000 at 256; N = 16, 2950 against 2830 at 64."""
+    overhead: about 27 us a step for the whole batch, against 0.7 us a member-step (N
+    = 16, rtol 1e-5, 2-core CPU), and 0.3-0.5 ms of Python per batch. Measured on 2
+    CPU cores (benchmarks/sweep_throughput.py chains, 10^4 rates, same run): N = 4, 500
+    rates per batch 25700 rates/s against 20000 at 256; N = 16, 2950 against 2830 at
+    64; the baseline sweep of benchmarks/sweep_baseline.py (1000 rates, 20-32 mm/s)
+    26-32 ms at 64 against 17-28 ms in one batch (docs/development.md, "A lean loop
+    for explicit stages")."""
     size = 1024 // max(state_size, 1)
     if count is not None:
-        size = max(size, count // 20)
-    return int(np.clip(size, 64, 512))
+        size = max(size, min(count // 20, 512))
+    if speeds is not None and len(speeds):
+        s = np.sort(np.abs(np.asarray(speeds, float)))
+        for width in (MAX_CHUNK >> k for k in range(5)):
+            if width <= size:
+                break
+            last = np.minimum(np.arange(0, s.size, width) + width, s.size) - 1
+            if np.all(s[last] <= SPREAD * s[::width]):
+                size = width
+                break
+        size = min(size, -(-s.size // max(workers, 1)))
+    return int(np.clip(size, 64, MAX_CHUNK))
 
 
 class _Progress:
