@@ -294,6 +294,7 @@ class Chain(eqx.Module):
             f = f.at[idx].set(self.fold_stiffness * (y[idx] - y[self.n : self._nf]))
         return f
 
+    @eqx.filter_jit
     def phases(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
         """Phase code of each element (0, 1, 2 for "0", "s", "1")."""
         return phase_of(self.phase_coordinates(y), self.extrema())

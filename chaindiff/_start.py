@@ -81,11 +81,12 @@ def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | Non
     return jnp.where(direction > 0, chain.rest_state(), chain.rest_state(phase1=[True] * chain.n))
 
 
-def start_phases(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None) -> np.ndarray:
-    """Phase codes of each element at the start of a stage (numpy, concrete)."""
+def start_phases(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None, y0=None) -> np.ndarray:
+    """Phase codes of each element at the start of a stage (numpy, concrete); `y0`:
+    its `start_state`, where already computed."""
     if isinstance(initial, Handoff):
         return np.asarray(initial.phases)
-    return np.asarray(chain.phases(start_state(chain, direction, initial)))
+    return np.asarray(chain.phases(start_state(chain, direction, initial) if y0 is None else y0))
 
 
 def stage_candidates(phases: np.ndarray, direction: int) -> np.ndarray:

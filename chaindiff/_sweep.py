@@ -100,7 +100,7 @@ def sweep(
     if chunk is not None and chunk < 1:
         raise ChainDiffError("chunk must be a positive number of rates")
     y0 = start_state(chain, d, initial)
-    phases = start_phases(chain, d, initial)
+    phases = start_phases(chain, d, initial, y0)
     mask = stage_candidates(phases, d)
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
