@@ -21,11 +21,11 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ._chain import Chain
-from ._laws import Extrema
+from ._laws import NEVER, Extrema
 from ._programs import program
 from ._sharding import padded_size, sharded_map
 from ._solver import Solver
-from ._stage import Crossing, first_crossing
+from ._stage import UNBOUNDED, Crossing, first_crossing
 from ._stiffness import failed_as_stiff, fallback, first_choice
 
 
@@ -41,7 +41,8 @@ def stage_batch(
     solver,
 ) -> Crossing:
     """The stage of member k, on chain `chains[k]` with its `extrema[k]` and law range
-    `bounds[k]` (`Chain.law_range`, or None; every array with a leading member axis),
+    `bounds[k]` (`Chain.law_range`, None, or `UNBOUNDED`; every array with a leading
+    member axis),
     from `y0[k]` over the candidates `mask[k]` at `speeds[k]` in `direction[k]`
     (traced +1 / -1), for every k: one compilation per batch shape serves sweeps of
     either direction, the design's searches, whose members come from many stages,
@@ -67,6 +68,8 @@ class Members:
         if extrema is None:
             extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
         bounds = _law_ranges(chain, extrema) if batched else chain.law_range(extrema)
+        if bounds is not None and np.all(np.asarray(bounds[0]) <= -NEVER) and np.all(np.asarray(bounds[1]) >= NEVER):
+            bounds = UNBOUNDED  # no law turns over where the chain can go: no guard (6-10 % of a step)
         self.own = jax.tree.map(np.asarray, (chain, extrema, bounds))
         self.size, self.batched = size, batched
         self._shared = None

@@ -76,12 +76,17 @@ class RangeGuard(eqx.Module):
         return jnp.min(d + self.offset)
 
 
+# `bounds` of a chain none of whose laws turns over within the range searched
+# (`AbstractLaw.valid_range` gave -NEVER / NEVER for every element): no guard.
+UNBOUNDED = ()
+
+
 def range_guard(chain: Chain, y0, extrema: Extrema, bounds=None) -> RangeGuard | None:
     """The guard of solves from `y0`, or None where no law of the chain can turn over
     (then a solve carries no guard at all). `bounds`: `chain.law_range(extrema)`
-    where already computed (computed here if None)."""
+    where already computed (computed here if None), or `UNBOUNDED`."""
     bounds = chain.law_range(extrema) if bounds is None else bounds
-    if bounds is None:
+    if bounds is None or bounds is UNBOUNDED or bounds == ():
         return None
     offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
     return RangeGuard(chain, extrema, bounds, offset)
