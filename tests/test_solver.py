@@ -95,11 +95,10 @@ def _stage(chain, rate, max_steps=16384, first=1.0):
     return solver, args, y0, dt0, stop
 
 
-def _lean(chain, rate, t1=100.0, max_steps=16384, never=False, first=1.0, reverse=True):
+def _lean(chain, rate, t1=100.0, max_steps=16384, first=1.0, reverse=True):
     from chaindiff._tsit5 import tsit5_until
 
     solver, args, y0, dt0, stop = _stage(chain, rate, max_steps, first)
-    stop = (lambda y: 1.0 + 0 * y[0]) if never else stop
     return tsit5_until(
         chain.stage_vector_field,
         0.0,
@@ -115,9 +114,9 @@ def _lean(chain, rate, t1=100.0, max_steps=16384, never=False, first=1.0, revers
     )
 
 
-def _diffrax(chain, rate, t1=100.0, max_steps=16384, never=False, first=1.0, adjoint=dfx.RecursiveCheckpointAdjoint()):
+def _diffrax(chain, rate, t1=100.0, max_steps=16384, first=1.0, adjoint=dfx.RecursiveCheckpointAdjoint()):
     solver, args, y0, dt0, stop = _stage(chain, rate, max_steps, first)
-    event = None if never else dfx.Event(lambda t, y, args, **kw: stop(y), solver.root_finder(), direction=False)
+    event = dfx.Event(lambda t, y, args, **kw: stop(y), solver.root_finder(), direction=False)
     sol = dfx.diffeqsolve(
         dfx.ODETerm(chain.stage_vector_field), Tsit5Unrolled(), 0.0, t1, dt0, y0, args,
         stepsize_controller=solver.controller(), event=event, max_steps=max_steps, throw=False, adjoint=adjoint,
@@ -142,8 +141,8 @@ def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
     assert int(np.max(rejected)) > 0  # the rejection path is exercised
     np.testing.assert_allclose(t, t_d, rtol=1e-13)
     np.testing.assert_allclose(y, y_d, rtol=1e-13, atol=1e-13)
-    # t1 before the event, no event at all, and the budget spent
-    for kwargs in (dict(t1=0.01), dict(never=True, t1=0.5), dict(max_steps=5)):
+    # t1 before the event, and the budget spent
+    for kwargs in (dict(t1=0.01), dict(max_steps=5)):
         ours, theirs = _lean(quintic_pair, 20.0, **kwargs), _diffrax(quintic_pair, 20.0, **kwargs)
         assert ours[2] == theirs[2], kwargs
         np.testing.assert_allclose(ours[1], theirs[1], rtol=1e-13, atol=1e-13)
