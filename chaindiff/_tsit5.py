@@ -17,8 +17,9 @@ with `Tsit5Unrolled`, its PID controller and a terminal event, written as one le
 the state, the vector field there (FSAL), the controller's last error, the event
 distance and a step count. diffrax's loop carries and updates far more per step
 (its solver, controller, event and saving states, the dense information of the
-step, a progress meter, result codes), which on the CPU cost 2-3 times the step's own
-arithmetic in a vmapped sweep (docs/development.md, "A lean loop for explicit
+step, a progress meter, result codes): on the CPU a vmapped sweep step of 16 elements
+took 1.86 us a member in diffrax's loop and takes 0.72-0.91 us in this one
+(docs/development.md, "Where a sweep's step goes" and "A lean loop for explicit
 stages"). The steps are diffrax's: same step sizes, same accepted and rejected
 steps, same event root find on the same interpolant, so results agree with
 `diffeqsolve` to rounding, and so do its derivatives in either mode
