@@ -12,11 +12,11 @@ import argparse
 import csv
 import io
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
+from ._files import write_text_atomically
 from ._provenance import comment, provenance
 
 USAGE_ERROR = 2
@@ -239,9 +239,7 @@ def _stamp_csv(args, text: str) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_text_atomically(path, text)
 
 
 # -- simulate --------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 
 from ._chain import Chain  # noqa: E402
 from ._equilibria import plane_curves  # noqa: E402
+from ._files import write_atomically  # noqa: E402
 from ._fit import trilinear_approximation  # noqa: E402
 from ._simulate import Simulation  # noqa: E402
 
@@ -32,9 +33,8 @@ def _color(i: int) -> str:
 def save(fig, path: str | Path) -> Path:
     """Write `fig` atomically (a temporary file renamed into place) and close it."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
-    tmp.replace(path)
+    fmt = path.suffix.lstrip(".") or "png"
+    write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight", format=fmt))
     plt.close(fig)
     return path
 

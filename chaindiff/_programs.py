@@ -28,7 +28,6 @@ from __future__ import annotations
 import functools
 import gc
 import hashlib
-import os
 import pickle
 from pathlib import Path
 
@@ -37,6 +36,7 @@ import jax
 import numpy as np
 
 from ._cache import cache_dir
+from ._files import write_atomically
 
 _FALLBACK = object()
 
@@ -194,9 +194,7 @@ def _load_or_export(fn, folder: Path, treedef, static, leaves, avals, statics, d
         return _FALLBACK
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
+        write_atomically(path, lambda tmp: tmp.write_bytes(data))
     except OSError:
         pass
     # Run the program as a later process would, from its serialised form: the traced

@@ -41,6 +41,7 @@ import yaml
 from ._chain import Chain, Element
 from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
+from ._files import write_text_atomically
 from ._fit import fit_polynomial
 from ._laws import AbstractLaw, Polynomial, Trilinear
 from ._measured import MeasuredDataError, read_force_curve
@@ -478,7 +479,4 @@ def write_scene(data: dict, path: str | Path, header: str = "") -> Path:
     text = (header if header.endswith("\n") or not header else header + "\n") + yaml.safe_dump(
         data, sort_keys=False, default_flow_style=None
     )
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
+    return write_text_atomically(path, text)

@@ -10,7 +10,6 @@ import copy
 import dataclasses
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import equinox as eqx
@@ -19,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
+from .._files import write_atomically, write_text_atomically
 from ._problem import DesignError, DesignProblem
 
 CHECKPOINT_VERSION = 2
@@ -103,19 +103,14 @@ def save(path: str | Path, problem: DesignProblem, state: DesignState) -> None:
     run's identity, the step and the history. The JSON is replaced last, so an
     interrupted write leaves the previous checkpoint whole."""
     path = Path(path)
-    arrays = path.with_suffix(".eqx")
-    tmp = path.with_name(f".{path.name}.tmp.eqx")
-    eqx.tree_serialise_leaves(tmp, state.arrays())
+    write_atomically(path.with_suffix(".eqx"), lambda tmp: eqx.tree_serialise_leaves(tmp, state.arrays()))
     meta = {
         "version": CHECKPOINT_VERSION,
         "identity": identity(problem),
         "step": state.steps_taken,
         "history": list(state.history),
     }
-    meta_tmp = path.with_name(f".{path.name}.tmp.json")
-    meta_tmp.write_text(json.dumps(meta))
-    os.replace(tmp, arrays)
-    os.replace(meta_tmp, path)
+    write_text_atomically(path, json.dumps(meta))
 
 
 def load(path: str | Path, problem: DesignProblem) -> DesignState:
