@@ -253,6 +253,9 @@ def critical_rates(
     if initial is None and d == CONTRACT:
         check_default_contraction_start(chain)
     init = _as_start(initial)
+    if not isinstance(init, Handoff):  # the start, once for every sweep and search below
+        y0 = start_state(chain, d, init)
+        init = Handoff(y0, start_phases(chain, d, init, y0))
     speeds = sweep_speeds(chain, lo, hi, count)
     base = sweep(chain, speeds, d, init, solver)
     _raise_failed(base)
