@@ -86,7 +86,7 @@ def range_guard(chain: Chain, y0, extrema: Extrema, bounds=None) -> RangeGuard |
     (then a solve carries no guard at all). `bounds`: `chain.law_range(extrema)`
     where already computed (computed here if None), or `UNBOUNDED`."""
     bounds = chain.law_range(extrema) if bounds is None else bounds
-    if bounds is None or bounds is UNBOUNDED or bounds == ():
+    if not bounds:  # None (no law can turn over) or UNBOUNDED
         return None
     offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
     return RangeGuard(chain, extrema, bounds, offset)
@@ -102,8 +102,8 @@ def guarded(guard: RangeGuard | None, own):
 
 def outcome(solved, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
     """`(event, result)` of a guarded solve that ended at `(t, y)` with diffrax's result
-    code `solved`: `event` where its own event stopped it at a finite state, `result` a chaindiff result code
-    (`RESULTS.nonfinite` for a non-finite end, `RESULTS.law_range_left` where the guard
+    code `solved`: `event` where its own event stopped it at a finite state, `result`
+    a chaindiff result code (`RESULTS.nonfinite` for a non-finite end, `RESULTS.law_range_left` where the guard
     stopped it first, `own` being the event's own distance at `y`)."""
     finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(t)
     event = (solved == dfx.RESULTS.event_occurred) & finite
@@ -186,10 +186,11 @@ def first_crossing(
     int or a traced array) from `y0` until the first element in `mask` reaches its
     threshold. `extrema` may be passed in when already computed (it is
     `chain.extrema()`). `adjoint`: diffrax's (default `RecursiveCheckpointAdjoint`, for
-    reverse mode; `ForwardMode` for jvp; `_solve.solve_until`). `bounds`: `chain.law_range(extrema)` where already
-    computed: a batch of members of one chain computes it once, not per member (256
-    grid points per side of every polynomial law: 0.7 ms of a 64-member batch's 1.9 ms
-    when it was computed per member).
+    reverse mode; `ForwardMode` for jvp; `_solve.solve_until`). `bounds`:
+    `chain.law_range(extrema)` where already computed, or `UNBOUNDED`: a batch of
+    members of one chain computes it once, not per member (256 grid points per side
+    of every polynomial law: 0.7 ms of a 64-member batch's 1.9 ms when it was
+    computed per member).
 
     Where a law of the chain can turn over (`Chain.law_range`), the same event also
     stops the solve when an element leaves the range where its law is valid: the

@@ -30,8 +30,7 @@ import functools
 
 import numpy as np
 
-from ._solver import AUTO, RESULTS
-from ._solver import Solver as _SOLVER
+from ._solver import AUTO, RESULTS, Solver
 
 EXPLICIT, IMPLICIT = "tsit5", "kvaerno5"
 # How an explicit solve of a stiff stage fails: the step budget runs out, or steps held
@@ -70,7 +69,7 @@ def _renamed(solver, name: str):
 
 @functools.lru_cache(maxsize=64)
 def _made(key: tuple, name: str):
-    return _SOLVER(**{**dict(key), "name": name})
+    return Solver(**{**dict(key), "name": name})
 
 
 def failed_as_stiff(result) -> np.ndarray:

@@ -175,8 +175,8 @@ def tsit5_until(
     t, t_next, y, f, _, _, fired, steps = eqxi.while_loop(running, step, init, max_steps=max_steps, kind=kind)
     # The event: the step that crossed, again (it is the same arithmetic), and the
     # crossing on its dense output.
-    y1, _, fs = _stages(field, t, y, f, t_next - t, args)
     h = t_next - t
+    y1, _, fs = _stages(field, t, y, f, h, args)
     interp = dfx.Tsit5.interpolation_cls(t0=t, t1=t_next, y0=y, y1=y1, k=jnp.stack([h * f for f in fs]))
     # (where nothing fired the root is put at the step's end, found at once, as
     # diffrax does: a batch's root find runs in lock step)
