@@ -26,6 +26,7 @@ from ._design import (
 )
 from ._design import run as design_run
 from ._design import step as design_step
+from ._direction import Direction
 from ._equilibria import (
     Branch,
     Equilibrium,
@@ -41,11 +42,12 @@ from ._errors import ChainDiffError, LawError, SceneError, SolverError
 from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
 from ._plan import Plan, PlanError, Stage, plan_cycle
+from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._sharding import initialize_distributed
 from ._simulate import Simulation, Transition, default_duration, default_schedule, simulate
-from ._solver import ACCURACY, RESULTS, Solver
+from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
 from ._sweep import Sweep, default_chunk, sweep
@@ -71,6 +73,7 @@ __all__ = [
     "perturbed",
     "ACCURACY",
     "RESULTS",
+    "Direction",
     "Atlas",
     "Branch",
     "Cycle",

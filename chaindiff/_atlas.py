@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from math import factorial
 
 from ._chain import Chain
+from ._direction import Direction
 from ._plan import Plan, PlanError, Stage, StageRunner, verify
 from ._schedule import DEFAULT_MOTOR
 from ._solver import Solver
@@ -188,7 +189,7 @@ def _explore(runner: StageRunner, start: Handoff, t0: float, direction: int, rem
             rest = tuple(e for e in left if e != element)
             interval, reason = options[element]
             if interval is None:
-                why = f"stage {len(stages) + 1 if direction == EXTEND else runner.chain.n + len(stages) + 1} ({'extend' if direction > 0 else 'contract'}, element {element}): {reason}"
+                why = f"stage {len(stages) + 1 if direction == EXTEND else runner.chain.n + len(stages) + 1} ({Direction(direction)}, element {element}): {reason}"
                 for tail in itertools.permutations(rest):
                     out[prefix + (element,) + tail] = why
                 continue

@@ -26,6 +26,7 @@ from jaxtyping import Array, ArrayLike, Float
 from ._analytic import two_element_closed_form
 from ._batch import bucket
 from ._chain import Chain
+from ._direction import Direction
 from ._errors import ChainDiffError, SolverError
 from ._programs import program
 from ._root import MAX_STEPS, newton_root
@@ -34,7 +35,6 @@ from ._stage import CONTRACT, pair_margin, stage_margin
 from ._start import (
     Handoff,
     check_default_contraction_start,
-    direction_code,
     next_state,
     stage_candidates,
     start_phases,
@@ -246,7 +246,7 @@ def critical_rates(
     Below the lowest swept rate the winner is taken as the one found there.
     Candidates that win nowhere in the range are listed in `unreachable`.
     """
-    d = direction_code(direction)
+    d = Direction.of(direction)
     lo, hi = float(rates[0]), float(rates[1])
     if not (0 <= lo < hi and np.isfinite(hi)):
         raise ChainDiffError(f"rate range must satisfy 0 <= lo < hi, got {lo}:{hi}")
@@ -273,7 +273,7 @@ def critical_rates(
     cands = np.flatnonzero(stage_candidates(start_phases(chain, d, init), d)) + 1
     unreachable = [int(i) for i in cands if i not in winners]
     return CriticalRates(
-        direction="extend" if d > 0 else "contract",
+        direction=d.word,
         initial_state=base.initial_state,
         critical_rates=crit,
         intervals=intervals,

@@ -21,13 +21,15 @@ import numpy as np
 
 from ._chain import Chain
 from ._critical import critical_rates
+from ._direction import Direction
 from ._errors import ChainDiffError
 from ._programs import program
+from ._results import RESULTS, message
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, ramp_term, simulate
 from ._solve import solve_until
-from ._solver import RESULTS, Solver, result_message
-from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard
+from ._solver import Solver
+from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard, stage_result
 from ._start import Handoff, next_state, stage_candidates, state_string
 from ._stiffness import solve_stiff_again
 
@@ -75,7 +77,7 @@ class Plan:
             "stages": [
                 {
                     "element": s.element,
-                    "direction": "extend" if s.direction > 0 else "contract",
+                    "direction": Direction(s.direction).word,
                     "rates": list(s.rates),
                     "rate": s.rate,
                 }
@@ -120,7 +122,7 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
         t1 = tau + horizon(chain, y0, jnp.abs(rate), ext)
     t, y, solved, _ = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
     event, result = outcome(solved, y, t, guard, entered(y))
-    return t, y, event, result
+    return t, y, event, stage_result(event, result)
 
 
 def choose_rate(interval: tuple[float, float]) -> float:
@@ -205,7 +207,7 @@ class StageRunner:
             why = (
                 law_range_message(self.chain, np.asarray(self.chain.phase_coordinates(y)), rate, float(t))
                 if result == RESULTS.law_range_left
-                else result_message(result)
+                else message(result)
             )
             raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")
         phases = [int(x) for x in np.asarray(start.phases)]
@@ -245,9 +247,7 @@ def plan_cycle(
     orders = [(list(extend_order), EXTEND)] + ([(list(contract_order), CONTRACT)] if contract_order is not None else [])
     for order, d in orders:
         if sorted(order) != list(range(1, n + 1)):
-            raise ChainDiffError(
-                f"{'extend' if d > 0 else 'contract'} order must be a permutation of 1..{n}, got {order}"
-            )
+            raise ChainDiffError(f"{Direction(d)} order must be a permutation of 1..{n}, got {order}")
     runner = StageRunner(chain, motor, solver, ramp)
     start = Handoff(chain.rest_state(), (0,) * n)
     t, stages, v = 0.0, [], 0.0
@@ -256,7 +256,7 @@ def plan_cycle(
             interval, reason = runner.options(start, d)[element]
             if interval is None:
                 k = len(stages) + 1
-                raise PlanError(f"stage {k} ({'extend' if d > 0 else 'contract'}, element {element}): {reason}")
+                raise PlanError(f"stage {k} ({Direction(d)}, element {element}): {reason}")
             start, stage = runner.run(start, t, element, d, interval, v)
             stages.append(stage)
             t, v = stage.t_end, _rate_reached(v, stage, ramp)

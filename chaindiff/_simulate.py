@@ -25,9 +25,10 @@ from ._chain import Chain
 from ._errors import ChainDiffError, SolverError
 from ._laws import PHASE_LABELS, Extrema, phase_of
 from ._programs import program
+from ._results import RESULTS, message
 from ._schedule import Schedule
 from ._solve import solve_until
-from ._solver import RESULTS, Solver, result_message
+from ._solver import Solver
 from ._stage import edge_offset, guarded, law_range_message, outcome, range_guard
 from ._start import check_default_contraction_start, state_string
 from ._stiffness import solve_stiff_again
@@ -210,7 +211,7 @@ def _failure(chain: Chain, ys: np.ndarray, t: float, rate: float, result) -> str
     where = f"simulation failed after t = {t:.6g} s (rate {rate:g} mm/s)"
     turn = chain.turnovers()
     if np.all(np.isinf(turn)):
-        return f"{where}: {result_message(result)}"
+        return f"{where}: {message(result)}"
     ys = ys[np.all(np.isfinite(ys), axis=1)]
     p = np.asarray(jax.vmap(chain.phase_coordinates)(jnp.asarray(ys))) if len(ys) else np.zeros((0, chain.n))
     reach = p.max(axis=0) if len(p) else np.zeros(chain.n)
@@ -223,7 +224,7 @@ def _failure(chain: Chain, ys: np.ndarray, t: float, rate: float, result) -> str
             "element runs away); the law is not valid there: refit it over the range the chain reaches, or keep "
             "the input within it"
         )
-    return f"{where}: {result_message(result)}"
+    return f"{where}: {message(result)}"
 
 
 def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:

@@ -36,15 +36,6 @@ AUTO = "auto"
 NAMES = (AUTO, *SOLVERS)
 
 
-class RESULTS(dfx.RESULTS):
-    """diffrax's result codes, and the outcomes chaindiff adds to them."""
-
-    law_range_left = (
-        "an element left the range where its force law is valid (beyond it the law turns over: its stiffness "
-        "is negative again outside the spinodal branch, and the element would run away)"
-    )
-
-
 class StageNewton(optx.Newton):
     """Newton's method for an implicit Runge-Kutta stage, stopped by Hairer and Wanner's
     rate test (`cauchy_termination=False`), which also takes an increment already below
@@ -181,23 +172,6 @@ def _resolvable(tol):
     tolerances than the arithmetic resolves make steps fail or pass by rounding."""
     eps = float(jnp.finfo(jnp.result_type(float)).eps)
     return jnp.maximum(jnp.asarray(tol, jnp.result_type(float)), 10 * eps)
-
-
-def result_message(result) -> str:
-    """A readable sentence for a diffrax or chaindiff result code."""
-    result = result if isinstance(result, RESULTS) else RESULTS.promote(result)
-    if result == RESULTS.max_steps_reached:
-        return "the solver reached max_steps before the end; raise solver.max_steps or loosen rtol/atol"
-    if result == RESULTS.nonlinear_max_steps_reached:
-        return (
-            "a nonlinear solve did not converge (the event root find locating a threshold crossing, "
-            "or an implicit solver's Newton iteration); loosen solver.event_tol or rtol/atol"
-        )
-    if result == RESULTS.singular:
-        return "the implicit solver met a singular Jacobian"
-    if result == RESULTS.breakdown or result == RESULTS.nonfinite:
-        return "the solve met non-finite values: the chain may have left the laws' working range"
-    return RESULTS[result]
 
 
 # Accuracy presets of the command line (`--accuracy`), chosen from the measured

@@ -24,11 +24,13 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._chain import Chain
+from ._direction import Direction
 from ._laws import Extrema
+from ._results import RESULTS
 from ._solve import solve_until
-from ._solver import RESULTS, Solver
+from ._solver import Solver
 
-EXTEND, CONTRACT = 1, -1
+EXTEND, CONTRACT = Direction.EXTEND, Direction.CONTRACT
 
 # A stage can start with an element exactly on its threshold: at a dynamic handoff the
 # element that just snapped sits on the boundary of its new phase. The event only
@@ -113,6 +115,13 @@ def outcome(solved, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
         result = RESULTS.where(left, RESULTS.law_range_left, result)
         event = event & ~left
     return event, result
+
+
+def stage_result(event, result):
+    """A stage's result code from `outcome`'s: `RESULTS.no_crossing` where the solve
+    reached the stage's horizon without its event (diffrax's "successful"): a stage
+    that never completes is a failure with a physical reason, not a success."""
+    return RESULTS.where(event | (result != RESULTS.successful), result, RESULTS.no_crossing)
 
 
 def branch_codes(mask: Bool[Array, " n"], direction) -> Int[Array, " n"]:
@@ -212,6 +221,7 @@ def first_crossing(
     # (a non-finite end state is a failure too: with equinox's checks returning NaN,
     # see `_cache`, that is how a failed inner solve shows)
     ok, result = outcome(solved, y, t, guard, jnp.min(d))
+    result = stage_result(ok, result)
     winner = jnp.where(ok, jnp.argmin(d), -1)
     return Crossing(winner, t, y, d, result, ok)
 

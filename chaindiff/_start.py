@@ -17,19 +17,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from ._chain import Chain
 from ._errors import ChainDiffError
 from ._laws import PHASE_LABELS
-from ._stage import CONTRACT, EXTEND
-
-DIRECTIONS = {"extend": EXTEND, "contract": CONTRACT}
-
-
-def direction_code(direction: str | int) -> int:
-    """+1 for "extend", -1 for "contract" (also accepts +1/-1)."""
-    if direction in (EXTEND, CONTRACT):
-        return int(direction)
-    try:
-        return DIRECTIONS[direction]
-    except KeyError:
-        raise ValueError(f"direction must be 'extend' or 'contract', got {direction!r}") from None
+from ._stage import EXTEND
 
 
 def state_string(phases: ArrayLike) -> str:

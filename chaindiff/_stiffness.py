@@ -30,7 +30,8 @@ import functools
 
 import numpy as np
 
-from ._solver import AUTO, RESULTS, Solver
+from ._results import code, codes
+from ._solver import AUTO, Solver
 
 EXPLICIT, IMPLICIT = "tsit5", "kvaerno5"
 # How an explicit solve of a stiff stage fails: the step budget runs out, or steps held
@@ -38,7 +39,7 @@ EXPLICIT, IMPLICIT = "tsit5", "kvaerno5"
 # (measured: Tsit5 at rtol 1e-4 on the quintic pair at 0.001-0.002 mm/s), or blow up.
 # Not among them: leaving a law's valid range, or a stage that never crosses (physics).
 STIFF_FAILURES = tuple(
-    int(getattr(RESULTS, name)._value)
+    code(name)
     for name in ("max_steps_reached", "max_steps_rejected", "nonlinear_max_steps_reached", "nonlinear_divergence",
                  "nonfinite")
 )  # fmt: skip
@@ -75,7 +76,7 @@ def _made(key: tuple, name: str):
 def failed_as_stiff(result) -> np.ndarray:
     """Which members' result codes (numpy, or a `RESULTS` holding them) are failures
     that a stiff stage gives an explicit method (`STIFF_FAILURES`): a boolean mask."""
-    return np.isin(np.asarray(getattr(result, "_value", result)), STIFF_FAILURES)
+    return np.isin(codes(result), STIFF_FAILURES)
 
 
 def solve_stiff_again(solve, solver):

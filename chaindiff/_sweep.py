@@ -7,7 +7,6 @@ each chunk's batch axis is split over all of them (`_sharding`).
 
 from __future__ import annotations
 
-import functools
 import sys
 import time
 from dataclasses import dataclass, field
@@ -19,11 +18,15 @@ from jaxtyping import ArrayLike
 
 from ._batch import Members, bucket, solve_members
 from ._chain import Chain
+from ._direction import Direction
 from ._errors import ChainDiffError
+from ._results import code as result_code
+from ._results import codes, message
+from ._results import name as result_name
 from ._sharding import padded_size
-from ._solver import RESULTS, Solver, _resolvable, result_message
+from ._solver import Solver, _resolvable
 from ._stage import law_range_message
-from ._start import Handoff, direction_code, next_state, stage_candidates, start_phases, start_state, state_string
+from ._start import Handoff, next_state, stage_candidates, start_phases, start_state, state_string
 from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
@@ -41,7 +44,8 @@ class Sweep:
     - `element`: winning element, 1-based; 0 where the solve failed (see `ok`).
     - `next_state`: state after the winner snaps ("" where failed).
     - `time`: crossing time (s).
-    - `ok`: whether a crossing was found; `result`: diffrax result message per rate.
+    - `ok`: whether a crossing was found; `result`: the result's name per rate (`RESULTS`:
+      "event_occurred", "no_crossing", "max_steps_reached", ...).
     - `reason`: why the solve failed, a sentence per rate ("" where it did not); where
       an element left the range where its law is valid, it names the element, its
       elongation, the rate and the time.
@@ -93,7 +97,7 @@ def sweep(
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
     """
-    d = direction_code(direction)
+    d = Direction.of(direction)
     speeds = np.abs(np.asarray(rates, dtype=float)).ravel()
     if speeds.size == 0 or not np.all(speeds > 0) or not np.all(np.isfinite(speeds)):
         raise ChainDiffError("sweep rates must be finite and non-zero")
@@ -139,7 +143,7 @@ def sweep(
     state0 = state_string(phases)
     # (strings per distinct winner and code, not per rate: a sweep has many rates)
     after = {int(w): next_state(state0, int(w), d) for w in np.unique(winner[ok])}
-    texts = {int(c): _result_text(c) for c in np.unique(code)}
+    texts = {int(c): result_name(c) for c in np.unique(code)}
     reason = [""] * speeds.size
     for i in np.flatnonzero(~ok):
         reason[i] = failure_reason(chain, int(code[i]), p_end[i], d * speeds[i], time_[i])
@@ -160,12 +164,9 @@ def sweep(
 def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float) -> str:
     """Why a stage solve at `rate` (mm/s) failed, from its result `code` and the
     bistable-part elongations `p` (mm) where it stopped at time `t` (s)."""
-    name = _result_text(code)
-    if name == "law_range_left":
+    if code == result_code("law_range_left"):
         return law_range_message(chain, p, rate, t)
-    if name == "successful":
-        return "no candidate reached its threshold within the stage horizon (the chain never snaps)"
-    return f"{_result_messages()[name]} (|v| = {abs(rate):.6g} mm/s)"
+    return f"{message(code)} (|v| = {abs(rate):.6g} mm/s)"
 
 
 def _classify(chain, members: Members, y0, mask, direction: int, solver, batch: np.ndarray):
@@ -179,7 +180,7 @@ def _classify(chain, members: Members, y0, mask, direction: int, solver, batch: 
     dist = np.sort(crossing.distances, axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
     p_end = np.asarray(_phase_coordinates(chain, crossing.y))
-    code = np.asarray(crossing.result._value)
+    code = codes(crossing.result)
     return crossing.winner, crossing.time, crossing.ok, code, runner_up, p_end, implicit
 
 
@@ -248,22 +249,3 @@ class _Progress:
     def close(self) -> None:
         sys.stderr.write("\n")
         sys.stderr.flush()
-
-
-def _result_text(code: int) -> str:
-    return _RESULT_NAMES.get(int(code), str(code))
-
-
-def _result_names() -> dict[int, str]:
-    return {int(item._value): name for name, item in RESULTS._name_to_item.items()}
-
-
-@functools.cache
-def _result_messages() -> dict[str, str]:
-    """Each result's message, by name (built on first use: comparing results runs a
-    JAX computation, which must not happen at import, before
-    `jax.distributed.initialize` may be called)."""
-    return {name: result_message(item) for name, item in RESULTS._name_to_item.items()}
-
-
-_RESULT_NAMES = _result_names()

@@ -2,9 +2,12 @@
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import chaindiff as cd
+from chaindiff import _results
 from chaindiff._stage import first_crossing
+from chaindiff._sweep import failure_reason
 
 
 def test_sweep_equals_a_loop_of_single_solves(trilinear_pair):
@@ -77,3 +80,23 @@ def test_default_chunks_grow_with_a_narrow_band_of_rates_and_split_over_workers(
     assert cd.default_chunk(16, 1000, np.linspace(100.0, 101.0, 1000), workers=2) == 500
     wide = np.geomspace(1.0, 500.0, 20000)
     assert cd.default_chunk(4, wide.size, wide) == 512  # a twentieth, capped at 512: 1024 would span 1.37
+
+
+def test_a_stage_that_reaches_its_horizon_is_a_failure_that_says_so(trilinear_pair):
+    # No candidate: nothing can cross, so the solve runs to the stage horizon. diffrax
+    # calls that "successful"; for a stage it is the failure `no_crossing`.
+    solver = cd.Solver()
+    crossing = first_crossing(trilinear_pair, jnp.zeros(2), jnp.asarray(20.0), jnp.array([False, False]), +1, solver)
+    assert not bool(crossing.ok) and int(crossing.winner) == -1
+    assert bool(crossing.result == cd.RESULTS.no_crossing)
+    assert _results.name(crossing.result) == "no_crossing"
+    reason = failure_reason(trilinear_pair, int(_results.codes(crossing.result)), np.zeros(2), 20.0, 1.0)
+    assert "the chain never snaps" in reason and "20 mm/s" in reason
+
+
+def test_directions_are_read_from_words_or_signs_and_nothing_else():
+    assert cd.Direction.of("extend") is cd.Direction.EXTEND and cd.Direction.of(-1) is cd.Direction.CONTRACT
+    assert str(cd.Direction.CONTRACT) == "contract" and 2.0 * cd.Direction.CONTRACT == -2.0
+    for bad in ("up", 0, 2):
+        with pytest.raises(ValueError, match="direction must be 'extend' or 'contract'"):
+            cd.Direction.of(bad)

@@ -41,6 +41,7 @@ import optax
 from jaxtyping import Array, Bool, Float, Int
 
 from .._chain import Chain
+from .._direction import Direction
 from .._errors import ChainDiffError
 from .._laws import Polynomial
 from .._solver import Solver
@@ -302,7 +303,7 @@ class DesignProblem(eqx.Module):
                     search.append((0.5 * lo_all, 2.0 * hi_all))
                     stage.append(-1)
                     stage_mask.append(mask)
-                    labels.append(f"critical_{'ext' if direction > 0 else 'con'}_{t1.element}_{t2.element}")
+                    labels.append(f"critical_{Direction(direction).short}_{t1.element}_{t2.element}")
         lo, hi = spec.motor
         width = max(len(s.candidates) - 1 for s in stages) if stages else 1
         slots = np.full((len(stages), width), -1, int)
@@ -317,7 +318,7 @@ class DesignProblem(eqx.Module):
                 search.append((0.5 * lo, 2.0 * hi))
                 stage.append(s)
                 stage_mask.append(mask)
-                labels.append(f"cycle_{st.state}_{'ext' if st.direction > 0 else 'con'}_{a + 1}_{bb + 1}")
+                labels.append(f"cycle_{st.state}_{Direction(st.direction).short}_{a + 1}_{bb + 1}")
         # one label per pair: a label shared by two pairs gets the pair's number
         count: dict[str, int] = {}
         for x in labels:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._direction import Direction
 from .._errors import SceneError
 
 
@@ -30,7 +31,9 @@ class Target:
 
     def describe(self) -> str:
         where = "" if self.initial is None else f" from {list(self.initial)}"
-        return f"{'extend' if self.direction > 0 else 'contract'}{where}: element {self.element} on [{self.rates[0]:g}, {self.rates[1]:g}] mm/s"
+        return (
+            f"{Direction(self.direction)}{where}: element {self.element} on [{self.rates[0]:g}, {self.rates[1]:g}] mm/s"
+        )
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,7 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
             if not isinstance(v, list) or len(v) != n:
                 raise SceneError(f"{p}.initial", f"must be a list of {n} numbers")
             init = tuple(number(x, f"{p}.initial[{j}]") for j, x in enumerate(v))
-        targets.append(Target(1 if t["direction"] == "extend" else -1, el, (lo, hi), init))
+        targets.append(Target(Direction.of(t["direction"]), el, (lo, hi), init))
     cycles = d.get("cycles", None)
     if cycles not in (None, "all"):
         raise SceneError("design.cycles", "must be 'all' (every (N!)^2 cycle achievable)")

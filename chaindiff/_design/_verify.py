@@ -20,6 +20,7 @@ import numpy as np
 
 from .._chain import Chain
 from .._critical import critical_rates
+from .._direction import Direction
 from .._errors import ChainDiffError
 from .._mechanism import cycle
 from .._solver import Solver
@@ -58,7 +59,7 @@ def evaluate(
                 "met": bool(wins.all() and res.ok.all()),
                 "fraction_won": float(wins.mean()),
                 "element": t.element,
-                "direction": "extend" if t.direction > 0 else "contract",
+                "direction": Direction(t.direction).word,
                 "rates": list(t.rates),
             }
         )
