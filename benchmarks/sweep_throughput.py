@@ -51,7 +51,7 @@ RTOL, ATOL = 1e-8, 1e-10
 
 
 def graded_chain(n: int) -> cd.Chain:
-    """n quintic elements, f_max rising from 0.30 N with growing gaps (MODEL.md's
+    """n quintic elements, f_max rising from 0.30 N with growing gaps (docs/model.md's
     quasi-steady design rule), |f_min| = f_max, eps_max = 2 mm, eps_min = 6 mm."""
     f = 0.30 + 0.02 * np.arange(n) + 0.004 * np.arange(n) ** 2
     return cd.Chain([cd.polynomial_with_extrema(2.0, fi, 6.0, -fi) for fi in f], 0.015)

@@ -1,4 +1,4 @@
-"""Closed forms for two tri-linear elements (MODEL.md section 4, typo fixed).
+"""Closed forms for two tri-linear elements (docs/model.md, "The closed forms"; the paper's typo fixed).
 
 While both elements stay on their linear branch (slopes k_1, k_2) the EOM is linear.
 From rest at a zero-force state, element i reaches its threshold after a displacement

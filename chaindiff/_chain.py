@@ -1,5 +1,5 @@
 """The chain: N bistable elements in series with viscous dampers at the inner nodes
-(MODEL.md section 1), and the effects a scene may add to it.
+(docs/model.md, "The chain"), and the effects a scene may add to it.
 
 Units: mm, N, s; damping in N s/mm; rates in mm/s.
 

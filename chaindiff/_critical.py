@@ -1,4 +1,4 @@
-"""Critical rates: where the winner of a stage changes (MODEL.md sections 4-5).
+"""Critical rates: where the winner of a stage changes (docs/model.md, "Stages" and "The closed forms").
 
 `critical_rate` is the differentiable core: the root in |v| of the smooth margin
 between two candidates (`pair_margin`), found by safeguarded Newton inside a bracket

@@ -1,4 +1,4 @@
-"""Equilibria at rest and their stability (MODEL.md section 3).
+"""Equilibria at rest and their stability (docs/model.md, "Equilibria and stability").
 
 At v = 0 every element carries the same force f and the total length is L. A state
 assigns each element's bistable part to a branch: phase 0, "s" or phase 1. On each

@@ -1,4 +1,4 @@
-"""Force laws F(eps) of one bistable element (MODEL.md section 2).
+"""Force laws F(eps) of one bistable element (docs/model.md, "Force laws").
 
 Units: elongation `eps` in mm, force in N, stiffness in N/mm.
 

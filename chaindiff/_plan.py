@@ -1,5 +1,5 @@
 """Cycle plans: one motor, a piecewise-constant rate schedule that makes the elements
-snap in a requested order (MODEL.md section 5), proved by replay.
+snap in a requested order (docs/model.md, "Stages"), proved by replay.
 
 A plan starts at rest at e = 0 at t = 0. Stage k starts from the state stage k-1
 actually left (the dynamic handoff, still moving) and holds one rate, chosen at the

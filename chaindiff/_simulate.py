@@ -136,7 +136,7 @@ def simulate(
     """Integrate `chain` under `schedule` from `initial` (elongations in mm at rest)
     until `duration` (s; default the schedule's end).
 
-    The default start follows MODEL.md: rest at e = 0 if the first non-zero rate
+    The default start (docs/model.md, "Stages"): rest at e = 0 if the first non-zero rate
     extends, rest in 1...1 at zero force if it contracts.
 
     `samples` uniform output times, plus the state at every transition. With the

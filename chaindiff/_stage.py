@@ -1,5 +1,5 @@
 """One stage: from a start state at a constant rate, until the first candidate element
-reaches its threshold (MODEL.md section 5). The core every sweep and critical-rate
+reaches its threshold (docs/model.md, "Stages"). The core every sweep and critical-rate
 search is built on, written for one rate; callers vmap it.
 
 Distances to threshold are normalised by each element's spinodal width

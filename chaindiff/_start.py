@@ -1,4 +1,4 @@
-"""Stage starts and state strings (MODEL.md section 5).
+"""Stage starts and state strings (docs/model.md, "Stages").
 
 Default starts: extension from rest at e = 0 (state 0...0); contraction from rest in
 1...1 at zero chain force, each element at the zero of its phase-1 branch. An

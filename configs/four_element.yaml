@@ -1,5 +1,5 @@
-# A four-element chain hand-tuned with the quasi-steady reasoning of MODEL.md
-# section 5. Moving at a constant rate v, node j drifts at about (j/N) v, so element
+# A four-element chain hand-tuned with the quasi-steady rule of docs/model.md
+# ("Stages"). Moving at a constant rate v, node j drifts at about (j/N) v, so element
 # i carries about c v i(i-1)/(2N) more force than element 1: lines
 # f_max,i - (c/2N) v i(i-1) in v, whose lower envelope names the winner. Every element
 # wins somewhere from 0000 if the gaps satisfy

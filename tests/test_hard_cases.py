@@ -58,7 +58,7 @@ TIGHT = cd.Solver(rtol=1e-13, atol=1e-15)
 def linear_pair_vc(k, a, c):
     """Exact critical speed of two linear elements (stiffness k_i, threshold
     displacement a_i from a zero-force rest, node damping c): the root of
-    v [1 - exp(-A/v)] = v_asym (MODEL.md section 4), solved in u = v / v_asym."""
+    v [1 - exp(-A/v)] = v_asym (docs/model.md, "The closed forms"), solved in u = v / v_asym."""
     f1, f2 = k[0] * a[0], k[1] * a[1]
     v_asym = (f2 - f1) * (k[0] + k[1]) / (c * k[1])
     big_a = (k[0] + k[1]) * (a[0] + a[1]) / c

@@ -48,7 +48,7 @@ class Constraints:
       length of the whole chain at the end of the default complete cycle (extended
       to 1.5 times its zero-force open length, plus every other element's
       compression margin): no element of such a cycle is longer than that.
-    - `ordered`: f_max,i < f_max,i+1 and f_min,i > f_min,i+1 (MODEL.md Eq. 1).
+    - `ordered`: f_max,i < f_max,i+1 and f_min,i > f_min,i+1 (paper Eq. 1; docs/model.md, "Force laws").
     - `intermediates`: "stable" or "unstable" (K_eq criterion, see `_loss`), or None.
     - `extrema_tolerance`: relative drift allowed for eps_max, f_max, eps_min, f_min
       of each tuned element from the starting laws, or None.

@@ -1,0 +1,55 @@
+"""The documentation: the site builds without a warning, and the README's links resolve.
+
+`mkdocs build --strict` fails on a broken link or anchor between pages, a page missing
+from the navigation, and a docstring that mkdocstrings cannot render; the API page must
+name every public object.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import chaindiff
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_site_builds_strictly(tmp_path):
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, f"mkdocs build --strict failed:\n{proc.stderr}\n{proc.stdout}"
+    assert (tmp_path / "site" / "api" / "index.html").is_file()
+
+
+def test_the_api_page_names_every_public_object():
+    api = (ROOT / "docs" / "api.md").read_text()
+    documented = set(re.findall(r"^::: chaindiff\.(\w+)\s*$", api, flags=re.M))
+    missing = sorted(set(chaindiff.__all__) - documented)
+    assert not missing, f"docs/api.md has no `::: chaindiff.NAME` entry for {missing}"
+    unknown = sorted(documented - set(chaindiff.__all__))
+    assert not unknown, f"docs/api.md documents names chaindiff does not export: {unknown}"
+
+
+def _relative_links(markdown: str) -> list[str]:
+    """Targets of Markdown links and images that are not URLs or in-page anchors."""
+    text = re.sub(r"```.*?```", "", markdown, flags=re.S)  # code blocks hold no links
+    targets = re.findall(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)", text)
+    return [t for t in targets if not re.match(r"[a-z][a-z0-9+.-]*:", t) and not t.startswith("#")]
+
+
+def test_every_relative_link_in_the_readme_exists():
+    links = _relative_links((ROOT / "README.md").read_text())
+    assert links, "the README links to no file of the repository"
+    missing = [t for t in links if not (ROOT / t.split("#")[0]).exists()]
+    assert not missing, f"README.md links to files that do not exist: {missing}"
