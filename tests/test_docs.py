@@ -48,8 +48,19 @@ def _relative_links(markdown: str) -> list[str]:
     return [t for t in targets if not re.match(r"[a-z][a-z0-9+.-]*:", t) and not t.startswith("#")]
 
 
+def _anchors(page: Path) -> set[str]:
+    """The anchors mkdocs gives the headings of a Markdown page (its toc slugs)."""
+    from markdown.extensions.toc import slugify
+
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    return {slugify(h, "-") for h in re.findall(r"^#+\s+(.+?)\s*$", text, flags=re.M)}
+
+
 def test_every_relative_link_in_the_readme_exists():
     links = _relative_links((ROOT / "README.md").read_text())
     assert links, "the README links to no file of the repository"
     missing = [t for t in links if not (ROOT / t.split("#")[0]).exists()]
     assert not missing, f"README.md links to files that do not exist: {missing}"
+    anchored = [t.split("#") for t in links if "#" in t and t.split("#")[0].endswith(".md")]
+    broken = [f"{page}#{anchor}" for page, anchor in anchored if anchor not in _anchors(ROOT / page)]
+    assert not broken, f"README.md links to headings that do not exist: {broken}"
