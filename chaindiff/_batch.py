@@ -54,6 +54,9 @@ def stage_batch(
     return jax.vmap(one)(chains, extrema, bounds, y0, mask, speeds, direction)
 
 
+_COMPUTED = object()  # `Members(bounds=...)` not given: computed from the chain
+
+
 class Members:
     """The chain side of a batch of `size` members, as `stage_batch` takes it: the
     chain, its extrema and its law range (`Chain.law_range`), each array with a
@@ -61,13 +64,18 @@ class Members:
     `batched` one chain per member (every array with the leading axis `size`, e.g.
     drawn by `jax.vmap`); `extrema` its extrema where already computed.
 
+    `bounds`: the law range, where already computed (None where no law can turn over).
+
     Broadcast to the batch on first use in each process, and pickled without the
     broadcast arrays (a sweep sends it to its workers with every batch)."""
 
-    def __init__(self, chain: Chain, size: int, extrema: Extrema | None = None, batched: bool = False):
+    def __init__(
+        self, chain: Chain, size: int, extrema: Extrema | None = None, batched: bool = False, bounds=_COMPUTED
+    ):
         if extrema is None:
             extrema = jax.vmap(Chain.extrema)(chain) if batched else chain.extrema()
-        bounds = _law_ranges(chain, extrema) if batched else chain.law_range(extrema)
+        if bounds is _COMPUTED:
+            bounds = _law_ranges(chain, extrema) if batched else chain.law_range(extrema)
         if bounds is not None and np.all(np.asarray(bounds[0]) <= -NEVER) and np.all(np.asarray(bounds[1]) >= NEVER):
             bounds = UNBOUNDED  # no law turns over where the chain can go: no guard (6-10 % of a step)
         self.own = jax.tree.map(np.asarray, (chain, extrema, bounds))

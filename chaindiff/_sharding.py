@@ -12,7 +12,7 @@ diffrax 0.7's event root find.) Shards are interleaved: device k gets members k,
 
 One CPU, several host devices (`XLA_FLAGS=--xla_force_host_platform_device_count=K`),
 several GPUs, or every device of a multi-process run after `jax.distributed.initialize`
-(see the README): the same code path.
+(see docs/accuracy.md, "Scale past one device"): the same code path.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ Two loops integrate, with the same steps:
 - Tsit5 (the "auto" solver's first choice, and "tsit5"), where nothing is saved on
   the way, runs chaindiff's lean loop (`_tsit5.tsit5_until`): diffrax's method, step
   control and event, in a loop that carries only what a stage needs: sweeps 1.3-2.4
-  times faster on the CPU (README, "Accuracy and cost").
+  times faster on the CPU (docs/accuracy.md).
   Differentiable as diffrax's solve is: in reverse mode by default (a checkpointed
   loop, as `RecursiveCheckpointAdjoint`), in forward mode with `adjoint=ForwardMode()`.
   Every sweep, critical-rate search, plan stage and design solve takes it.

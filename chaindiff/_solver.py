@@ -1,7 +1,7 @@
 """Solver settings shared by every integration chaindiff does.
 
 Defaults are chosen for accuracy: with them, critical rates of the shipped examples
-come out to better than 1e-8 relative (see tests/test_critical.py and the README's
+come out to better than 1e-8 relative (see tests/test_critical.py and docs/accuracy.md's
 accuracy table). Loosen them for speed with `Solver(rtol=..., atol=...)`.
 """
 
@@ -175,7 +175,7 @@ def _resolvable(tol):
 
 
 # Accuracy presets of the command line (`--accuracy`), chosen from the measured
-# work-precision diagram (benchmarks/work_precision.py; README "Accuracy and cost").
+# work-precision diagram (benchmarks/work_precision.py; docs/accuracy.md).
 # Measured on the paper's pairs (2 CPU cores): "fast" gives critical rates to ~3e-8
 # and sweep crossing times to ~1e-6 at ~1.2 ms per critical-rate bisection and
 # 12-16 ms per 1000 rates; "default" gives ~1e-11 at ~3 ms; "precise" is the reference

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 
@@ -24,14 +25,14 @@ from ._results import code as result_code
 from ._results import codes, message
 from ._results import name as result_name
 from ._sharding import padded_size
-from ._solver import Solver, _resolvable
+from ._solver import Solver
 from ._stage import law_range_message
-from ._start import Handoff, next_state, stage_candidates, start_phases, start_state, state_string
+from ._start import Handoff, next_state, stage_candidates, start_state, state_string
 from ._workers import Workers, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
 # is below AMBIGUITY x rtol. The distances' error is far smaller (critical rates come
-# out to ~0.03 rtol in distance; README "Accuracy and cost"), so this flags only rates
+# out to ~0.03 rtol in distance; docs/accuracy.md), so this flags only rates
 # within about 10 rtol / (d margin / d ln v) of a critical rate.
 AMBIGUITY = 10.0
 
@@ -103,8 +104,7 @@ def sweep(
         raise ChainDiffError("sweep rates must be finite and non-zero")
     if chunk is not None and chunk < 1:
         raise ChainDiffError("chunk must be a positive number of rates")
-    y0 = start_state(chain, d, initial)
-    phases = start_phases(chain, d, initial, y0)
+    y0, phases, extrema, bounds = jax.tree.map(np.asarray, _stage_start(chain, d, initial))
     mask = stage_candidates(phases, d)
     if not mask.any():
         raise ChainDiffError("no element can snap from this start in this direction (no candidate)")
@@ -121,7 +121,7 @@ def sweep(
     chunks = [order[k : k + size] for k in range(0, speeds.size, size)]
     batches = [np.concatenate([speeds[idx], np.full(size - idx.size, speeds[idx[-1]])]) for idx in chunks]
     # once per sweep, in numpy: every batch reuses them (and workers unpickle them once)
-    shared = (chain, Members(chain, size), np.asarray(y0), np.asarray(mask), int(d), solver)
+    shared = (chain, Members(chain, size, extrema, bounds=bounds), y0, mask, int(d), solver)
     results = run_tasks(workers, _classify, shared, batches)
     show = len(chunks) > 1 if progress is None else progress
     winner = np.empty(speeds.size, int)
@@ -129,13 +129,14 @@ def sweep(
     ok = np.empty(speeds.size, bool)
     code = np.empty(speeds.size, int)
     runner_up = np.empty(speeds.size)
-    p_end = np.empty((speeds.size, chain.n))
     implicit = np.empty(speeds.size, bool)
+    y_failed = {}  # rate index -> the state where its failed solve stopped
     bar = _Progress(len(chunks), speeds.size) if show else None
-    for done, (k, out) in enumerate(results, 1):
+    for done, (k, (*out, (bad, y_bad))) in enumerate(results, 1):
         idx = chunks[k]
-        for target, values in zip((winner, time_, ok, code, runner_up, p_end, implicit), out):
+        for target, values in zip((winner, time_, ok, code, runner_up, implicit), out):
             target[idx] = values[: idx.size]
+        y_failed.update((int(idx[j]), y) for j, y in zip(bad, y_bad) if j < idx.size)
         if bar is not None:
             bar.update(done)
     if bar is not None:
@@ -145,8 +146,11 @@ def sweep(
     after = {int(w): next_state(state0, int(w), d) for w in np.unique(winner[ok])}
     texts = {int(c): result_name(c) for c in np.unique(code)}
     reason = [""] * speeds.size
-    for i in np.flatnonzero(~ok):
-        reason[i] = failure_reason(chain, int(code[i]), p_end[i], d * speeds[i], time_[i])
+    if y_failed:
+        failed = np.fromiter(y_failed, int)
+        p_end = np.asarray(_phase_coordinates(chain, np.stack([y_failed[i] for i in failed])))
+        for i, p in zip(failed, p_end):
+            reason[i] = failure_reason(chain, int(code[i]), p, d * speeds[i], time_[i])
     return Sweep(
         initial_state=state0,
         rates=d * speeds,
@@ -155,10 +159,22 @@ def sweep(
         time=time_,
         ok=ok,
         result=[texts[c] for c in code.tolist()],
-        ambiguous=ok & (runner_up < AMBIGUITY * float(_resolvable(solver.rtol))),
+        ambiguous=ok & (runner_up < AMBIGUITY * _resolved(solver.rtol)),
         reason=reason,
         implicit=implicit,
     )
+
+
+@eqx.filter_jit
+def _stage_start(chain: Chain, direction: int, initial):
+    """The start state and phases of a stage (`start_state`, `start_phases`), the
+    chain's extrema and its law range, in one compiled call: run one by one, their
+    dispatches cost 1.4 ms a sweep (N = 16, 2-core CPU), a tenth of the baseline
+    sweep of benchmarks/sweep_baseline.py."""
+    y0 = start_state(chain, direction, initial)
+    phases = initial.phases if isinstance(initial, Handoff) else chain.phases(y0)
+    extrema = chain.extrema()
+    return y0, phases, extrema, chain.law_range(extrema)
 
 
 def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float) -> str:
@@ -170,18 +186,18 @@ def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float
 
 
 def _classify(chain, members: Members, y0, mask, direction: int, solver, batch: np.ndarray):
-    """Winner, crossing time, ok, result code, the runner-up's distance, the end's
-    elongations and whether it was solved implicitly (numpy, shape `(size,)`) for one
-    batch of speeds from `y0` over the candidates `mask`, over every device of this
-    process."""
+    """Winner, crossing time, ok, result code, the runner-up's distance and whether it
+    was solved implicitly (numpy, shape `(size,)`) for one batch of speeds from `y0`
+    over the candidates `mask`, over every device of this process; and the failed
+    members with the states where they stopped, `(rows, states)`, for their reasons."""
     m = batch.size
     y0s, masks = np.broadcast_to(y0, (m, y0.size)), np.broadcast_to(mask, (m, mask.size))
     crossing, implicit = solve_members(members, y0s, masks, batch, np.full(m, direction), solver)
     dist = np.sort(crossing.distances, axis=1)
     runner_up = dist[:, 1] if dist.shape[1] > 1 else np.full(batch.size, np.inf)
-    p_end = np.asarray(_phase_coordinates(chain, crossing.y))
+    bad = np.flatnonzero(~crossing.ok)
     code = codes(crossing.result)
-    return crossing.winner, crossing.time, crossing.ok, code, runner_up, p_end, implicit
+    return crossing.winner, crossing.time, crossing.ok, code, runner_up, implicit, (bad, crossing.y[bad])
 
 
 @eqx.filter_jit
@@ -192,9 +208,11 @@ def _phase_coordinates(chain: Chain, y):
 
 # A batch's rates run in lock step until its slowest is done. A batch whose fastest
 # rate is at most SPREAD times its slowest wastes little (a stage's step count changes
-# more slowly than its rate: 17-20 steps over 20-32 mm/s on the baseline chain of
-# benchmarks/sweep_baseline.py), so such a sweep runs in batches of up to MAX_CHUNK.
-SPREAD = 1.25
+# more slowly than its rate: on the baseline chain of benchmarks/sweep_baseline.py,
+# 17-20 Tsit5 steps over 20-26.2 mm/s, a ratio of 1.31, the slowest 8 % above the
+# mean, and 18-20 over 20-25), so such a sweep runs in batches of up to MAX_CHUNK.
+# Against that, every batch more costs ~1 ms (27 us a step, and a worker's hand-over).
+SPREAD = 1.4
 MAX_CHUNK = 1024
 
 
@@ -249,3 +267,8 @@ class _Progress:
     def close(self) -> None:
         sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+def _resolved(tol) -> float:
+    """`_solver._resolvable(tol)` in numpy (a JAX call costs 0.2 ms here)."""
+    return max(float(tol), 10 * float(jnp.finfo(jnp.result_type(float)).eps))

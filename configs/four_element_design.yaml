@@ -9,7 +9,7 @@
 # its new phase, every other element is still 2 % of its spinodal width inside its own
 # (the snap of one element, with the motor still running, can drag a neighbour
 # across its threshold; the first crossing alone does not see that).
-# The laws move in the Bernstein basis, with L-BFGS steps. Measured (README, demo 2):
+# The laws move in the Bernstein basis, with L-BFGS steps. Measured (docs/design.md, demo 2):
 # the intervals are there at step 46, the goal is met at step 116 (441 s; 559 s with
 # both atlases, 2 cores), and the atlas goes from 144 to 576 of 576 cycles, the
 # narrowest interval 2.47 mm/s.

@@ -9,7 +9,7 @@
 #     The asymptotic form v_asym = 2 (1 - beta) Fbar / c gives beta = 0.568175, hence
 #     f_max,1 = 2 Fbar beta / (1 + beta) = 0.329363 N, f_max,2 = 2 Fbar / (1 + beta) = 0.579686 N.
 #   Contraction, rows 1-2: v_asym = 27.51, v_trans = 27.79 mm/s, with chaindiff's
-#   convention (README, "Reproducing Table 1"): beta = 1 - (f_min,1 - f_min,2) / f_max,2
+#   convention (docs/paper.md, "Table 1"): beta = 1 - (f_min,1 - f_min,2) / f_max,2
 #   and ṽ = c|v| / Fbar as in extension, and the exact tri-linear exponent
 #   2 (r_1 + r_2) / ṽ, r_i = |f_min,i| / f_max,i (it is 4 / ṽ in extension).
 #     v_asym gives f_min,1 - f_min,2 = c v_asym f_max,2 / (2 Fbar) = 0.263141 N;

@@ -3,7 +3,7 @@
 # -0.61060 N). The paper's fits to its measured curves are not published; these are
 # built with chaindiff.polynomial_with_extrema: F(0) = 0, slope 2 f_max / eps_max at
 # the origin (a curved beam is stiffest at the start), and exactly these extrema.
-# Their integrated critical rates are in the README; issue 4's design demo tunes them
+# Their integrated critical rates are in docs/paper.md; issue 4's design demo tunes them
 # to the paper's Table 1 row 3 (25.59 extension, -26.30 contraction). Units: mm, N, s.
 name: paper_two_element_poly
 chain:

@@ -8,7 +8,7 @@
 # A quintic cannot do it: with F(0) = 0 and its four extrema fixed it has one shape
 # parameter left (its initial slope), which moves the two critical rates in opposite
 # directions; with 2 % on the extrema it gets no lower than about 27.0 / -28.5 mm/s
-# (README, demo 1). So the laws are raised to degree 7 (`degree: 7`, the same laws at
+# (docs/design.md, demo 1). So the laws are raised to degree 7 (`degree: 7`, the same laws at
 # the start) and moved in the Bernstein basis (`basis: bernstein`, well conditioned
 # where degree-7 monomial terms cancel), with L-BFGS steps.
 name: paper_two_element_poly_design

@@ -14,7 +14,7 @@ import chaindiff as cd
 def test_paper_table1_rows_1_and_2(trilinear_pair):
     ext = cd.critical_rates(trilinear_pair, "extend")
     con = cd.critical_rates(trilinear_pair, "contract")
-    # The pair is derived from these four numbers (README, "Reproducing Table 1").
+    # The pair is derived from these four numbers (docs/paper.md, "Table 1").
     assert ext.analytic["asymptotic"] == pytest.approx(26.17, abs=0.01)
     assert ext.analytic["transcendental"] == pytest.approx(26.44, abs=0.01)
     assert con.analytic["asymptotic"] == pytest.approx(-27.51, abs=0.01)

@@ -64,22 +64,22 @@ def test_sweeps_of_any_small_size_either_way_share_one_compiled_batch(quintic_pa
 def test_default_chunks_grow_with_a_narrow_band_of_rates_and_split_over_workers():
     """`default_chunk`: batches as large as keep each batch's fastest rate within
     `SPREAD` of its slowest, up to `MAX_CHUNK` (a narrow band: the baseline sweep's
-    20-32 mm/s in batches of 256, whose widest spans 1.15; 512 would span 1.3); a wide
+    20-32 mm/s in batches of 512, whose widest spans 1.31; 1024 would span 1.6); a wide
     log-spaced band keeps the twentieth of the sweep; no batch bigger than a worker's
     share. The rule itself, checked on the spans it promises."""
     from chaindiff._sweep import MAX_CHUNK, SPREAD
 
     narrow = np.linspace(20.0, 32.0, 1000)
     size = cd.default_chunk(16, narrow.size, narrow)
-    assert size == 256
+    assert size == 512
     for start in range(0, narrow.size, size):
         part = narrow[start : start + size]
         assert part[-1] <= SPREAD * part[0]
-    assert narrow[2 * size - 1] > SPREAD * narrow[0]  # twice the size would not do
+    assert narrow[-1] > SPREAD * narrow[0]  # twice the size (one batch of all 1000) would not do
     assert cd.default_chunk(16, 10**5, np.linspace(100.0, 101.0, 10**5)) == MAX_CHUNK
     assert cd.default_chunk(16, 1000, np.linspace(100.0, 101.0, 1000), workers=2) == 500
-    wide = np.geomspace(1.0, 500.0, 20000)
-    assert cd.default_chunk(4, wide.size, wide) == 512  # a twentieth, capped at 512: 1024 would span 1.37
+    wide = np.geomspace(1.0, 1e4, 20000)
+    assert cd.default_chunk(4, wide.size, wide) == 512  # a twentieth, capped at 512: 1024 would span 1.6
 
 
 def test_a_stage_that_reaches_its_horizon_is_a_failure_that_says_so(trilinear_pair):
