@@ -41,16 +41,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from . import _law_stacks as stacks
 from ._errors import LawError
-from ._laws import NEVER, AbstractLaw, Extrema, phase_of
+from ._laws import AbstractLaw, Extrema, phase_of
+from ._series_springs import FOLD_DAMPING_FRACTION, bistable_elongations, compliance, series_springs
+from ._vector_field import MASS_UNIT, field
 
-# Default internal damping of a folding series spring, as a fraction of the smallest
-# node damping: fast enough that the internal node is slaved to the quasi-static
-# spring balance away from the fold, slow enough to keep the ODE moderately stiff.
-FOLD_DAMPING_FRACTION = 0.01
-
-# A mass of 1 kg in the model's units (N s^2/mm): 1 N = 1 kg m/s^2 = 1000 kg mm/s^2.
-MASS_UNIT = 1e-3
+__all__ = ["FOLD_DAMPING_FRACTION", "MASS_UNIT", "Chain", "Element"]
 
 
 class Element(eqx.Module):
@@ -87,14 +84,31 @@ class Element(eqx.Module):
         return float(self.series_spring) < self.law.spinodal_stiffness()
 
 
-def _stack(laws: Sequence[AbstractLaw]) -> AbstractLaw:
-    """Stack laws of one class along a new leading axis (padding polynomial degrees)."""
-    if hasattr(laws[0], "coeffs"):
-        width = max(law.coeffs.shape[-1] for law in laws)
-        laws = [
-            eqx.tree_at(lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, width - law.coeffs.shape[-1]))) for law in laws
-        ]
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *laws)
+def _node_damping(damping: ArrayLike, n: int) -> Float[Array, " n_minus_1"]:
+    """The damping (N s/mm) of the n - 1 inner nodes, from one value or n - 1, checked."""
+    damping = jnp.asarray(damping, dtype=float)
+    if damping.ndim == 0:
+        damping = jnp.full((n - 1,), damping)
+    if damping.shape != (n - 1,):
+        raise LawError(
+            f"damping must be one number or a list of {n - 1} (one per inner node), got shape {damping.shape}"
+        )
+    if not isinstance(damping, jax.core.Tracer) and not bool(jnp.all(damping > 0)):
+        raise LawError("damping must be positive")
+    return damping
+
+
+def _node_masses(masses: ArrayLike, n: int) -> Float[Array, " n_minus_1"] | None:
+    """The cart masses (kg) of the n - 1 inner nodes, from one value or n - 1, checked
+    (None for a single element, which has no inner node)."""
+    masses = jnp.asarray(masses, dtype=float)
+    if masses.ndim == 0:
+        masses = jnp.full((n - 1,), masses)
+    if masses.shape != (n - 1,):
+        raise LawError(f"masses must be one number or a list of {n - 1} (one per inner node, kg)")
+    if not isinstance(masses, jax.core.Tracer) and not bool(jnp.all(masses > 0)):
+        raise LawError("masses must be positive (kg)")
+    return None if n < 2 else masses
 
 
 class Chain(eqx.Module):
@@ -126,51 +140,17 @@ class Chain(eqx.Module):
         if len(elements) == 0:
             raise LawError("a chain needs at least one element")
         n = len(elements)
-        damping = jnp.asarray(damping, dtype=float)
-        if damping.ndim == 0:
-            damping = jnp.full((n - 1,), damping)
-        if damping.shape != (n - 1,):
-            raise LawError(
-                f"damping must be one number or a list of {n - 1} (one per inner node), got shape {damping.shape}"
-            )
-        if not isinstance(damping, jax.core.Tracer) and not bool(jnp.all(damping > 0)):
-            raise LawError("damping must be positive")
-        classes: dict[type, list[int]] = {}
-        for i, e in enumerate(elements):
-            classes.setdefault(type(e.law), []).append(i)
-        self.laws = tuple(_stack([elements[i].law for i in idx]) for idx in classes.values())
-        self.law_index = tuple(tuple(idx) for idx in classes.values())
+        damping = _node_damping(damping, n)
+        self.laws, self.law_index = stacks.by_class([e.law for e in elements])
         self.damping = damping
         self.n = n
-        self.spring_index = tuple(i for i, e in enumerate(elements) if e.series_spring is not None and not e.folds)
-        self.fold_index = tuple(i for i, e in enumerate(elements) if e.folds)
-        self.spring_stiffness = jnp.asarray([float(elements[i].series_spring) for i in self.spring_index], dtype=float)
-        self.fold_stiffness = jnp.asarray([float(elements[i].series_spring) for i in self.fold_index], dtype=float)
-        c_min = float(jnp.min(damping)) if n > 1 else 1.0
-        self.fold_damping = jnp.asarray(
-            [
-                FOLD_DAMPING_FRACTION * c_min
-                if elements[i].series_damping is None
-                else float(elements[i].series_damping)
-                for i in self.fold_index
-            ],
-            dtype=float,
-        )
+        springs = series_springs(elements, damping)
+        self.spring_index, self.fold_index, self.spring_stiffness, self.fold_stiffness, self.fold_damping = springs
         self.material_index = tuple(i for i, e in enumerate(elements) if e.material_damping is not None)
         self.material_damping = jnp.asarray(
             [float(elements[i].material_damping) for i in self.material_index], dtype=float
         )
-        if masses is not None:
-            masses = jnp.asarray(masses, dtype=float)
-            if masses.ndim == 0:
-                masses = jnp.full((n - 1,), masses)
-            if masses.shape != (n - 1,):
-                raise LawError(f"masses must be one number or a list of {n - 1} (one per inner node, kg)")
-            if not isinstance(masses, jax.core.Tracer) and not bool(jnp.all(masses > 0)):
-                raise LawError("masses must be positive (kg)")
-            if n < 2:
-                masses = None
-        self.masses = masses
+        self.masses = None if masses is None else _node_masses(masses, n)
 
     # -- structure -----------------------------------------------------------------
 
@@ -192,51 +172,23 @@ class Chain(eqx.Module):
 
     def law(self, i: int) -> AbstractLaw:
         """The bistable law of element `i` (0-based), unstacked."""
-        for laws, idx in zip(self.laws, self.law_index):
-            if i in idx:
-                k = idx.index(i)
-                return jax.tree.map(lambda x, k=k: x[k], laws)
-        raise IndexError(i)
-
-    def _gather(self, method: str, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
-        if branch is not None:
-            method = f"branch_{method}"
-            call = lambda law, x, b: getattr(law, method)(x, b)  # noqa: E731
-        else:
-            call = lambda law, x, b: getattr(law, method)(x)  # noqa: E731
-            branch = p  # unused placeholder with the right shape
-        if len(self.laws) == 1:
-            return jax.vmap(call)(self.laws[0], p, branch)
-        out = jnp.zeros_like(p)
-        for laws, idx in zip(self.laws, self.law_index):
-            idx = np.asarray(idx)
-            out = out.at[idx].set(jax.vmap(call)(laws, p[idx], branch[idx]))
-        return out
+        return stacks.unstack(self, i)
 
     # -- per-element quantities -------------------------------------------------------
 
     def bistable_force(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """Force (N) of each element's bistable part at its elongation `p` (mm); with
         `branch` (see `stage_vector_field`), on the given branches."""
-        return self._gather("force", p, branch)
+        return stacks.gather(self, "force", p, branch)
 
     def bistable_stiffness(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """dF_b/dp (N/mm) of each element's bistable part."""
-        return self._gather("stiffness", p, branch)
+        return stacks.gather(self, "stiffness", p, branch)
 
     @eqx.filter_jit
     def extrema(self) -> Extrema:
         """Extrema of each element's bistable part, fields of shape `(N,)`."""
-        parts = [jax.vmap(lambda law: law.extrema())(laws) for laws in self.laws]
-        if len(parts) == 1:
-            return parts[0]
-        fields = []
-        for name in ("eps_max", "f_max", "eps_min", "f_min"):
-            out = jnp.zeros(self.n)
-            for part, idx in zip(parts, self.law_index):
-                out = out.at[np.asarray(idx)].set(getattr(part, name))
-            fields.append(out)
-        return Extrema(*fields)
+        return stacks.extrema(self)
 
     @eqx.filter_jit
     def law_range(self, extrema: Extrema | None = None) -> tuple[Float[Array, " n"], Float[Array, " n"]] | None:
@@ -246,27 +198,13 @@ class Chain(eqx.Module):
         chain carry no guard at all. `extrema` may be passed in when computed."""
         if not any(laws.can_turn_over for laws in self.laws):
             return None
-        extrema = self.extrema() if extrema is None else extrema
-        lo, hi = jnp.full(self.n, -NEVER), jnp.full(self.n, NEVER)
-        for laws, idx in zip(self.laws, self.law_index):
-            if laws.can_turn_over:
-                idx = np.asarray(idx)
-                part = jax.tree.map(lambda x, idx=idx: x[idx], extrema)
-                a, b = jax.vmap(lambda law, e: law.valid_range(e))(laws, part)
-                lo, hi = lo.at[idx].set(a), hi.at[idx].set(b)
-        return lo, hi
+        return stacks.law_range(self, self.extrema() if extrema is None else extrema)
 
     @eqx.filter_jit
     def rest_phase1(self) -> Float[Array, " n"]:
         """Bistable-part elongation (mm) of each element at rest in phase 1 under zero
         force (NaN where the phase-1 branch has no zero)."""
-        return self._gather_scalar("rest_phase1")
-
-    def _gather_scalar(self, method: str) -> Float[Array, " n"]:
-        out = jnp.zeros(self.n)
-        for laws, idx in zip(self.laws, self.law_index):
-            out = out.at[np.asarray(idx)].set(jax.vmap(lambda law: getattr(law, method)())(laws))
-        return out
+        return stacks.gather_scalar(self, "rest_phase1")
 
     # -- state <-> physical quantities ------------------------------------------------
 
@@ -315,30 +253,7 @@ class Chain(eqx.Module):
         e = jnp.asarray(e, dtype=float)
         if not (self.spring_index or self.fold_index):
             return self._with_velocities(e)
-        import optimistix as optx
-
-        ks = (
-            jnp.zeros(self.n)
-            .at[np.asarray(self.spring_index + self.fold_index, dtype=int)]
-            .set(jnp.concatenate([self.spring_stiffness, self.fold_stiffness]))
-        )
-        has = np.zeros(self.n, bool)
-        has[list(self.spring_index + self.fold_index)] = True
-
-        def residual(p, _):
-            return jnp.where(has, p + self.bistable_force(p) / jnp.where(has, ks, 1.0) - e, p - e)
-
-        # Start each sprung element on the branch its elongation selects: a folding
-        # element has up to three solutions (closed, spinodal, open). Up to the whole
-        # element's force-maximum elongation eps_max + f_max/k_s it is closed (phase 0,
-        # slope about k0 = f_max/eps_max), beyond it open (phase 1 from eps_min).
-        ext = self.extrema()
-        k0 = ext.f_max / ext.eps_max
-        safe = jnp.where(has, ks, 1.0)
-        closed = e * safe / (safe + k0)
-        opened = ext.eps_min + (e - ext.eps_min - ext.f_min / safe) * safe / (safe + k0)
-        start = jnp.where(has, jnp.where(e <= ext.eps_max + ext.f_max / safe, closed, opened), e)
-        p = optx.root_find(residual, optx.Newton(rtol=1e-12, atol=1e-12), start, throw=True).value
+        p = bistable_elongations(self, e)  # a Newton solve per sprung element
         if not self.fold_index:
             return self._with_velocities(p)
         idx = np.asarray(self.fold_index)
@@ -363,7 +278,7 @@ class Chain(eqx.Module):
         dx_N/dt = rate; de_i/dt = dx_i/dt - dx_{i-1}/dt.
         """
         del t
-        return self._field(y, rate, None)
+        return field(self, y, rate, None)
 
     def stage_vector_field(self, t, y: Float[Array, " state"], args) -> Float[Array, " state"]:
         """The vector field of a stage up to its first crossing, `args = (rate, branch)`.
@@ -376,71 +291,14 @@ class Chain(eqx.Module):
         """
         del t
         rate, branch = args
-        return self._field(y, rate, branch)
-
-    def _field(self, y, rate, branch):
-        n = self.n
-        q = y[:n]
-        p = self.phase_coordinates(y)
-        f_b = self.bistable_force(p, branch)
-        f = f_b
-        if self.fold_index:
-            idx = np.asarray(self.fold_index)
-            z = y[n : self._nf]
-            f = f.at[idx].set(self.fold_stiffness * (q[idx] - z))
-        if self.masses is not None:
-            w = y[self._nf :]
-            node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), w, jnp.reshape(rate, (1,)).astype(f.dtype)])
-        elif self.material_index and n > 1:
-            v = jnp.reshape(rate, (1,)).astype(f.dtype)
-            node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), self._node_velocities(f, v), v])
-        else:  # the bare model, exactly
-            node_rate = jnp.concatenate(
-                [jnp.zeros(1, f.dtype), (f[1:] - f[:-1]) / self.damping, jnp.reshape(rate, (1,)).astype(f.dtype)]
-            )
-        de = jnp.diff(node_rate)
-        if self.masses is not None:
-            g = f + self._material_forces(de) if self.material_index else f
-            dw = (g[1:] - g[:-1] - self.damping * w) / (self.masses * MASS_UNIT)
-        if self.spring_index:
-            idx = np.asarray(self.spring_index)
-            k_b = self.bistable_stiffness(q, branch)[idx]
-            # (a set, not .at[].divide: JAX cannot differentiate a scatter-multiply)
-            de = de.at[idx].set(de[idx] / (1.0 + k_b / self.spring_stiffness))
-        parts = [de]
-        if self.fold_index:
-            idx = np.asarray(self.fold_index)
-            parts.append((f[idx] - f_b[idx]) / self.fold_damping)
-        if self.masses is not None:
-            parts.append(dw)
-        return jnp.concatenate(parts) if len(parts) > 1 else de
-
-    def _material_forces(self, de):
-        """eta_i de_i/dt of the elements with material damping (0 elsewhere), N."""
-        idx = np.asarray(self.material_index)
-        return jnp.zeros_like(de).at[idx].set(self.material_damping * de[idx])
-
-    def _node_velocities(self, f, rate):
-        """Inner node velocities (mm/s) of the overdamped chain with material damping:
-        the tridiagonal node balance of the module docstring."""
-        n = self.n
-        eta = jnp.zeros(n, f.dtype).at[np.asarray(self.material_index)].set(self.material_damping)
-        diag = self.damping + eta[:-1] + eta[1:]
-        lower = jnp.concatenate([jnp.zeros(1, f.dtype), -eta[1:-1]])
-        upper = jnp.concatenate([-eta[1:-1], jnp.zeros(1, f.dtype)])
-        rhs = (f[1:] - f[:-1]).at[-1].add(eta[-1] * rate[0])
-        return jax.lax.linalg.tridiagonal_solve(lower, diag, upper, rhs[:, None])[:, 0]
+        return field(self, y, rate, branch)
 
     def elongation_thresholds(self) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
         """Whole-element elongations (mm) at each element's force maximum and minimum:
         eps_max + f_max/k_s and eps_min + f_min/k_s (the bistable part's without a
         series spring)."""
-        ext = self.extrema()
-        compliance = jnp.zeros(self.n)
-        for idx, k in ((self.spring_index, self.spring_stiffness), (self.fold_index, self.fold_stiffness)):
-            if idx:
-                compliance = compliance.at[np.asarray(idx)].set(1.0 / k)
-        return ext.eps_max + ext.f_max * compliance, ext.eps_min + ext.f_min * compliance
+        ext, c = self.extrema(), compliance(self)
+        return ext.eps_max + ext.f_max * c, ext.eps_min + ext.f_min * c
 
     def turnovers(self) -> np.ndarray:
         """Per element, the bistable part's elongation (mm) where its law turns over
@@ -450,12 +308,7 @@ class Chain(eqx.Module):
     def turnover_points(self) -> np.ndarray:
         """`(N, 2)`: per element, where its law turns over in compression (below 0) and
         past eps_min (mm, concrete; -inf / inf where it does not)."""
-        out = np.tile([-np.inf, np.inf], (self.n, 1))
-        for i in range(self.n):
-            law = self.law(i)
-            if hasattr(law, "turnover_points"):
-                out[i] = law.turnover_points()
-        return out
+        return stacks.turnover_points(self)
 
     def relaxation_time(self) -> float:
         """A characteristic relaxation time c/k (s) from the phase-0 slopes, concrete."""
