@@ -11,10 +11,10 @@ its states: the count is exact because every counted cycle was proved by replay.
 from __future__ import annotations
 
 import itertools
-import sys
-import time
 from dataclasses import dataclass, field
 from math import factorial
+
+from tqdm.auto import tqdm
 
 from ._chain import Chain
 from ._direction import Direction
@@ -135,15 +135,11 @@ def atlas(
         else:
             reached.append((ext_order, *ext_result))
     results = run_tasks(workers, _contract_cycles, (chain, runner.motor, solver), reached)
-    t0 = time.perf_counter()
-    done, total = len(cycles), factorial(n) ** 2
     found: list[list[Cycle] | None] = [None] * len(reached)
-    for k, part in results:
-        found[k] = part
-        done += len(part)
-        _report(progress, done, total, t0)
-    if progress:
-        sys.stderr.write("\n")
+    with tqdm(total=factorial(n) ** 2, initial=len(cycles), desc="atlas", unit="cycle", disable=not progress) as bar:
+        for k, part in results:
+            found[k] = part
+            bar.update(len(part))
     edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for part in found:  # in extension order, whatever order the workers finished in
         cycles += part
@@ -203,12 +199,6 @@ def _explore(runner: StageRunner, start: Handoff, t0: float, direction: int, rem
 
     walk(start, t0, remaining, (), [])
     return out
-
-
-def _report(progress: bool, done: int, total: int, t0: float) -> None:
-    if progress:
-        sys.stderr.write(f"\ratlas: {done}/{total} cycles  {time.perf_counter() - t0:6.1f} s")
-        sys.stderr.flush()
 
 
 def edge_label(intervals: list[tuple[float, float]]) -> tuple[float, float] | None:

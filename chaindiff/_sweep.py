@@ -7,8 +7,6 @@ each chunk's batch axis is split over all of them (`_sharding`).
 
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import dataclass, field
 
 import equinox as eqx
@@ -16,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
+from tqdm.auto import tqdm
 
 from ._batch import Members, bucket, solve_members
 from ._chain import Chain
@@ -131,16 +130,14 @@ def sweep(
     runner_up = np.empty(speeds.size)
     implicit = np.empty(speeds.size, bool)
     y_failed = {}  # rate index -> the state where its failed solve stopped
-    bar = _Progress(len(chunks), speeds.size) if show else None
-    for done, (k, (*out, (bad, y_bad))) in enumerate(results, 1):
+    bar = tqdm(total=speeds.size, desc="sweep", unit="rate", disable=not show, leave=False)
+    for k, (*out, (bad, y_bad)) in results:
         idx = chunks[k]
         for target, values in zip((winner, time_, ok, code, runner_up, implicit), out):
             target[idx] = values[: idx.size]
         y_failed.update((int(idx[j]), y) for j, y in zip(bad, y_bad) if j < idx.size)
-        if bar is not None:
-            bar.update(done)
-    if bar is not None:
-        bar.close()
+        bar.update(idx.size)
+    bar.close()
     state0 = state_string(phases)
     # (strings per distinct winner and code, not per rate: a sweep has many rates)
     after = {int(w): next_state(state0, int(w), d) for w in np.unique(winner[ok])}
@@ -247,26 +244,6 @@ def default_chunk(state_size: int, count: int | None = None, speeds=None, worker
                 break
         size = min(size, -(-s.size // max(workers, 1)))
     return int(np.clip(size, 64, MAX_CHUNK))
-
-
-class _Progress:
-    """A one-line progress bar on stderr."""
-
-    def __init__(self, total: int, rates: int):
-        self.total, self.rates, self.t0 = total, rates, time.perf_counter()
-
-    def update(self, done: int) -> None:
-        width = 30
-        fill = int(width * done / self.total)
-        elapsed = time.perf_counter() - self.t0
-        sys.stderr.write(
-            f"\rsweep {'#' * fill}{'.' * (width - fill)} {done}/{self.total} chunks ({self.rates} rates) {elapsed:6.1f} s"
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 def _resolved(tol) -> float:

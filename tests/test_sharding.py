@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import chaindiff as cd
 from chaindiff._design._robust import monte_carlo
@@ -34,6 +35,7 @@ print(json.dumps({{"element": s.element.tolist(), "time": s.time.tolist(), "mc":
 """
 
 
+@pytest.mark.slow  # 18 s on 2 cores in a subprocess (scale-out; the two-process test below runs in CI)
 def test_four_devices_give_the_single_device_results():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "PYTHONPATH": str(ROOT)}
     out = subprocess.run(

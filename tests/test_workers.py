@@ -42,6 +42,7 @@ def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers, monkeyp
     assert not workers._first  # the first run took its first task alone, later ones do not
 
 
+@pytest.mark.slow  # 40 s on 2 cores: each worker compiles the atlas's stages (the sweep test above runs in CI)
 def test_worker_atlas_equals_the_in_process_atlas(workers):
     # Six extension orders, so six tasks over the two workers.
     three = cd.load_scene(CONFIGS / "three_element.yaml").chain
