@@ -8,9 +8,14 @@ One concept per module:
   and how a scene's `design` section is parsed;
 - `_problem`: the problem as arrays: how the laws move, and every stage solve the
   loss asks for (`DesignProblem`);
+- `_goals`: those stage solves as batches (`Members`, `Pairs`, whole-cycle stages
+  and cascades);
 - `_loss`: the loss terms, and the batched solves with their tangents;
 - `_state`: the state of a run (`DesignState`) and its checkpoints;
+- `_roots`: the pairs' critical rates, found again or searched for (the first part of
+  a step);
 - `_loop`: the step (`step`, state -> state, a few compiled calls) and the loop around it (`run`);
+- `_report`: what a step reports (`Report`), its history record and progress line;
 - `_verify`: the independent verification of the result (`evaluate`);
 - `_robust`: fabrication and motor error, and the Monte-Carlo check.
 
@@ -34,8 +39,9 @@ import numpy as np
 from .._chain import Chain
 from .._solver import Solver
 from . import _loop, _verify
-from ._loop import Report, progress, run, step
+from ._loop import run, step
 from ._problem import DesignError, DesignProblem
+from ._report import Report, progress
 from ._robust import MonteCarlo, monte_carlo, perturbed
 from ._spec import Constraints, DesignSpec, Robust, Target
 from ._state import DesignState, load, save

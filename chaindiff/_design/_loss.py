@@ -47,7 +47,8 @@ from .._chain import Chain
 from .._plan import complete_stage
 from .._simulate import region_distances
 from .._stage import stage_margin
-from ._problem import CLEAN_AT, DesignProblem, Members
+from ._goals import CLEAN_AT, Members
+from ._problem import DesignProblem
 from ._robust import perturbed, perturbed_extrema
 
 GRID = 48  # points per branch for the stiffness constraints
@@ -164,6 +165,39 @@ def margins_and_tangents(problem: DesignProblem, u, fn, speeds, speed_tangent: b
     m, dm = jax.vmap(lambda a, b: jax.jvp(f, (u, speeds), (a, b)), out_axes=(None, 0))(tu, tv)
     dm_du = jnp.moveaxis(dm[:size], 0, -1).reshape((*m.shape, *u.shape))
     return m, dm_du, (dm[size] if speed_tangent else None)
+
+
+def live_tangents(problem: DesignProblem, u, fn, speeds, live, size: int, speed_tangent: bool = False):
+    """The derivatives of the margins `fn(chain, speeds[rows], adjoint, rows)` in u
+    `(n, t, d)` (and, where `speed_tangent`, in each one's own speed `(n,)`), only for
+    the rows `live`: zero elsewhere, where the loss has no gradient. In forward mode
+    (`margins_and_tangents`), `size` rows at a time, the live rows first, in as many
+    batches as there are live rows (a `fori_loop`): exact, with no cap, and a
+    tangent's cost is per row, so a solve of the few live rows costs as much as their
+    share of one of all rows."""
+    n = live.shape[0]
+    size = min(size, n)
+    order = jnp.argsort(~live, stable=True)  # the live rows first
+    order = jnp.concatenate([order, order[: (-n) % size]])
+    count = jnp.sum(live)
+
+    def batch(k, acc):
+        du, dv = acc
+        at = k * size + jnp.arange(size)
+        rows = jax.lax.dynamic_slice(order, (k * size,), (size,))
+        _, dm_du, dm_dv = margins_and_tangents(
+            problem, u, lambda c, v, adj: fn(c, v, adj, rows), speeds[rows], speed_tangent=speed_tangent
+        )
+        keep = at < count  # the padding and the rows past the live ones
+        du = du.at[rows].add(jnp.where(keep[:, None, None], dm_du, 0.0))
+        if speed_tangent:
+            dv = dv.at[rows].add(jnp.where(keep, dm_dv, 0.0))
+        return du, dv
+
+    batches = (count + size - 1) // size
+    zeros = (jnp.zeros((n, *u.shape), u.dtype), jnp.zeros(n, u.dtype))
+    du, dv = jax.lax.fori_loop(0, batches, batch, zeros)
+    return du, (dv if speed_tangent else None)
 
 
 # -- the terms ----------------------------------------------------------------------

@@ -11,8 +11,8 @@ Parameters u, one row of d numbers per tuned element (a_0 = F(0) stays):
   F(x) = F_0(x) + f_max sum_k u_k C(d, k) (x/X)^k (1 - x/X)^(d-k). A unit of u moves the
   force by at most f_max anywhere on [0, X], whatever the degree.
 
-What the loss solves, as batches of `Members` (a stage start, the candidates, and
-whose margin is scored):
+What the loss solves, as batches of `Members` (`_goals`: a stage start, the
+candidates, and whose margin is scored):
 
 - `samples`: the target margins, at fixed sample speeds over each target interval
   (for a robust design, on each of the drawn chains);
@@ -29,16 +29,14 @@ Units: mm, N, s; rates |v| in mm/s.
 from __future__ import annotations
 
 import functools
-import itertools
 from math import comb
-from typing import NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from jaxtyping import Array, Bool, Float, Int
+from jaxtyping import Array, Float, Int
 
 from .._chain import Chain
 from .._direction import Direction
@@ -46,12 +44,12 @@ from .._errors import ChainDiffError
 from .._laws import Polynomial
 from .._solver import Solver
 from .._start import stage_candidates, start_phases
+from ._goals import CLEAN_AT, Cascades, CycleStage, Members, Pairs, cascades, concat, cycle_stages, pair_mask
 from ._robust import fabrication_errors
 from ._spec import DesignSpec, sample_rates
 
-CLEAN_AT = (0.3, 0.5, 0.7)  # where a winner must snap alone: fractions (in log |v|) of
-# its interval, around its middle, where a plan's rate is chosen
-SEARCH_POINTS = 33  # log-spaced speeds over a pair's search range when its root is lost
+# re-exported for the importers of the goals from here (tests/test_design.py)
+__all__ = ["CLEAN_AT", "DesignError", "DesignProblem", "concat"]
 
 
 class DesignError(ChainDiffError):
@@ -101,87 +99,6 @@ def raise_degree(chain: Chain, stack: int, degree: int) -> Chain:
         return chain
     padded = jnp.concatenate([coeffs, jnp.zeros(coeffs.shape[:-1] + (degree - have,), coeffs.dtype)], axis=-1)
     return eqx.tree_at(lambda c: c.laws[stack].coeffs, chain, padded)
-
-
-class Members(eqx.Module):
-    """A batch of stage solves: each from the default start of its `direction` (+1 /
-    -1) where `default`, else from rest at the elongations `initial` (mm), over the
-    candidates `mask`, scored by the margin of `element` (0-based): the smallest
-    distance of a rival minus its own at the first crossing. For a robust design each
-    member may carry the fabrication error `delta` (relative (f_max, f_min) errors per
-    element) of the drawn chain it is solved on."""
-
-    direction: Int[Array, " m"]
-    default: Bool[Array, " m"]
-    initial: Float[Array, "m n"]
-    mask: Bool[Array, "m n"]
-    element: Int[Array, " m"]
-    delta: Float[Array, "m n 2"] | None = None
-
-    @staticmethod
-    def of(rows, n: int) -> Members:
-        """From rows (direction, initial or None, mask, element)."""
-        rows = list(rows)
-        init = [np.zeros(n) if r[1] is None else np.asarray(r[1], float) for r in rows]
-        return Members(
-            jnp.asarray([r[0] for r in rows], int).reshape(-1),
-            jnp.asarray([r[1] is None for r in rows], bool).reshape(-1),
-            jnp.asarray(np.reshape(init, (len(rows), n)), float),
-            jnp.asarray(np.reshape([r[2] for r in rows], (len(rows), n)), bool),
-            jnp.asarray([r[3] for r in rows], int).reshape(-1),
-        )
-
-    def __len__(self) -> int:
-        return int(self.direction.shape[0])
-
-
-def concat(a: Members, b: Members) -> Members:
-    """The members of `a`, then those of `b` (both with or both without `delta`)."""
-    return jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
-
-
-class CycleStage(NamedTuple):
-    """A whole-cycle goal's stage: from rest in binary `state` ("0101", element 1
-    first), in `direction`, with its `candidates` (0-based, in index order)."""
-
-    direction: int
-    initial: tuple[float, ...]
-    candidates: tuple[int, ...]
-    state: str
-
-
-class Pairs(eqx.Module):
-    """The critical rates a design places: the root of the pair margin of candidates
-    `members.element` (a) and `b`, over the candidates {a, b}. `gap` is the target gap
-    [h, l] the root is pulled into the middle half of (NaN for whole-cycle pairs);
-    `search` the speed range searched when its root is lost; `stage` the whole-cycle
-    stage it belongs to (-1 for target gaps) and `stage_mask` that stage's candidates."""
-
-    members: Members
-    b: Int[Array, " p"]
-    gap: Float[Array, "p 2"]
-    search: Float[Array, "p 2"]
-    stage: Int[Array, " p"]
-    stage_mask: Bool[Array, "p n"]
-    labels: tuple[str, ...] = eqx.field(static=True)
-
-    def __len__(self) -> int:
-        return len(self.labels)
-
-
-class Cascades(eqx.Module):
-    """Whole-cycle goals: where each winner must snap alone. Sample c sits at
-    `fraction` (log |v|) of the interval of the `position`-th candidate (`element`) of
-    whole-cycle stage `stage`, started from rest at `initial` in phases `phases`
-    (codes 0 / 2)."""
-
-    stage: Int[Array, " c"]
-    position: Int[Array, " c"]
-    fraction: Float[Array, " c"]
-    element: Int[Array, " c"]
-    direction: Int[Array, " c"]
-    initial: Float[Array, "c n"]
-    phases: Int[Array, "c n"]
 
 
 class DesignProblem(eqx.Module):
@@ -244,10 +161,10 @@ class DesignProblem(eqx.Module):
             basis = np.stack([np.diag(s) for s in np.maximum(scale, 1e-12)])
         self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
         self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
-        stages = _cycle_stages(chain, spec) if spec.cycles else []
+        stages = cycle_stages(chain, spec) if spec.cycles else []
         self.stages = tuple(stages)
         self.pairs, self.slots = self._pairs(chain, spec, stages)
-        self.cascades = _cascades(stages, n)
+        self.cascades = cascades(stages, n)
         defaults = np.concatenate([np.asarray(self.samples.default), np.asarray(self.pairs.members.default)])
         directions = np.concatenate([np.asarray(self.samples.direction), np.asarray(self.pairs.members.direction)])
         self.contraction_rest = bool(np.any(defaults & (directions < 0)))
@@ -297,7 +214,7 @@ class DesignProblem(eqx.Module):
             for t1, t2 in zip(targets, targets[1:]):
                 if t1.element != t2.element and t1.rates[1] < t2.rates[0]:
                     a, bb = t1.element - 1, t2.element - 1
-                    rows.append((direction, initial, _two(n, a, bb), a))
+                    rows.append((direction, initial, pair_mask(n, a, bb), a))
                     b.append(bb)
                     gap.append((t1.rates[1], t2.rates[0]))
                     search.append((0.5 * lo_all, 2.0 * hi_all))
@@ -312,7 +229,7 @@ class DesignProblem(eqx.Module):
             mask[list(st.candidates)] = True
             for k, (a, bb) in enumerate(zip(st.candidates, st.candidates[1:])):
                 slots[s, k] = len(rows)
-                rows.append((st.direction, st.initial, _two(n, a, bb), a))
+                rows.append((st.direction, st.initial, pair_mask(n, a, bb), a))
                 b.append(bb)
                 gap.append((np.nan, np.nan))
                 search.append((0.5 * lo, 2.0 * hi))
@@ -352,41 +269,6 @@ class DesignProblem(eqx.Module):
     def shape(self) -> tuple[int, int]:
         """The shape of the parameters u: (tuned elements, coefficients each)."""
         return tuple(self.theta0.shape)
-
-
-def _two(n: int, a: int, b: int) -> np.ndarray:
-    mask = np.zeros(n, bool)
-    mask[[a, b]] = True
-    return mask
-
-
-def _cycle_stages(chain: Chain, spec: DesignSpec) -> list[CycleStage]:
-    """Whole-cycle goal: the stages from rest in every binary state with at least two
-    candidates (their candidates must win in order of their index along |v|)."""
-    n = chain.n
-    rest = np.asarray(chain.rest_phase1())
-    stages = []
-    for bits in itertools.product((0, 1), repeat=n):
-        for direction, want in ((+1, 0), (-1, 1)):
-            cands = tuple(i for i in range(n) if bits[i] == want)
-            if len(cands) < 2:
-                continue
-            initial = tuple(float(rest[i]) if bits[i] else 0.0 for i in range(n))
-            stages.append(CycleStage(direction, initial, cands, "".join(map(str, bits))))
-    return stages
-
-
-def _cascades(stages: list[CycleStage], n: int) -> Cascades:
-    rows = [(s, k, f, st) for s, st in enumerate(stages) for k in range(len(st.candidates)) for f in CLEAN_AT]
-    return Cascades(
-        jnp.asarray([r[0] for r in rows], int).reshape(-1),
-        jnp.asarray([r[1] for r in rows], int).reshape(-1),
-        jnp.asarray([r[2] for r in rows], float).reshape(-1),
-        jnp.asarray([r[3].candidates[r[1]] for r in rows], int).reshape(-1),
-        jnp.asarray([r[3].direction for r in rows], int).reshape(-1),
-        jnp.asarray(np.reshape([r[3].initial for r in rows], (-1, n)), float),
-        jnp.asarray(np.reshape([[2 * int(b) for b in r[3].state] for r in rows], (-1, n)), int),
-    )
 
 
 def _reach(chain: Chain, spec: DesignSpec) -> np.ndarray:

@@ -1,0 +1,62 @@
+"""What a design step reports: the `Report` of what it saw, the history record kept
+of it, and the progress line a run prints (docs/design.md).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from ._loss import CLEAN_MARGIN
+from ._problem import DesignProblem
+from ._state import DesignState
+
+
+class Report(eqx.Module):
+    """What one step saw, at the state it started from (arrays)."""
+
+    loss: jax.Array
+    terms: dict
+    margins: jax.Array  # target margins, per sample
+    roots: jax.Array  # critical rates |v| of the pairs (NaN where none)
+    found: jax.Array
+    narrowest: jax.Array  # narrowest whole-cycle interval (mm/s; NaN if none known)
+    missing: jax.Array  # whole-cycle critical rates not found
+    clean_worst: jax.Array  # smallest used cascade margin (NaN if none)
+    met: jax.Array
+    finite: jax.Array  # the loss and its gradient are finite
+    grad: jax.Array  # the loss's gradient in u, (t, d)
+
+
+def record(state: DesignState, report: Report) -> dict:
+    """The history record of the step taken from `state`."""
+    margins = np.asarray(report.margins)
+    return {
+        "step": state.steps_taken,
+        "loss": float(report.loss),
+        "worst_margin": float(np.min(margins)) if margins.size else float("nan"),
+        "met": bool(report.met),
+        "terms": {k: float(v) for k, v in report.terms.items()},
+    }
+
+
+def progress(problem: DesignProblem, state: DesignState, report: Report, seconds: float) -> str:
+    """One line of progress: step, loss, worst target margin and targets met, and for
+    whole-cycle goals the narrowest interval against the one asked."""
+    parts = [f"step {state.steps_taken:4d}  loss {float(report.loss):.4e}"]
+    spec = problem.spec
+    if spec.targets:
+        m = np.asarray(report.margins)
+        owner = np.asarray(problem.sample_target)
+        met = sum(bool(np.all(m[owner == k] > 0)) for k in range(len(spec.targets)))
+        parts.append(f"worst margin {float(np.min(m)):+.2e}  targets met {met}/{len(spec.targets)}")
+    if problem.stages:
+        narrow = float(report.narrowest)
+        found = "?" if not np.isfinite(narrow) else f"{narrow:+.2f}"
+        parts.append(f"narrowest interval {found} mm/s (goal {1.1 * spec.min_interval:.2f})")
+        if int(report.missing):
+            parts.append(f"{int(report.missing)} critical rates not bracketed")
+        if np.isfinite(float(report.clean_worst)):
+            parts.append(f"cascade margin {float(report.clean_worst):+.3f} (goal {0.5 * CLEAN_MARGIN:.3f})")
+    return "  ".join(parts) + f"  ({seconds:.0f} s)"
