@@ -39,8 +39,9 @@ from ._equilibria import (
     stable_states,
 )
 from ._errors import ChainDiffError, LawError, SceneError, SolverError
-from ._fit import fit_polynomial, polynomial_with_extrema, trilinear_approximation
+from ._fit import FitReport, fit_force_curve, fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
+from ._measured import MeasuredDataError, loading_cycles, read_force_curve
 from ._plan import Plan, PlanError, Stage, plan_cycle
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
@@ -118,6 +119,11 @@ __all__ = [
     "default_duration",
     "default_schedule",
     "fit_polynomial",
+    "fit_force_curve",
+    "FitReport",
+    "loading_cycles",
+    "MeasuredDataError",
+    "read_force_curve",
     "is_stable",
     "load_scene",
     "pair_margin",

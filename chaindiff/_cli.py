@@ -101,6 +101,8 @@ def _parser() -> argparse.ArgumentParser:
     cmp.add_argument("other", help="the second scene (e.g. the same elements with the pin released)")
     cmp.add_argument("--rate", type=float, required=True, help="|v| of the cycle in mm/s")
 
+    command("fit", "fitted laws against their measured data: residuals, figures and a report", accuracy=False)
+
     des = command("design", "tune the polynomial laws until the scene's design targets hold", out=None)
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
@@ -146,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
             "design": _design,
             "mechanism": _mechanism,
             "compare": _compare,
+            "fit": _fit,
         }[args.command]
         return command(args, scene, initial)
     except SceneError as err:
@@ -756,6 +759,37 @@ def _compare(args, scene, initial) -> int:
                 f"({', '.join(r['stable_states'])})"
             )
         print(f"wrote {figure}  (compare)")
+    return 0
+
+
+# -- fit -----------------------------------------------------------------------------
+
+
+def _fit(args, scene, initial) -> int:
+    from ._plots import plot_fit, save
+
+    del initial
+    if not scene.fits:
+        raise _UsageError(
+            f"{scene.source}: no element's law is fitted to measured data (fit: {{csv: ...}} or fit: {{points: ...}})"
+        )
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    fits, files = [], {}
+    for i, report in sorted(scene.fits.items()):
+        figure = save(plot_fit(report, title=f"{scene.name}: element {i + 1}"), out / f"fit_element{i + 1}.png")
+        files[f"element{i + 1}"] = str(figure)
+        fits.append({"element": i + 1, **report.to_dict(), "figure": str(figure)})
+    files["report"] = str(out / "fit.report.json")
+    doc = {"scene": scene.name, "fits": fits, "files": files}
+    _write_text(out / "fit.report.json", json.dumps(_stamped(args, doc), indent=1))
+    if args.json:
+        _print_json(args, doc)
+    else:
+        for i, report in sorted(scene.fits.items()):
+            print(f"element {i + 1}: {report.summary()}")
+        for path in files.values():
+            print(f"wrote {path}")
     return 0
 
 

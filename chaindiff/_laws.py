@@ -215,13 +215,20 @@ class Polynomial(AbstractLaw):
 
     Degree >= 3. `span` (mm) bounds the range searched for the critical points; by
     default twice the eps_min found at construction.
+
+    `trusted` (mm): `(lo, hi)`, the elongations between which the law is trusted, e.g.
+    the range its measured data cover (`fit_force_curve`); every solve stops where an
+    element leaves it (`valid_range`, docs/scenes.md, "The trusted range"). Default
+    unbounded, `(-NEVER, NEVER)`. An array field like the others, so that laws with and
+    without a range stack into one chain and compile alike.
     """
 
     coeffs: Float[Array, " degree_plus_1"]
     span: Float[Array, ""]
+    trusted: Float[Array, " 2"]
     can_turn_over = True
 
-    def __init__(self, coeffs, span=None):
+    def __init__(self, coeffs, span=None, trusted=None):
         coeffs = jnp.asarray(coeffs, dtype=float)
         if coeffs.ndim != 1 or coeffs.shape[0] < 4:
             raise LawError("polynomial law: coeffs must be a list of at least 4 numbers (degree >= 3)")
@@ -230,6 +237,7 @@ class Polynomial(AbstractLaw):
             eps_max, eps_min = polynomial_critical_points(np.asarray(coeffs))
             span = 2.0 * eps_min
         self.span = jnp.asarray(span, dtype=float)
+        self.trusted = _trusted_range(trusted)
 
     @property
     def degree(self) -> int:
@@ -288,14 +296,18 @@ class Polynomial(AbstractLaw):
         before F' first falls to zero going down from 0 (compression) and going up from
         eps_min, searched over [-span, 0] and [eps_min, eps_min + 2 span] (`span` is
         twice the eps_min found at construction), to within one grid cell (inside).
-        -NEVER / NEVER where it does not turn over in that window. Not differentiated: it
-        bounds where solves may go, it is not a design quantity."""
+        -NEVER / NEVER where it does not turn over in that window. Intersected with the
+        `trusted` range (the range measured data cover, for a fitted law). Not
+        differentiated: it bounds where solves may go, it is not a design quantity."""
         extrema = jax.lax.stop_gradient(extrema)
         law = jax.lax.stop_gradient(self)
         steps = jnp.linspace(0.0, 1.0, _RANGE_GRID + 1)[1:]
         below = -law.span * steps
         above = extrema.eps_min + 2 * law.span * steps
-        return _first_good(below, law.stiffness(below), 0.0), _first_good(above, law.stiffness(above), extrema.eps_min)
+        lo = _first_good(below, law.stiffness(below), 0.0)
+        hi = _first_good(above, law.stiffness(above), extrema.eps_min)
+        # intersected with the trusted range (unbounded by default: max(lo, -NEVER) is lo)
+        return jnp.maximum(lo, law.trusted[0]), jnp.minimum(hi, law.trusted[1])
 
     def turnover_points(self) -> tuple[float, float]:
         """Where the law turns over (mm, concrete, from the roots of F'): the last
@@ -317,6 +329,19 @@ class Polynomial(AbstractLaw):
                 np.abs(np.polynomial.polynomial.polyval(x, np.polynomial.polynomial.polyder(np.asarray(self.coeffs))))
             )
         )
+
+
+def _trusted_range(trusted) -> Float[Array, " 2"]:
+    """`trusted` as a `(2,)` array `[lo, hi]` (mm), `[-NEVER, NEVER]` for None; refused
+    unless lo < hi (a traced range is taken as it is)."""
+    if trusted is None:
+        return jnp.asarray([-NEVER, NEVER], dtype=float)
+    out = jnp.asarray(trusted, dtype=float)
+    if out.shape != (2,):
+        raise LawError("polynomial law: trusted must be a range (lo, hi) in mm")
+    if not isinstance(out, jax.core.Tracer) and not bool(out[0] < out[1]):
+        raise LawError(f"polynomial law: trusted range needs lo < hi, got [{float(out[0]):g}, {float(out[1]):g}] mm")
+    return out
 
 
 def _first_good(x, stiffness, start):

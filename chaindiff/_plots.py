@@ -1,7 +1,7 @@
 """Figures a researcher would put in a paper: time responses with phase thresholds
 (paper Fig. 3a-c), force laws with extrema and tri-linear approximation (Fig. 1b),
-and the (e_1, e_2) plane with equilibrium curves, the v = 0 field and trajectories
-(Fig. 4). Matplotlib on the Agg backend; PNG by default.
+the (e_1, e_2) plane with equilibrium curves, the v = 0 field and trajectories
+(Fig. 4), and fitted laws against their measured points. Matplotlib on the Agg backend; PNG by default.
 """
 
 from __future__ import annotations
@@ -366,4 +366,41 @@ def plot_compare(runs, title: str = ""):
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    return fig
+
+
+def plot_fit(report, title: str = ""):
+    """A fitted law against its measured points (`FitReport`): the points, the fit over
+    and beyond the data (shaded where there are none, dotted lines at the edges of the
+    trusted range), and the residual F_j - F(e_j) underneath with +-RMS."""
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]})
+    (a, b), (lo, hi) = report.eps_range, report.trusted
+    pad = 0.15 * (b - a)
+    e = np.linspace(min(a, lo) - pad, max(b, hi) + pad, 600)
+    ax.plot(report.eps, report.force, ".", color="0.45", ms=3, label=f"data: {report.points} points")
+    ax.plot(e, np.polynomial.polynomial.polyval(e, report.coefficients), color=_color(0), label="fit")
+    for axis in (ax, axr):
+        for x0, x1 in ((e[0], a), (b, e[-1])):
+            axis.axvspan(x0, x1, color="0.9", zorder=0, lw=0)
+        for x in (lo, hi):
+            axis.axvline(x, color="0.5", ls=":", lw=0.9)
+    f_lo, f_hi = report.force_range
+    ax.set_ylim(f_lo - 0.25 * (f_hi - f_lo), f_hi + 0.25 * (f_hi - f_lo))  # the data's, the fit runs off it
+    ax.axhline(0, color="0.6", lw=0.6)
+    ax.set_ylabel("force $F$ (N)")
+    cycles = f"{report.cycles} loading cycle{'s' if report.cycles != 1 else ''}"
+    what = f"degree-{report.degree} fit, {cycles} (shaded: no data; dotted: trusted range)"
+    ax.set_title(f"{title}\n{what}" if title else what)
+    ax.legend(loc="best")
+    axr.plot(report.eps, report.residuals, ".", color=_color(1), ms=3)
+    for y in (-report.rms_residual, 0.0, report.rms_residual):
+        axr.axhline(y, color="0.5", ls="-" if y == 0 else "--", lw=0.8)
+    axr.set_ylabel("residual (N)")
+    axr.set_xlabel("elongation $\\varepsilon$ (mm)")
+    axr.set_title(
+        f"RMS {report.rms_residual:.3g} N ({100 * report.relative_rms:.2g} % of the force range), "
+        f"max {report.max_residual:.3g} N",
+        fontsize=9,
+        loc="left",
+    )
     return fig

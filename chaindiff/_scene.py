@@ -31,7 +31,7 @@ Every problem raises `SceneError` with the key path of the offending value.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +42,8 @@ from ._chain import Chain, Element
 from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
 from ._files import write_text_atomically
-from ._fit import fit_polynomial
-from ._laws import AbstractLaw, Polynomial, Trilinear
+from ._fit import FitReport, fit_force_curve
+from ._laws import NEVER, AbstractLaw, Polynomial, Trilinear
 from ._measured import MeasuredDataError, read_force_curve
 from ._mechanism import ThreeLink
 from ._schedule import DEFAULT_MOTOR, Schedule
@@ -54,7 +54,7 @@ _CHAIN = {"damping", "elements", "masses"}
 _COMMON = {"law", "series_spring", "series_damping", "material_damping"}
 _LAW_KEYS = {
     "trilinear": ({"eps_max", "f_max", "eps_min", "f_min"}, {"k1"}),
-    "polynomial": (set(), {"coeffs", "fit", "span"}),
+    "polynomial": (set(), {"coeffs", "fit", "span", "trusted"}),
 }
 _FIT = {"points", "csv", "columns", "units", "scale", "degree", "through_origin"}
 _INPUT = {"rate", "schedule", "duration", "initial"}
@@ -65,7 +65,9 @@ _CRITICAL = {"rates"}
 @dataclass(frozen=True)
 class Scene:
     """A validated scene. The input is a constant `rate` or a `schedule` (or neither);
-    `duration` (s) is optional; `initial` is a start configuration at rest (mm)."""
+    `duration` (s) is optional; `initial` is a start configuration at rest (mm). `fits`:
+    the report of each element whose law was fitted to measured points (`fit:`), by
+    0-based element index."""
 
     chain: Chain
     rate: float | None
@@ -81,6 +83,7 @@ class Scene:
     design: DesignSpec | None = None
     mechanism: ThreeLink | None = None
     ramp: float = 0.0
+    fits: dict[int, FitReport] = field(default_factory=dict)
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -109,7 +112,8 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     name = top.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise SceneError("name", "must be a string")
-    laws, elements, damping, masses = _chain(top["chain"], base)
+    laws, elements, damping, masses, fits = _chain(top["chain"], base)
+    laws = tuple(laws)
     try:
         chain = Chain(elements, damping, masses)
     except LawError as err:
@@ -126,7 +130,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
         spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping)
     mechanism = _mechanism(top["mechanism"]) if "mechanism" in top else None
     return Scene(
-        chain, rate, schedule, duration, initial, solver, rates, motor, name, source, tuple(laws), spec, mechanism, ramp
+        chain, rate, schedule, duration, initial, solver, rates, motor, name, source, laws, spec, mechanism, ramp, fits
     )
 
 
@@ -141,11 +145,13 @@ def _chain(value, base):
         raise SceneError("chain.elements", "must be a list of elements")
     if not elems:
         raise SceneError("chain.elements", "the chain is empty: give at least one element")
-    laws, elements = [], []
+    laws, elements, fits = [], [], {}
     for i, spec in enumerate(elems):
-        law, element = _element(spec, f"chain.elements[{i}]", base)
+        law, element, fit = _element(spec, f"chain.elements[{i}]", base)
         laws.append(law)
         elements.append(element)
+        if fit is not None:
+            fits[i] = fit
     n = len(elems)
     damping = chain["damping"]
     if isinstance(damping, list):
@@ -167,7 +173,7 @@ def _chain(value, base):
             masses = [_positive(m, f"chain.masses[{j}]") for j, m in enumerate(masses)]
         else:
             masses = _positive(masses, "chain.masses")
-    return laws, elements, damping, masses
+    return laws, elements, damping, masses, fits
 
 
 def _element(spec, path, base):
@@ -179,6 +185,7 @@ def _element(spec, path, base):
         raise SceneError(f"{path}.law", f"must be 'trilinear' or 'polynomial', got {kind!r}")
     required, optional = _LAW_KEYS[kind]
     _keys(spec, path, required=required | {"law"}, allowed=required | optional | _COMMON)
+    fit = None
     try:
         if kind == "trilinear":
             vals = {k: _number(spec[k], f"{path}.{k}") for k in ("eps_max", "f_max", "eps_min", "f_min")}
@@ -193,7 +200,7 @@ def _element(spec, path, base):
             k1 = _positive(spec["k1"], f"{path}.k1") if "k1" in spec else None
             law = Trilinear(**vals, k1=k1)
         else:
-            law = _polynomial(spec, path, base)
+            law, fit = _polynomial(spec, path, base)
     except LawError as err:
         raise SceneError(path, str(err)) from None
     spring = _positive(spec["series_spring"], f"{path}.series_spring") if "series_spring" in spec else None
@@ -203,53 +210,63 @@ def _element(spec, path, base):
     material = _positive(spec["material_damping"], f"{path}.material_damping") if "material_damping" in spec else None
     if material is not None and spring is not None:
         raise SceneError(f"{path}.material_damping", "material damping together with a series spring is not modelled")
-    return law, Element(law, spring, damp, material)
+    return law, Element(law, spring, damp, material), fit
 
 
-def _polynomial(spec, path, base):
+def _polynomial(spec, path, base) -> tuple[Polynomial, FitReport | None]:
+    """A polynomial law from `coeffs` or `fit` (with the fit's report, else None)."""
     has_coeffs, has_fit = "coeffs" in spec, "fit" in spec
     if has_coeffs == has_fit:
         raise SceneError(path, "a polynomial law needs exactly one of 'coeffs' or 'fit'")
     span = _positive(spec["span"], f"{path}.span") if "span" in spec else None
+    trusted = _range(spec["trusted"], f"{path}.trusted") if "trusted" in spec else None
     if has_coeffs:
         coeffs = spec["coeffs"]
         if not isinstance(coeffs, list) or len(coeffs) < 4:
             raise SceneError(f"{path}.coeffs", "must be a list of at least 4 numbers (ascending, degree >= 3)")
         coeffs = [_number(c, f"{path}.coeffs[{k}]") for k, c in enumerate(coeffs)]
-        law = Polynomial(coeffs, span)
+        return Polynomial(coeffs, span, trusted), None
+    law, report = _fit(spec["fit"], f"{path}.fit", base)
+    if trusted is not None:  # the scene's range replaces the data's
+        report = replace(report, trusted=trusted)
+    if span is not None or trusted is not None:
+        law = Polynomial(law.coeffs, span, report.trusted)
+    return law, report
+
+
+def _fit(value, path, base) -> tuple[Polynomial, FitReport]:
+    """`fit: {points | csv, ...}`: the least-squares law and its report."""
+    fit = _mapping(value, path)
+    _keys(fit, path, required=set(), allowed=_FIT)
+    if ("points" in fit) == ("csv" in fit):
+        raise SceneError(path, "needs exactly one of 'points' or 'csv'")
+    degree = fit.get("degree", 5)
+    if not isinstance(degree, int) or isinstance(degree, bool) or degree < 3:
+        raise SceneError(f"{path}.degree", "must be an integer >= 3")
+    origin = fit.get("through_origin", True)
+    if not isinstance(origin, bool):
+        raise SceneError(f"{path}.through_origin", "must be true or false")
+    if "points" in fit:
+        pts = fit["points"]
+        if not isinstance(pts, list) or not pts or not all(isinstance(p, list) and len(p) == 2 for p in pts):
+            raise SceneError(f"{path}.points", "must be a list of [eps, force] pairs")
+        eps, force = np.array([[_number(v, f"{path}.points[{j}]") for v in p] for j, p in enumerate(pts)]).T
+        source = "points"
     else:
-        fit = _mapping(spec["fit"], f"{path}.fit")
-        _keys(fit, f"{path}.fit", required=set(), allowed=_FIT)
-        if ("points" in fit) == ("csv" in fit):
-            raise SceneError(f"{path}.fit", "needs exactly one of 'points' or 'csv'")
-        degree = fit.get("degree", 5)
-        if not isinstance(degree, int) or isinstance(degree, bool) or degree < 3:
-            raise SceneError(f"{path}.fit.degree", "must be an integer >= 3")
-        origin = fit.get("through_origin", True)
-        if not isinstance(origin, bool):
-            raise SceneError(f"{path}.fit.through_origin", "must be true or false")
-        if "points" in fit:
-            pts = fit["points"]
-            if not isinstance(pts, list) or not pts or not all(isinstance(p, list) and len(p) == 2 for p in pts):
-                raise SceneError(f"{path}.fit.points", "must be a list of [eps, force] pairs")
-            eps, force = np.array([[_number(v, f"{path}.fit.points[{j}]") for v in p] for j, p in enumerate(pts)]).T
-        else:
-            csv = Path(fit["csv"]) if isinstance(fit["csv"], str) else None
-            if csv is None:
-                raise SceneError(f"{path}.fit.csv", "must be a file name")
-            csv = csv if csv.is_absolute() or base is None else base / csv
-            columns = _mapping(fit.get("columns", {}), f"{path}.fit.columns")
-            _keys(columns, f"{path}.fit.columns", required=set(), allowed={"eps", "force"})
-            try:
-                eps, force = read_force_curve(
-                    csv, columns.get("eps", 0), columns.get("force", 1), fit.get("units"), fit.get("scale")
-                )
-            except MeasuredDataError as err:
-                raise SceneError(f"{path}.fit", str(err)) from None
-        law = fit_polynomial(eps, force, degree, origin)
-        if span is not None:
-            law = Polynomial(law.coeffs, span)
-    return law
+        csv = Path(fit["csv"]) if isinstance(fit["csv"], str) else None
+        if csv is None:
+            raise SceneError(f"{path}.csv", "must be a file name")
+        csv = csv if csv.is_absolute() or base is None else base / csv
+        columns = _mapping(fit.get("columns", {}), f"{path}.columns")
+        _keys(columns, f"{path}.columns", required=set(), allowed={"eps", "force"})
+        try:
+            eps, force = read_force_curve(
+                csv, columns.get("eps", 0), columns.get("force", 1), fit.get("units"), fit.get("scale")
+            )
+        except MeasuredDataError as err:
+            raise SceneError(path, str(err)) from None
+        source = str(csv)
+    return fit_force_curve(eps, force, degree, origin, source)
 
 
 def _input(value, n):
@@ -400,6 +417,15 @@ def _positive(value, path):
     return value
 
 
+def _range(value, path) -> tuple[float, float]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise SceneError(path, "must be [lo, hi] (mm)")
+    lo, hi = _number(value[0], f"{path}[0]"), _number(value[1], f"{path}[1]")
+    if not lo < hi:
+        raise SceneError(path, "must satisfy lo < hi")
+    return lo, hi
+
+
 def _vector(value, path, n):
     if not isinstance(value, list) or len(value) != n:
         raise SceneError(path, f"must be a list of {n} numbers (one per element)")
@@ -428,6 +454,9 @@ def scene_dict(
             coeffs = np.asarray(law.coeffs)
             last = max(3, int(np.max(np.flatnonzero(coeffs))) if np.any(coeffs) else 3)
             spec = {"law": "polynomial", "coeffs": [float(c) for c in coeffs[: last + 1]]}
+            trusted = [float(x) for x in np.asarray(law.trusted)]
+            if -NEVER < trusted[0] or trusted[1] < NEVER:  # a fitted law's: kept with its coefficients
+                spec["trusted"] = trusted
         if i in springs:
             spec["series_spring"] = float(springs[i])
         if i in fold_damping:
