@@ -22,7 +22,8 @@ class RESULTS(dfx.RESULTS):
 
     law_range_left = (
         "an element left the range where its force law is valid (beyond it the law turns over: its stiffness "
-        "is negative again outside the spinodal branch, and the element would run away)"
+        "is negative again outside the spinodal branch, and the element would run away; or, for a fitted law, "
+        "its measured data end there)"
     )
     no_crossing = "no candidate reached its threshold within the stage horizon (the chain never snaps)"
 
