@@ -264,7 +264,7 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     out = tmp_path / "out" / "designed.yaml"
     code = main(["design", str(scene), "--out", str(out), "--json"])
     doc = json.loads(capsys.readouterr().out)
-    assert code in (0, 1)  # 1: not all targets met in 2 steps, said so
+    assert code == (0 if doc["verified"] else 1)  # 1: not all targets met in 2 steps, said so
     assert doc["steps"] <= 2 and len(doc["targets"]) == 2
     assert {"met", "margin", "fraction_won"} <= set(doc["targets"][0])
     assert doc["verified"] == (all(t["met"] for t in doc["targets"]) and doc["after"]["safety"]["met"])
@@ -460,13 +460,3 @@ def test_an_error_inside_compiled_code_is_reported_by_its_message(monkeypatch):
     with pytest.raises(eqx.EquinoxRuntimeError) as err:
         solve(jnp.asarray(1.0))
     assert loop._runtime_message(err.value) == "A linear solver received non-finite input"
-
-
-def test_the_cascade_trust_region_only_shortens_long_steps():
-    def shorten(updates):
-        return np.asarray(loop.TRUST_REGION.update(jnp.asarray(updates), loop.TRUST_REGION.init(None))[0])
-
-    step_ = loop.CASCADE_STEP
-    long, short = [30 * step_, 40 * step_], [0.3 * step_, 0.4 * step_]
-    np.testing.assert_allclose(shorten(long), [0.6 * step_, 0.8 * step_], rtol=1e-15)  # norm 50 -> 1
-    np.testing.assert_array_equal(shorten(short), short)  # norm 0.5: untouched

@@ -33,9 +33,11 @@ def test_stable_state_counts(n):
 
 
 def test_quintic_pair_counts_its_stable_states(quintic_pair):
+    """A smooth law's spinodal stiffness vanishes at its extrema, so near them one
+    spinodal element in series with stable ones is stable (K_eq > 0): the count is
+    Puglisi and Truskinovsky's 2^(N-1) (N + 2) = 8, as for shallow tri-linear laws above."""
     states = cd.stable_states(quintic_pair)
-    assert {"00", "01", "10", "11"} <= set(states)
-    assert "ss" not in states
+    assert sorted(states) == ["00", "01", "0s", "10", "11", "1s", "s0", "s1"]
 
 
 def test_hessian_agrees_with_keq_for_intermediate_states():

@@ -33,6 +33,7 @@ could not finish in float32, and two misleading messages for a law that turns ov
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -165,12 +166,6 @@ def test_stiff_branches_match_the_closed_form(k1_factor, eps_max, direction, rto
 # -- 2. rates within 1e-9 of a critical rate ------------------------------------------
 
 
-def _right_or_flagged(sweep, expected):
-    """Every rate is either classified as `expected` or reported as failed or ambiguous."""
-    flagged = ~sweep.ok | sweep.ambiguous
-    return all(f or el == ex for f, el, ex in zip(flagged, sweep.element, expected))
-
-
 @pytest.mark.parametrize("direction", [+1, -1])
 def test_rates_a_billionth_from_the_critical_rate_trilinear(direction):
     """Default solver, reference the closed form. Measured: right down to 1e-11 (the
@@ -191,10 +186,9 @@ def test_rates_a_billionth_from_the_critical_rate_quintic(quintic_pair):
     assert list(result.element) == [1, 2]
 
 
-def test_fast_preset_near_the_critical_rate_is_right_or_flagged():
+def test_fast_preset_flags_a_billionth_from_the_critical_rate_as_a_tie():
     vc = PAPER_VC[+1]
     result = cd.sweep(paper_pair(), [vc * (1 - 1e-9), vc * (1 + 1e-9)], +1, solver=cd.ACCURACY["fast"])
-    assert _right_or_flagged(result, [1, 2])
     assert result.ambiguous.all()  # a billionth from the critical rate is a tie at rtol 1e-6
     far = cd.sweep(paper_pair(), [0.9 * vc, 1.1 * vc], +1, solver=cd.ACCURACY["fast"])
     assert list(far.element) == [1, 2] and not far.ambiguous.any()  # 10 % away is not
@@ -407,15 +401,17 @@ def test_stages_that_end_before_the_turnover_are_unaffected():
         np.testing.assert_allclose(v, ref, rtol=1e-9)
 
 
-def test_a_quintic_turning_over_is_refused_clearly_or_handled():
+def test_a_quintic_turning_over_past_eps_min_stops_before_it_and_says_where():
+    """Element 1's quintic turns over past eps_min (numpy's roots of F': 9.728 mm); the
+    simulation stops as the element nears it, and names the element, the turnover and
+    the stop, which lies before the turnover."""
     e_turn = _turnover(TURNING)
-    try:
-        chain = _turning_pair()
-        sim = cd.simulate(chain, cd.Schedule.constant(10.0, cd.default_duration(chain, 10.0)))
-    except cd.ChainDiffError as err:
-        assert any(word in str(err) for word in ("range", "turns over", "critical point")), str(err)
-        return
-    assert np.all(sim.elongations[:, 0] < e_turn)  # handled: never past the turnover
+    chain = _turning_pair()
+    with pytest.raises(cd.SolverError, match="element 1 left the range where its force law is valid") as err:
+        cd.simulate(chain, cd.Schedule.constant(10.0, cd.default_duration(chain, 10.0)))
+    stop, turn = (float(x) for x in re.findall(r"e = ([0-9.]+) mm", str(err.value))[:2])
+    assert turn == pytest.approx(e_turn, abs=1e-3)  # the message's turnover is numpy's (to its 4 digits)
+    assert stop < e_turn
 
 
 def test_missing_contraction_start_names_the_real_reason():
@@ -444,7 +440,10 @@ def test_a_law_turning_over_in_compression_stops_with_its_element_not_max_steps(
     elongation, rate and time; it used to run away to max_steps (at +5 mm/s: t = 1.05 s)."""
     chain = cd.Chain([cd.Polynomial(c) for c in TURNING_IN_COMPRESSION], PAPER_C)
     lo, hi = chain.turnover_points()[1]
-    np.testing.assert_allclose(lo, -0.2981, atol=1e-4)  # the root of F' below zero
+    P = np.polynomial.polynomial
+    roots = P.polyroots(P.polyder(TURNING_IN_COMPRESSION[1]))
+    below = max(r.real for r in roots if abs(r.imag) < 1e-9 and r.real < 0)
+    np.testing.assert_allclose(lo, below, atol=1e-9)  # the root of F' below zero (-0.298 mm)
     assert float(chain.law(1).force(-1.0)) > 0.4
     with pytest.raises(cd.SolverError) as err:
         cd.simulate(chain, cd.Schedule.constant(5.0, cd.default_duration(chain, 5.0)))
@@ -612,12 +611,11 @@ def test_float32_sweeps_with_float32_tolerances(float32_run, trilinear_pair):
         np.testing.assert_allclose(v64, d * PAPER_VC[d], rtol=2e-11)
 
 
-def test_float32_with_the_default_tolerances_is_right_or_flagged(float32_run):
+def test_float32_with_the_default_tolerances_is_right(float32_run):
     """The float64 defaults are raised to 10 eps of float32 (1.2e-6): right again."""
     for d in (+1, -1):
         default = float32_run[f"default{d}"]
-        assert all((not ok) or el == ex for ok, el, ex in zip(default["ok"], default["element"], [1, 2, 1, 2])), d
-        assert all(default["ok"])
+        assert all(default["ok"]) and default["element"] == [1, 2, 1, 2], d
 
 
 def test_float32_critical_rate(float32_run):

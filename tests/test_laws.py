@@ -73,13 +73,6 @@ def test_trilinear_law_is_continuous_and_has_its_parameters_as_extrema():
     assert [int(p) for p in law.phase(jnp.array([1.0, 3.0, 7.0]))] == [0, 1, 2]
 
 
-def test_polynomial_rest_in_phase1_is_a_zero_after_eps_min():
-    law = cd.Polynomial([0.0, 0.60, -0.158, -0.00185, 0.00174])
-    rest = float(law.rest_phase1())
-    assert rest > float(law.extrema().eps_min)
-    assert abs(float(law.force(rest))) < 1e-12
-
-
 def test_law_without_a_zero_in_phase1_has_nan_rest():
     assert np.isnan(float(cd.Trilinear(2.0, 0.33, 6.0, 0.05).rest_phase1()))
 

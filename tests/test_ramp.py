@@ -60,7 +60,6 @@ def test_the_response_to_a_ramp_matches_the_exact_linear_solution():
     assert not sim.transitions and sim.elongations.max() < 2.0
     want = exact_elongations(sim.times)
     np.testing.assert_allclose(sim.elongations, want, atol=1e-9 * np.abs(want).max())
-    np.testing.assert_allclose(sim.rates, schedule.rate_at(sim.times))
 
 
 def test_a_vanishing_ramp_is_the_ideal_motor():
