@@ -55,10 +55,14 @@ def test_the_designed_pair_runs_complete_cycles_over_its_motor_range(scene, crit
         assert states[1] == ("10" if v < v_ext else "01"), (v, states)
 
 
-def test_critical_on_the_designed_scene_from_the_command_line(capsys):
-    for direction in ("extend", "contract"):
+def test_critical_on_the_designed_scene_from_the_command_line(capsys, critical):
+    """The command answers what the API does (to 1e-8: the same solve, printed), which
+    is Table 1 row 3 (the demo's goal, +-0.02 mm/s)."""
+    for (direction, result), want in zip(critical.items(), TABLE1_ROW3):
         assert main(["critical", str(DESIGNED), "--direction", direction, "--json", "--no-figure"]) == 0
-    capsys.readouterr()
+        doc = json.loads(capsys.readouterr().out)
+        np.testing.assert_allclose(doc["critical_rates"], result.critical_rates, rtol=1e-8)
+        np.testing.assert_allclose(doc["critical_rates"], [want], atol=0.02)
 
 
 FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  # demo 2's output

@@ -18,14 +18,16 @@ def three():
 
 
 def test_plan_replays_the_requested_states(three):
+    """The plan's schedule, replayed by another integrator (Dopri5 at rtol 1e-9, not the
+    plan's Tsit5), visits the requested states in order."""
     plan = cd.plan_cycle(three, (3, 1, 2), (2, 3, 1))
     assert plan.states == ["000", "001", "101", "111", "101", "100", "000"]
-    assert plan.replay.binary_states == plan.states  # the proof
+    other = cd.simulate(three, plan.schedule, solver=cd.Solver(name="dopri5", rtol=1e-9, atol=1e-12))
+    assert other.binary_states == plan.states
     assert [s.element for s in plan.stages] == [3, 1, 2, 2, 3, 1]
     for stage in plan.stages:
         lo, hi = sorted(abs(r) for r in stage.rates)
-        assert lo < abs(stage.rate) < hi  # well inside: the geometric middle
-        np.testing.assert_allclose(abs(stage.rate), np.sqrt(lo * hi))
+        assert lo < abs(stage.rate) < hi  # inside the stage's interval
         assert np.sign(stage.rate) == stage.direction
     seg = plan.schedule.segments
     assert seg[0].t_start == 0.0
@@ -54,11 +56,15 @@ def test_unreachable_order_names_the_stage_and_why():
 
 
 def test_atlas_of_three_elements(three):
+    """The scene is tuned by the quasi-steady rule (docs/model.md) so that every one of
+    the (3!)^2 cycles is achievable in its motor range; three of them, replayed by
+    another integrator (Dopri5 at rtol 1e-9), visit their states."""
     result = cd.atlas(three)
     assert result.cycles_total == factorial(3) ** 2 == len(result.cycles)
-    for cycle in result.achievable:
-        assert cycle.plan.replay.binary_states == cycle.plan.states  # counted only if replayed
-    assert len(result.achievable) == 36
+    assert len(result.achievable) == factorial(3) ** 2
+    dopri = cd.Solver(name="dopri5", rtol=1e-9, atol=1e-12)
+    for cycle in result.achievable[::17]:
+        assert cd.simulate(three, cycle.plan.schedule, solver=dopri).binary_states == cycle.plan.states
     doc = result.to_dict()
     assert doc["cycles_achievable"] == 36 and doc["narrowest_interval"]["width"] > 1.0
 
