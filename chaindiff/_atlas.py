@@ -71,6 +71,24 @@ class Atlas:
             out[c.extend] = out.get(c.extend, False) or c.verified
         return out
 
+    def achievable_cycle(self, extend: tuple[int, ...] | None = None, contract: tuple[int, ...] | None = None):
+        """The first achievable cycle with these orders (1-based elements; `None`: any
+        order), or `None` if there is none."""
+        return next(
+            (
+                c
+                for c in self.achievable
+                if (extend is None or c.extend == tuple(extend)) and (contract is None or c.contract == tuple(contract))
+            ),
+            None,
+        )
+
+    def edge_labels(self) -> dict[tuple[str, str], tuple[float, float]]:
+        """The transitions (state, next state) that some rates (|v|, mm/s) select from
+        every handoff seen (`edge_label`), with those rates."""
+        labels = {edge: edge_label(ivs) for edge, ivs in self.edges.items()}
+        return {edge: label for edge, label in labels.items() if label}
+
     def to_dict(self) -> dict:
         narrow = self.narrowest
         return {

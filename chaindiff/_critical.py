@@ -220,6 +220,22 @@ class CriticalRates:
         }
 
 
+STRADDLE = 0.05  # the runs either side of a critical rate are this fraction off it
+
+
+def straddle(chain: Chain, result: CriticalRates, initial: ArrayLike | None = None, solver: Solver = Solver()):
+    """Two stage runs (`stage_run`, `Simulation`s) at `1 -+ STRADDLE` times the first
+    critical rate of `result`, from `initial` (elongations `(N,)` in mm, `None`: the
+    default start): one element snaps first below it, another above (what the
+    critical-rate figure shows). `result` must have a critical rate."""
+    from ._simulate import stage_run
+
+    if not result.critical_rates:
+        raise ChainDiffError("straddle: the result has no critical rate")
+    v_c = result.critical_rates[0]
+    return tuple(stage_run(chain, v_c * factor, initial, solver) for factor in (1 - STRADDLE, 1 + STRADDLE))
+
+
 def sweep_speeds(chain: Chain, lo: float, hi: float, count: int) -> np.ndarray:
     """Log-spaced speeds for bracketing: from `lo` (or 1e-3 of the chain's
     characteristic rate min f_max / c when `lo` is 0) to `hi`."""

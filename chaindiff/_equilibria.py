@@ -83,6 +83,18 @@ class Equilibrium:
     hessian_min: float
     k_eq: float
 
+    def to_dict(self) -> dict:
+        """JSON-ready: `state`, `force` (N), `elongations` (N values, mm), `stable`,
+        `hessian_min_eigenvalue` (N/mm) and `k_eq` (N/mm)."""
+        return {
+            "state": self.state,
+            "force": self.force,
+            "elongations": [float(x) for x in self.elongations],
+            "stable": self.stable,
+            "hessian_min_eigenvalue": self.hessian_min,
+            "k_eq": self.k_eq,
+        }
+
 
 def _branch_samples(law, eps_max, eps_min, f_lo, f_hi, m=400):
     """(p, F) samples of the three monotone branches of one bistable law, limited to

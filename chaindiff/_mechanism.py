@@ -43,6 +43,10 @@ class ThreeLink:
         x = np.clip(np.asarray(elongations) / open_rest, 0.0, 1.0)
         return self.down + (self.up - self.down) * x
 
+    def to_dict(self) -> dict:
+        """JSON-ready: the `kind` and the closed and open `angles` (degrees)."""
+        return {"kind": "three_link", "angles": [self.down, self.up]}
+
 
 def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 2001) -> Simulation:
     """A complete cycle at constant |v| = `speed` (mm/s) from rest at e = 0: extend
@@ -58,4 +62,72 @@ def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 
     return simulate(chain, schedule, duration=2 * t_ext + hold_time(chain, t_ext), solver=solver, samples=samples)
 
 
-__all__ = ["ThreeLink", "cycle"]
+@dataclass(frozen=True)
+class MechanismCycle:
+    """A complete cycle (`cycle`) at |v| = `rate` (mm/s) and the mechanism's joint
+    angles over it, `angles` `(T, N)` in degrees at the simulation's times."""
+
+    rate: float
+    simulation: Simulation
+    angles: np.ndarray
+
+    def transition_angles(self) -> np.ndarray:
+        """The joint angles `(K, N)` (degrees) at the K completed snaps: the first
+        saved time at or after each transition into a closed or open phase."""
+        sim = self.simulation
+        rows = [int(np.searchsorted(sim.times, tr.time)) for tr in sim.transitions if tr.after != "s"]
+        return self.angles[rows]
+
+    def to_dict(self) -> dict:
+        """JSON-ready: `rate` (mm/s), `binary_states`, `duration` (s) and the
+        `joint_angles_at_transitions` (K lists of N angles, degrees)."""
+        return {
+            "rate": self.rate,
+            "binary_states": self.simulation.binary_states,
+            "duration": float(self.simulation.times[-1]),
+            "joint_angles_at_transitions": [[float(x) for x in row] for row in self.transition_angles()],
+        }
+
+
+def mechanism_cycle(
+    chain: Chain, speed: float, mechanism: ThreeLink = ThreeLink(), solver: Solver = Solver()
+) -> MechanismCycle:
+    """A complete `cycle` at |v| = `speed` (mm/s) with `mechanism`'s joint angles."""
+    sim = cycle(chain, speed, solver)
+    return MechanismCycle(speed, sim, mechanism.angles(chain, sim.elongations))
+
+
+@dataclass(frozen=True)
+class CycleSummary:
+    """What `chaindiff compare` reports of one chain: a complete cycle at one speed,
+    the critical rates (|v|, mm/s) of its two default stages within the motor's
+    range, and its stable states at rest over all lengths."""
+
+    simulation: Simulation
+    critical_rates: dict[str, list[float]]
+    stable_states: list[str]
+
+    def to_dict(self) -> dict:
+        """JSON-ready: `states`, `binary_states`, `critical_rates` ("extend",
+        "contract": lists in mm/s) and `stable_states`."""
+        return {
+            "states": self.simulation.states,
+            "binary_states": self.simulation.binary_states,
+            "critical_rates": self.critical_rates,
+            "stable_states": self.stable_states,
+        }
+
+
+def cycle_summary(chain: Chain, speed: float, motor: tuple[float, float], solver: Solver = Solver()) -> CycleSummary:
+    """A `CycleSummary` of `chain`: a complete `cycle` at |v| = `speed` (mm/s), the
+    critical rates of extension from rest and contraction from 1...1 within `motor`
+    (|v| range, mm/s), and `stable_states`."""
+    from ._critical import critical_rates
+    from ._equilibria import stable_states
+
+    sim = cycle(chain, speed, solver)
+    crit = {d: critical_rates(chain, d, rates=motor, solver=solver).critical_rates for d in ("extend", "contract")}
+    return CycleSummary(sim, crit, stable_states(chain))
+
+
+__all__ = ["CycleSummary", "MechanismCycle", "ThreeLink", "cycle", "cycle_summary", "mechanism_cycle"]

@@ -12,6 +12,8 @@ re-triggers, while an element that turns straight back across it does (`EDGE` in
 
 from __future__ import annotations
 
+import csv
+import io
 from dataclasses import dataclass
 
 import diffrax as dfx
@@ -90,6 +92,10 @@ class Transition:
     after: str
     state: str
 
+    def to_dict(self) -> dict:
+        """JSON-ready: `time` (s), `element` (1-based), `from`, `to` (phase labels), `state`."""
+        return {"time": self.time, "element": self.element, "from": self.before, "to": self.after, "state": self.state}
+
 
 @dataclass(frozen=True)
 class Simulation:
@@ -123,6 +129,38 @@ class Simulation:
             if "s" not in s and (not out or out[-1] != s):
                 out.append(s)
         return out
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (what `chaindiff simulate --json` prints, less the scene
+        and files): `states`, `binary_states`, `transitions` (`Transition.to_dict`) and
+        `duration`, the last time (s)."""
+        return {
+            "states": self.states,
+            "binary_states": self.binary_states,
+            "transitions": [tr.to_dict() for tr in self.transitions],
+            "duration": float(self.times[-1]),
+        }
+
+    def to_csv(self) -> str:
+        """The time series as CSV text, one row a saved time: `t_s`, `rate_mm_per_s`,
+        `e1_mm` .. `eN_mm`, `force1_N` .. `forceN_N` and the `state` string."""
+        buf = io.StringIO()
+        n = self.elongations.shape[1]
+        w = csv.writer(buf)
+        w.writerow(
+            ["t_s", "rate_mm_per_s"]
+            + [f"e{i + 1}_mm" for i in range(n)]
+            + [f"force{i + 1}_N" for i in range(n)]
+            + ["state"]
+        )
+        for k in range(self.times.size):
+            w.writerow(
+                [f"{self.times[k]:.9g}", f"{self.rates[k]:.9g}"]
+                + [f"{x:.9g}" for x in self.elongations[k]]
+                + [f"{x:.9g}" for x in self.forces[k]]
+                + [state_string(self.phases[k])]
+            )
+        return buf.getvalue()
 
 
 def simulate(
@@ -276,6 +314,47 @@ def default_schedule(chain: Chain, rate: float, initial: ArrayLike | None = None
     if rate > 0:
         return Schedule.constant(rate, t)
     return Schedule.from_list([(0.0, t, rate), (t, t + hold_time(chain, t), 0.0)])
+
+
+def input_schedule(
+    chain: Chain,
+    initial: ArrayLike | None = None,
+    *,
+    rate: float | None = None,
+    duration: float | None = None,
+    schedule: Schedule | None = None,
+    ramp: float = 0.0,
+) -> tuple[Schedule, float | None]:
+    """The input of a simulation and its duration (s, `None`: the schedule's end),
+    from what a scene and the command line give.
+
+    A constant `rate` (mm/s) wins over a `schedule`: for `duration` seconds, or without
+    one `default_schedule` (long enough for the whole stage sequence, with its hold
+    after a contraction). Either way the motor's `ramp` (s) is applied to it. Without a
+    rate, `schedule` is used as it is, for `duration` (or to its end). `initial` is the
+    start (elongations `(N,)` in mm, `None`: the default start of `rate`'s direction).
+    Raises `ChainDiffError` when neither a rate nor a schedule is given.
+    """
+    if rate is not None:
+        if duration is None:
+            return default_schedule(chain, rate, initial).with_ramp(ramp), None
+        return Schedule.constant(rate, duration).with_ramp(ramp), duration
+    if schedule is not None:
+        return schedule, duration
+    raise ChainDiffError("no input: give --rate, or input.rate or input.schedule in the scene")
+
+
+STAGE_FRACTION = 0.75  # a stage run lasts this fraction of `default_duration`: enough
+# for the first snap of the stage, without the rest of the sequence
+
+
+def stage_run(chain: Chain, rate: float, initial: ArrayLike | None = None, solver: Solver = Solver()) -> Simulation:
+    """One stage at constant `rate` (mm/s) from `initial` (elongations `(N,)` in mm,
+    `None`: the default start): a simulation for `STAGE_FRACTION` of `default_duration`,
+    long enough to see which element snaps first (the critical-rate figure runs it
+    just below and above a critical rate)."""
+    duration = STAGE_FRACTION * default_duration(chain, rate, initial)
+    return simulate(chain, Schedule.constant(rate, 1.0), initial, duration, solver)
 
 
 def _next_phase(before: int, p: float, extrema: Extrema, j: int) -> int:

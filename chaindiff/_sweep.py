@@ -7,6 +7,8 @@ each chunk's batch axis is split over all of them (`_sharding`).
 
 from __future__ import annotations
 
+import csv
+import io
 from dataclasses import dataclass, field
 
 import equinox as eqx
@@ -67,6 +69,46 @@ class Sweep:
     ambiguous: np.ndarray
     reason: list[str] = field(default_factory=list)
     implicit: np.ndarray | None = None
+
+    @property
+    def direction(self) -> Direction:
+        """The stage's direction, from the sign of the rates."""
+        return Direction.of(1 if self.rates.size == 0 or self.rates[0] > 0 else -1)
+
+    def to_dict(self) -> dict:
+        """JSON-ready (what `chaindiff sweep --json` prints, less its files): the
+        `direction`, `initial_state`, and per rate `rates` (mm/s), `element`,
+        `next_state`, `time` (s), `ok` and `ambiguous`; `failed` counts the failed rates."""
+        return {
+            "direction": str(self.direction),
+            "initial_state": self.initial_state,
+            "rates": [float(r) for r in self.rates],
+            "element": [int(e) for e in self.element],
+            "next_state": self.next_state,
+            "time": [float(t) for t in self.time],
+            "ok": [bool(o) for o in self.ok],
+            "failed": int((~self.ok).sum()),
+            "ambiguous": [bool(a) for a in self.ambiguous],
+        }
+
+    def to_csv(self) -> str:
+        """CSV text, one row a rate: `rate_mm_per_s`, `element`, `next_state`, `time_s`,
+        `ok` and `result` (the result's name)."""
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["rate_mm_per_s", "element", "next_state", "time_s", "ok", "result"])
+        for k in range(self.rates.size):
+            w.writerow(
+                [
+                    f"{self.rates[k]:.12g}",
+                    int(self.element[k]),
+                    self.next_state[k],
+                    f"{self.time[k]:.9g}",
+                    bool(self.ok[k]),
+                    self.result[k],
+                ]
+            )
+        return buf.getvalue()
 
 
 def sweep(

@@ -1,0 +1,549 @@
+"""The bodies of the `chaindiff` commands (the parser and `main` are in `_cli`).
+
+Each takes the parsed arguments, the loaded scene and the start, calls the Python
+API, writes its files and prints either text or one JSON document (the result's
+`to_dict()`, with the scene's name, the files written and the provenance). Exit
+codes as in `_cli`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ._cli_io import (
+    RUN_ERROR,
+    _finite,
+    _fmt,
+    _order,
+    _out_dir,
+    _print_json,
+    _rates,
+    _say,
+    _stamp_csv,
+    _stamped,
+    _UsageError,
+    _workers,
+    _write_text,
+)
+from ._provenance import comment
+
+# -- simulate --------------------------------------------------------------------------
+
+
+def _simulate(args, scene, initial) -> int:
+    from ._simulate import input_schedule, simulate
+
+    if args.duration is not None and not (args.duration > 0 and _finite(args.duration)):
+        raise _UsageError("--duration must be a positive number of seconds")
+    if args.rate is not None and (args.rate == 0 or not _finite(args.rate)):
+        raise _UsageError("--rate must be a non-zero finite number (mm/s)")
+    rate = args.rate if args.rate is not None else scene.rate
+    schedule, duration = input_schedule(
+        scene.chain,
+        initial,
+        rate=rate,
+        duration=args.duration or scene.duration,
+        schedule=scene.schedule,
+        ramp=scene.ramp,
+    )
+    t0 = time.perf_counter()
+    _say(f"simulating {scene.name} ({scene.chain.n} elements) ...")
+    sim = simulate(scene.chain, schedule, initial, duration, scene.solver)
+    _say(f"done in {time.perf_counter() - t0:.1f} s: states {' -> '.join(sim.binary_states)}")
+
+    from ._plots import plot_laws, plot_plane, plot_response, save
+
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"timeseries": str(out / "timeseries.csv")}
+    _write_text(out / "timeseries.csv", _stamp_csv(args, sim.to_csv()))
+    files["response"] = str(save(plot_response(sim, title=scene.name), out / "response.png"))
+    files["laws"] = str(save(plot_laws(scene.chain), out / "laws.png"))
+    if scene.chain.n == 2:
+        files["plane"] = str(save(plot_plane(scene.chain, [("simulation", sim)]), out / "plane.png"))
+    doc = {"scene": scene.name, **sim.to_dict(), "files": files}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(f"states visited: {' -> '.join(sim.states)}")
+        for name, path in files.items():
+            print(f"wrote {path}  ({name})")
+    return 0
+
+
+# -- critical --------------------------------------------------------------------------
+
+
+def _critical(args, scene, initial) -> int:
+    from ._critical import critical_rates
+
+    rates = _rates(args) or scene.rates
+    t0 = time.perf_counter()
+    _say(f"critical rates of {scene.name}: {args.direction} over |v| in [{rates[0]:g}, {rates[1]:g}] mm/s ...")
+    result = critical_rates(scene.chain, args.direction, initial, rates, scene.solver)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
+    doc = result.to_dict()
+    if not args.no_figure and result.critical_rates:
+        path = _critical_figure(args, scene, initial, result)
+        doc["files"] = {"figure": str(path)}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(_critical_text(result))
+        if "files" in doc:
+            print(f"wrote {doc['files']['figure']}")
+    return 0
+
+
+def _critical_text(result) -> str:
+    lines = [f"{result.direction} from {result.initial_state}:"]
+    for iv in result.intervals:
+        lo, hi = iv.rates
+        lines.append(
+            f"  |v| in [{abs(lo):9.4f}, {abs(hi):9.4f}] mm/s: element {iv.element} snaps first -> {iv.next_state}"
+        )
+    if result.critical_rates:
+        lines.append("  critical rates (mm/s): " + ", ".join(f"{r:.4f}" for r in result.critical_rates))
+    else:
+        lines.append("  no critical rate in this range: the same element wins throughout")
+    if result.analytic:
+        lines.append(
+            "  closed forms (tri-linear): asymptotic {asymptotic:.4f}, transcendental {transcendental:.4f}".format(
+                **result.analytic
+            )
+        )
+    return "\n".join(lines)
+
+
+def _critical_figure(args, scene, initial, result) -> Path:
+    from ._critical import straddle
+    from ._plots import plot_critical, save
+
+    runs = straddle(scene.chain, result, initial, scene.solver)
+    fig = plot_critical(scene.chain, result, *runs, title=scene.name)
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    return save(fig, out / f"critical_{result.direction}.png")
+
+
+# -- sweep ---------------------------------------------------------------------------
+
+
+def _sweep(args, scene, initial) -> int:
+    import numpy as np
+
+    from ._sweep import sweep
+
+    lo, hi, count = _rates(args)
+    speeds = np.geomspace(lo, hi, count) if args.log else np.linspace(lo, hi, count)
+    t0 = time.perf_counter()
+    _say(f"sweep of {scene.name}: {count} rates, {args.direction} ...")
+    with _workers(args) as workers:
+        result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None, workers=workers)
+    _say(f"done in {time.perf_counter() - t0:.1f} s ({count / (time.perf_counter() - t0):.0f} rates/s)")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"sweep_{args.direction}.csv"
+    _write_text(path, _stamp_csv(args, result.to_csv()))
+    doc = {**result.to_dict(), "files": {"csv": str(path)}}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        runs = []
+        for r, e in zip(result.rates, result.element):
+            if runs and runs[-1][2] == e:
+                runs[-1][1] = r
+            else:
+                runs.append([r, r, e])
+        amb = int(result.ambiguous.sum())
+        print(
+            f"{args.direction} from {result.initial_state}: {count} rates, {doc['failed']} failed"
+            + (f", {amb} ambiguous (within solver error of a critical rate)" if amb else "")
+        )
+        for a, b, e in runs:
+            print(f"  |v| in [{abs(a):9.4f}, {abs(b):9.4f}] mm/s: " + (f"element {e}" if e else "solve failed"))
+        print(f"wrote {doc['files']['csv']}")
+    return 0
+
+
+# -- equilibria ------------------------------------------------------------------------
+
+
+def _equilibria(args, scene, initial) -> int:
+    from ._equilibria import MAX_ELEMENTS, branches, equilibria, stable_states
+    from ._plots import plot_equilibria, save
+
+    if not (args.length >= 0 and _finite(args.length)):
+        raise _UsageError("--length must be a finite number >= 0 (mm)")
+    if scene.chain.n > MAX_ELEMENTS:
+        raise _UsageError(f"equilibria enumerates 3^N branches: N <= {MAX_ELEMENTS}, this chain has {scene.chain.n}")
+    curves = branches(scene.chain)
+    eqs = equilibria(scene.chain, args.length, curves)
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = save(
+        plot_equilibria(curves, args.length, eqs, title=f"{scene.name}: equilibria at rest"), out / "equilibria.png"
+    )
+    doc = {
+        "length": args.length,
+        "equilibria": [q.to_dict() for q in eqs],
+        "stable_states_any_length": stable_states(scene.chain, curves),
+        "files": {"figure": str(fig)},
+    }
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(f"equilibria of {scene.name} at L = {args.length:g} mm:")
+        for q in eqs:
+            print(
+                f"  {q.state}  f = {q.force:+.5f} N  {'stable  ' if q.stable else 'unstable'}  e = "
+                + ", ".join(f"{x:.4f}" for x in q.elongations)
+            )
+        print(f"stable states over all lengths: {len(doc['stable_states_any_length'])}")
+        print(f"wrote {fig}")
+    return 0
+
+
+# -- plan and atlas ------------------------------------------------------------------
+
+
+def _plan(args, scene, initial) -> int:
+    from ._plan import plan_cycle
+    from ._plots import plot_response, plot_transitions, save
+    from ._scene import scene_dict, write_scene
+
+    n = scene.chain.n
+    ext = _order(args.extend_order, "--extend-order", n)
+    con = _order(args.contract_order, "--contract-order", n) if args.contract_order else None
+    motor = _rates(args) or scene.motor
+    t0 = time.perf_counter()
+    _say(
+        f"planning {','.join(map(str, ext))}"
+        + (f" / {','.join(map(str, con))}" if con else "")
+        + f" for {scene.name} ..."
+    )
+    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp)
+    _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "plan_" + "".join(map(str, ext)) + ("_" + "".join(map(str, con)) if con else "")
+    files = {
+        "response": str(
+            save(
+                plot_response(plan.replay, title=f"{scene.name}: plan {' -> '.join(plan.states)}"),
+                out / f"{tag}_response.png",
+            )
+        ),
+        "diagram": str(
+            save(
+                plot_transitions(
+                    n,
+                    {(s.state, s.next_state): tuple(sorted(map(abs, s.rates))) for s in plan.stages},
+                    [(s.state, s.next_state) for s in plan.stages],
+                ),
+                out / f"{tag}_diagram.png",
+            )
+        ),
+        "scene": str(
+            write_scene(
+                scene_dict(scene, schedule=plan.schedule, duration=float(plan.replay.times[-1])),
+                out / f"{tag}.yaml",
+                header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}\n{comment(args.provenance)}",
+            )
+        ),
+    }
+    doc = {**plan.to_dict(), "files": files}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(f"verified plan: {' -> '.join(plan.states)}")
+        for k, st in enumerate(plan.stages, 1):
+            lo, hi = sorted(abs(r) for r in st.rates)
+            print(
+                f"  stage {k}: element {st.element} {st.state} -> {st.next_state}: v = {st.rate:+8.3f} mm/s "
+                f"(wins for |v| in [{lo:.3f}, {hi:.3f}]), t = {st.t_start:.4f} .. {st.t_end:.4f} s"
+            )
+        for name, path in files.items():
+            print(f"wrote {path}  ({name})")
+    return 0
+
+
+def _atlas(args, scene, initial) -> int:
+    from ._atlas import atlas
+    from ._plots import plot_transitions, save
+
+    motor = _rates(args) or scene.motor
+    wanted = None
+    if args.highlight:
+        parts = args.highlight.split(":")
+        if len(parts) != 2:
+            raise _UsageError("--highlight must be EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
+        n = scene.chain.n
+        wanted = tuple(tuple(_order(part, "--highlight", n)) for part in parts)
+    t0 = time.perf_counter()
+    _say(
+        f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
+    )
+    with _workers(args) as workers:
+        result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    chosen = result.achievable_cycle(*(wanted or ()))
+    if wanted is not None and chosen is None:
+        _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable")
+    highlight = [(s.state, s.next_state) for s in chosen.plan.stages] if chosen is not None else []
+    fig = save(plot_transitions(scene.chain.n, result.edge_labels(), highlight), out / "atlas_diagram.png")
+    doc = {**result.to_dict(), "files": {"diagram": str(fig)}}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(
+            f"{len(result.achievable)} of {result.cycles_total} cycles achievable within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s"
+        )
+        narrow = doc["narrowest_interval"]
+        if narrow:
+            print(
+                f"narrowest stage interval: {narrow['width']:.3f} mm/s (element {narrow['element']} from {narrow['state']}, "
+                f"cycle {narrow['extend']} / {narrow['contract']})"
+            )
+        bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
+        print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
+        print(f"wrote {fig}")
+    return 0
+
+
+# -- mechanism -------------------------------------------------------------------------
+
+
+def _mechanism(args, scene, initial) -> int:
+    from ._mechanism import ThreeLink, mechanism_cycle
+    from ._plots import plot_joint_angles, save
+
+    del initial
+    speeds = _rates(args)
+    mechanism = scene.mechanism or ThreeLink()
+    cycles = []
+    for v in speeds:
+        _say(f"cycle at |v| = {v:g} mm/s ...")
+        cycles.append(mechanism_cycle(scene.chain, v, mechanism, scene.solver))
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [(f"|v| = {c.rate:g} mm/s", c.simulation, c.angles) for c in cycles]
+    figure = save(plot_joint_angles(runs, title=f"{scene.name}: three-link mechanism"), out / "joint_angles.png")
+    doc = {
+        "scene": scene.name,
+        "mechanism": mechanism.to_dict(),
+        "cycles": [c.to_dict() for c in cycles],
+        "files": {"joint_angles": str(figure)},
+    }
+    if args.json:
+        _print_json(args, doc)
+    else:
+        for c in cycles:
+            print(f"|v| = {c.rate:g} mm/s: {' -> '.join(c.simulation.binary_states)}")
+        print(f"wrote {figure}  (joint_angles)")
+    return 0
+
+
+# -- compare ----------------------------------------------------------------------------
+
+
+def _compare(args, scene, initial) -> int:
+    import dataclasses
+
+    from ._mechanism import cycle_summary
+    from ._plots import plot_compare, save
+    from ._scene import load_scene
+
+    del initial
+    if not (args.rate > 0 and _finite(args.rate)):
+        raise _UsageError("--rate must be a positive speed |v| in mm/s")
+    other = load_scene(args.other)
+    if args.accuracy:
+        other = dataclasses.replace(other, solver=scene.solver)
+    if other.chain.n != scene.chain.n:
+        raise _UsageError(f"the scenes have {scene.chain.n} and {other.chain.n} elements: compare like with like")
+    runs, rows = [], []
+    for sc in (scene, other):
+        _say(f"{sc.name}: cycle at |v| = {args.rate:g} mm/s, critical rates, equilibria ...")
+        summary = cycle_summary(sc.chain, args.rate, sc.motor, sc.solver)  # critical rates within the motor's range
+        rows.append({"scene": sc.name, **summary.to_dict()})
+        runs.append((sc.name, summary.simulation))
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    figure = save(plot_compare(runs, title=f"|v| = {args.rate:g} mm/s"), out / f"compare_{other.name}.png")
+    doc = {"rate": args.rate, "scenes": rows, "files": {"compare": str(figure)}}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        for r in rows:
+            print(
+                f"{r['scene']}: {' -> '.join(r['states'])}; critical rates extend {_fmt(r['critical_rates']['extend'])}, "
+                f"contract {_fmt(r['critical_rates']['contract'])} mm/s; {len(r['stable_states'])} stable states "
+                f"({', '.join(r['stable_states'])})"
+            )
+        print(f"wrote {figure}  (compare)")
+    return 0
+
+
+# -- design --------------------------------------------------------------------------
+
+
+def _design(args, scene, initial) -> int:
+    import dataclasses
+
+    from ._design import design
+    from ._plots import plot_design_laws, plot_loss, save
+    from ._scene import scene_dict, write_scene
+    from ._workers import available_cores
+
+    if scene.design is None:
+        raise _UsageError(f"{scene.source}: the scene has no design section")
+    spec = scene.design
+    if args.steps is not None:
+        if args.steps < 1:
+            raise _UsageError("--steps must be a positive integer")
+        spec = dataclasses.replace(spec, steps=args.steps)
+    out = Path(args.out)
+    if out.suffix not in (".yaml", ".yml"):
+        raise _UsageError("--out must name a .yaml file (the designed scene)")
+    stem = out.with_suffix("")
+    checkpoint = Path(f"{stem}.checkpoint.json")
+    if args.resume and not checkpoint.exists():
+        raise _UsageError(f"--resume: no checkpoint at {checkpoint}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    goals = f"{len(spec.targets)} targets" if spec.targets else "every cycle"
+    _say(f"designing {scene.name}: {goals}, tuning elements {list(spec.tune)}, up to {spec.steps} steps ...")
+    if args.workers is None and spec.cycles and len(available_cores()) > 1:
+        args.workers = 0  # the atlases of a whole-cycle goal take most of the time
+    t0 = time.perf_counter()
+    try:
+        with _workers(args) as workers:
+            result = design(
+                scene.chain, spec, scene.solver, checkpoint, args.resume, _say, rates=scene.rates, workers=workers
+            )
+    except KeyboardInterrupt:
+        _say(f"interrupted: checkpoint saved to {checkpoint}; continue with --resume")
+        return 130
+    seconds = time.perf_counter() - t0
+    last = result.history[-1] if result.history else {}
+    files = {
+        "scene": str(
+            write_scene(
+                scene_dict(dataclasses.replace(scene, design=None), chain=result.chain),
+                out,
+                header=f"# {scene.name}, designed by chaindiff ({result.stop_reason})\n{comment(args.provenance)}",
+            )
+        ),
+        "laws": str(
+            save(
+                plot_design_laws(
+                    result.initial_chain, result.chain, title=f"{scene.name}: force laws before and after"
+                ),
+                Path(f"{stem}.laws.png"),
+            )
+        ),
+        "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
+        "checkpoint": str(checkpoint),
+    }
+    margins = _target_margins(result)
+    doc = {
+        "scene": scene.name,
+        "steps": result.steps,
+        "stop_reason": result.stop_reason,
+        "met_in_loss": result.met,
+        "verified": result.verification["met"],
+        "seconds": seconds,
+        "timings": result.timings,
+        "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(result.verification["targets"], margins)],
+        "before": result.before,
+        "after": result.verification,
+        "final_loss": last.get("loss"),
+        "files": files,
+    }
+    report = Path(f"{stem}.report.json")
+    _write_text(report, json.dumps(_stamped(args, doc), indent=1))
+    doc["files"]["report"] = str(report)
+    if args.json:
+        _print_json(args, doc)
+    else:
+        _design_text(result, doc, seconds)
+    return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _design_text(result, doc: dict, seconds: float) -> None:
+    print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
+    t = result.timings
+    print(
+        f"  time: {t['verification_before_s']:.1f} s checks before, {t['first_step_s']:.1f} s first step "
+        f"(tracing and compilation), {t['loop_s']:.1f} s loop ({1e3 * t['step_median_s']:.0f} ms a step), "
+        f"{t['verification_after_s']:.1f} s verification"
+    )
+    print("independent verification (fresh sweeps):")
+    for t in doc["targets"]:
+        print(
+            f"  {'met    ' if t['met'] else 'NOT met'}  {t['target']}  (won at {100 * t['fraction_won']:.0f} % of 41 rates, margin {t['margin']:+.2e})"
+        )
+    for b, a in zip(result.before["stages"], result.verification["stages"]):
+        print(
+            f"  {a['direction']} from {a['initial_state']}: critical rates {_fmt(b['critical_rates'])} -> {_fmt(a['critical_rates'])} mm/s"
+        )
+    if "atlas" in result.verification:
+        a, b = result.verification["atlas"], result.before.get("atlas", {})
+        narrow = (a["narrowest_interval"] or {}).get("width", 0.0)
+        print(
+            f"  atlas (motor {a['motor'][0]:g}-{a['motor'][1]:g} mm/s): {b.get('cycles_achievable', '?')} -> "
+            f"{a['cycles_achievable']} of {a['cycles_total']} cycles, narrowest interval {narrow:.2f} mm/s "
+            f"(asked {a['min_interval']:g})"
+        )
+    if "monte_carlo" in result.verification:
+        a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
+        print(
+            f"  Monte-Carlo ({a['count']} chains, f_max/f_min +-{100 * a['model']['f_max']:g}/"
+            f"{100 * a['model']['f_min']:g} %, motor +-{a['model']['motor']:g} mm/s): P(all targets met) "
+            f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
+        )
+    if "safety" in result.verification:
+        print(f"  {_safety_text(result.verification['safety'])}")
+    for name, path in doc["files"].items():
+        print(f"wrote {path}  ({name})")
+
+
+def _safety_text(safety: dict) -> str:
+    cycles = safety["cycles"]
+    done = sum(c["complete"] for c in cycles)
+    span = safety["elongation_range"]
+    where = f", elongations {span[0]:.2f} to {span[1]:.2f} mm" if span else ""
+    crit = ", ".join(f"{d} {'answers' if c['ok'] else 'FAILS'}" for d, c in safety["critical"].items())
+    bad = next((c for c in cycles if not c["complete"]), None)
+    text = f"safe to use: {done} of {len(cycles)} complete cycles over the motor range{where}; critical: {crit}"
+    return text + (f"; first failure at {bad['rate']:.4g} mm/s: {bad['reason']}" if bad else "")
+
+
+def _target_margins(result):
+    """Each target's smallest margin in the loss at the designed parameters (over its
+    sample rates and, for a robust design, the drawn chains)."""
+    import numpy as np
+
+    from ._design import step
+
+    _, report = step(result.problem, result.state)
+    m = np.asarray(report.margins)
+    owner = np.asarray(result.problem.sample_target)
+    return [float(m[owner == k].min()) for k in range(len(result.problem.spec.targets))]
+
+
+COMMANDS = {
+    "simulate": _simulate,
+    "critical": _critical,
+    "sweep": _sweep,
+    "equilibria": _equilibria,
+    "plan": _plan,
+    "atlas": _atlas,
+    "design": _design,
+    "mechanism": _mechanism,
+    "compare": _compare,
+}
