@@ -79,7 +79,7 @@ def design(
     resume: bool = False,
     log=None,
     callback=None,
-    rates: tuple[float, float] = (0.0, 1000.0),
+    rates: tuple[float, float] = _verify.CRITICAL_RATES,
     workers=None,
 ) -> DesignResult:
     """Tune the polynomial coefficients of `spec.tune` until every goal holds.

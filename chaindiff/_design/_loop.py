@@ -43,7 +43,10 @@ import optax
 from .._programs import program
 from ._goals import concat
 from ._loss import (
+    CLEAN_GOAL,
     CLEAN_MARGIN,
+    FAILED_MARGIN,
+    INTERVAL_GOAL,
     MARGIN_SCALE,
     Observed,
     cascade_speeds,
@@ -158,7 +161,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
         def win_margins():
             fn = lambda c, v, adj: member_margins(problem, c, win_members, v, adj)  # noqa: E731
             w, w_du, _ = margins_and_tangents(problem, u, fn, win_speeds)
-            return jnp.nan_to_num(w, nan=-1.0), jnp.nan_to_num(w_du)
+            return jnp.nan_to_num(w, nan=FAILED_MARGIN), jnp.nan_to_num(w_du)
 
         wins, wins_du = _maybe(jnp.any(win_use), win_margins, (wins, wins_du))
         gaps, valid = stage_gaps(problem, roots, found)
@@ -166,7 +169,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
         narrowest = jnp.where(jnp.isfinite(narrowest), narrowest, jnp.nan)
         cycle = problem.pairs.stage >= 0
         missing = jnp.sum(cycle & ~found)
-        intervals_met = (missing == 0) & (narrowest >= 1.1 * spec.min_interval)
+        intervals_met = (missing == 0) & (narrowest >= INTERVAL_GOAL * spec.min_interval)
         cascades = state.cascades | intervals_met
         speeds, clean_use = cascade_speeds(problem, roots, found)
         clean_use = clean_use & cascades
@@ -206,7 +209,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     clean_worst = jnp.min(jnp.where(clean_use, clean, jnp.inf), initial=jnp.inf)
     clean_worst = jnp.where(jnp.isfinite(clean_worst), clean_worst, jnp.nan)
     if problem.stages:
-        met = met & intervals_met & (clean_worst >= 0.5 * CLEAN_MARGIN)
+        met = met & intervals_met & (clean_worst >= CLEAN_GOAL * CLEAN_MARGIN)
 
     # the update: a fresh optimizer memory when the cascade term comes in (the loss
     # changed), and then a trust region (its samples move with the intervals, and a

@@ -58,6 +58,22 @@ CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_int
 CLEAN_MARGIN = 0.02  # whole-cycle stages: once the winner has entered its new phase,
 # every other element must still be 2 % of its spinodal width inside its own phase
 CLEAN_CAP = 0.1  # cascade shortfalls count up to this
+FAILED_MARGIN = -1.0  # a failed solve counts as this margin, a constant: no gradient through it (by hand)
+MIDDLE_HALF = 0.25  # a critical rate is pulled into the middle half of its gap: a quarter of its width each side
+INTERVAL_FLOOR = 1e-3  # mm/s: the cycles term's scale where min_interval is 0, not to divide by 0 (by hand)
+INTERVAL_GOAL = 1.1  # whole-cycle intervals count as met (stop rule; cascade term on) at 1.1 min_interval (by hand)
+CLEAN_GOAL = 0.5  # the stop rule asks the worst used cascade margin for half of CLEAN_MARGIN (by hand)
+PHASE0_END = 0.9  # phase 0 checked up to 0.9 eps_max, short of it, where F' = 0 (docs/design.md; by hand)
+PHASE1_START = 1.1  # phase 1 checked from 1.1 eps_min, past it, where F' = 0 (docs/design.md; by hand)
+CURVATURE_MARGIN = 1e-3  # N/mm^2: F'' at least this far from 0 at each extremum, so that it stays one (by hand)
+CURVATURE_WEIGHT = 1e4  # weight of the curvature hinges (by hand)
+ORDER_GAP = 0.005  # ordered extrema: consecutive f_max, f_min at least 0.5 % of the mean f_max apart (by hand)
+EXTREMA_INSIDE = 0.9  # drift asked within 0.9 extrema_tolerance, so that the verified drift is within (by hand)
+EXTREMA_WEIGHT = 100.0  # weight of the extrema drift term (by hand)
+BOUNDS_WEIGHT = 1e2  # weight of the printable bounds terms, per N^2 or mm^2 (by hand)
+STABLE_BELOW = 0.9  # a stable intermediate asks the K_eq ratio (< 1: stable) 10 % below 1 (by hand)
+UNSTABLE_ABOVE = 1.1  # an unstable one asks it 10 % above 1 (by hand)
+INTERMEDIATE_WEIGHT = 10.0  # weight of the intermediates term (by hand)
 
 
 class Observed(NamedTuple):
@@ -130,7 +146,7 @@ def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None, ro
             chain, y0, direction * speed, element, direction, problem.solver, None, adjoint
         )
         d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
-        return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d)), -1.0)
+        return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d)), FAILED_MARGIN)
 
     return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
 
@@ -208,20 +224,20 @@ def loss_terms(problem: DesignProblem, u, obs: Observed) -> dict[str, Float[Arra
     spec = problem.spec
     terms = {}
     if len(problem.samples):
-        m = jnp.where(jnp.isnan(obs.margins), -1.0, obs.margins)
+        m = jnp.where(jnp.isnan(obs.margins), FAILED_MARGIN, obs.margins)
         terms["targets"] = jnp.mean(jax.nn.relu(spec.margin - m) ** 2) / MARGIN_SCALE**2
     pairs = problem.pairs
     for p, label in enumerate(pairs.labels):
         if label.startswith("critical"):
             lower, upper = pairs.gap[p, 0], pairs.gap[p, 1]
-            center, quarter = 0.5 * (lower + upper), 0.25 * (upper - lower)
+            center, quarter = 0.5 * (lower + upper), MIDDLE_HALF * (upper - lower)
             v = jnp.where(obs.found[p], obs.roots[p], center)
             terms[label] = jax.nn.relu(jnp.abs(v - center) - quarter) ** 2 / (RATE_SCALE * center) ** 2
     if problem.stages:
         gaps, valid = stage_gaps(problem, obs.roots, obs.found)
-        w = max(spec.min_interval, 1e-3)
+        w = max(spec.min_interval, INTERVAL_FLOOR)
         terms["cycles"] = jnp.sum(jnp.where(valid, jax.nn.relu(CYCLE_SAFETY * w - gaps) ** 2, 0.0)) / w**2
-        short = jnp.where(obs.win_use, jax.nn.relu(MARGIN_SCALE - jnp.nan_to_num(obs.wins, nan=-1.0)), 0.0)
+        short = jnp.where(obs.win_use, jax.nn.relu(MARGIN_SCALE - jnp.nan_to_num(obs.wins, nan=FAILED_MARGIN)), 0.0)
         terms["cycle_anchors"] = jnp.sum(jnp.where(obs.win_kind == 0, short**2, 0.0)) / MARGIN_SCALE**2
         terms["cycle_squeezed"] = jnp.sum(jnp.where(obs.win_kind == 1, short**2, 0.0)) / MARGIN_SCALE**2
         lack = jnp.where(obs.clean_use, jnp.clip(CLEAN_MARGIN - obs.clean, 0.0, CLEAN_CAP), 0.0)
@@ -286,16 +302,16 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
             law = jax.tree.map(lambda x, r=r: x[r], laws)
             # phase 0 from compression to 0.9 eps_max; phase 1 from 1.1 eps_min to the
             # reach (points crowded near eps_min, where the law bends most)
-            x0 = ext.eps_max[i] * (-c.compression + (0.9 + c.compression) * steps)
-            x1 = 1.1 * ext.eps_min[i] + (problem.reach[i] - 1.1 * ext.eps_min[i]) * steps**2
+            x0 = ext.eps_max[i] * (-c.compression + (PHASE0_END + c.compression) * steps)
+            x1 = PHASE1_START * ext.eps_min[i] + (problem.reach[i] - PHASE1_START * ext.eps_min[i]) * steps**2
             k = jnp.concatenate([law.stiffness(x0), law.stiffness(x1)])
             pen = pen + jnp.sum(jax.nn.relu(c.stiffness_floor - k) ** 2) / c.stiffness_floor**2
             # keep both extrema well defined: F'' < 0 at eps_max, > 0 at eps_min
-            pen = pen + jax.nn.relu(law.curvature(ext.eps_max[i]) + 1e-3) ** 2 * 1e4
-            pen = pen + jax.nn.relu(1e-3 - law.curvature(ext.eps_min[i])) ** 2 * 1e4
+            pen = pen + jax.nn.relu(law.curvature(ext.eps_max[i]) + CURVATURE_MARGIN) ** 2 * CURVATURE_WEIGHT
+            pen = pen + jax.nn.relu(CURVATURE_MARGIN - law.curvature(ext.eps_min[i])) ** 2 * CURVATURE_WEIGHT
         terms["bistable"] = pen
     if c.ordered and chain.n > 1:
-        gap = 0.005 * jnp.mean(ext.f_max)
+        gap = ORDER_GAP * jnp.mean(ext.f_max)
         terms["ordered"] = (
             jnp.sum(jax.nn.relu(ext.f_max[:-1] - ext.f_max[1:] + gap) ** 2)
             + jnp.sum(jax.nn.relu(ext.f_min[1:] - ext.f_min[:-1] + gap) ** 2)
@@ -303,14 +319,14 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
     if c.extrema_tolerance is not None:
         now = jnp.stack([ext.eps_max, ext.f_max, ext.eps_min, ext.f_min])[:, tuned]
         drift = jnp.abs(now / problem.extrema0 - 1)
-        tol = 0.9 * c.extrema_tolerance  # a little inside, so that the verified drift is within
-        terms["extrema"] = 100.0 * jnp.sum(jax.nn.relu(drift - tol) ** 2) / tol**2
+        tol = EXTREMA_INSIDE * c.extrema_tolerance
+        terms["extrema"] = EXTREMA_WEIGHT * jnp.sum(jax.nn.relu(drift - tol) ** 2) / tol**2
     if c.f_max_bounds is not None:
         lo, hi = c.f_max_bounds
         f = ext.f_max[tuned]
-        terms["f_max_bounds"] = jnp.sum(jax.nn.relu(f - hi) ** 2 + jax.nn.relu(lo - f) ** 2) * 1e2
+        terms["f_max_bounds"] = jnp.sum(jax.nn.relu(f - hi) ** 2 + jax.nn.relu(lo - f) ** 2) * BOUNDS_WEIGHT
     if c.eps_min_max is not None:
-        terms["eps_min_bound"] = jnp.sum(jax.nn.relu(ext.eps_min[tuned] - c.eps_min_max) ** 2) * 1e2
+        terms["eps_min_bound"] = jnp.sum(jax.nn.relu(ext.eps_min[tuned] - c.eps_min_max) ** 2) * BOUNDS_WEIGHT
     if c.intermediates is not None:
         terms["intermediates"] = _intermediates(ext, c.intermediates)
     return terms
@@ -324,5 +340,5 @@ def _intermediates(ext, kind: str):
     ks = jnp.abs((ext.f_min - ext.f_max) / (ext.eps_min - ext.eps_max))
     x = (jnp.sum(1.0 / k) - 1.0 / k) * ks  # < 1: stable intermediate
     if kind == "stable":
-        return 10.0 * jnp.sum(jax.nn.relu(x - 0.9) ** 2)
-    return 10.0 * jnp.sum(jax.nn.relu(1.1 - x) ** 2)
+        return INTERMEDIATE_WEIGHT * jnp.sum(jax.nn.relu(x - STABLE_BELOW) ** 2)
+    return INTERMEDIATE_WEIGHT * jnp.sum(jax.nn.relu(UNSTABLE_ABOVE - x) ** 2)

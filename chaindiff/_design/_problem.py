@@ -48,6 +48,13 @@ from ._goals import CLEAN_AT, Cascades, CycleStage, Members, Pairs, cascades, co
 from ._robust import fabrication_errors
 from ._spec import DesignSpec, sample_rates
 
+ATOL_PER_RTOL = 1e-2  # the loop's atol (mm) per unit of its rtol: the default solver's ratio, 1e-13 / 1e-11
+SCALE_FLOOR = 1e-12  # smallest scale of a monomial coefficient, for one that is zero all the way down (by hand)
+SEARCH_BELOW = 0.5  # a lost root is searched from half the lowest rate its goal names (targets, motor; by hand)
+SEARCH_ABOVE = 2.0  # ... to twice the highest (by hand)
+CYCLE_EXTENT = 1.5  # the default complete cycle stretches the chain to 1.5 x its open length (docs/design.md)
+OPEN_WITHOUT_ZERO = 1.5  # an element whose phase-1 branch has no zero adds 1.5 eps_min to that length (by hand)
+
 # re-exported for the importers of the goals from here (tests/test_design.py)
 __all__ = ["CLEAN_AT", "DesignError", "DesignProblem", "concat"]
 
@@ -61,7 +68,7 @@ def loop_solver(solver: Solver, rtol: float) -> Solver:
     to `rtol` (and atol to 1e-2 rtol mm) where it is tighter. Tolerances are traced,
     so the loop's solves and the verification's share their compilations."""
     r = max(float(solver.rtol), rtol)
-    return Solver(solver.name, rtol=r, atol=max(float(solver.atol), 1e-2 * r), max_steps=solver.max_steps)
+    return Solver(solver.name, rtol=r, atol=max(float(solver.atol), ATOL_PER_RTOL * r), max_steps=solver.max_steps)
 
 
 @functools.cache
@@ -158,7 +165,7 @@ class DesignProblem(eqx.Module):
             scale = np.abs(theta0).copy()
             for k in range(1, scale.shape[1]):
                 scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / extrema0[2])
-            basis = np.stack([np.diag(s) for s in np.maximum(scale, 1e-12)])
+            basis = np.stack([np.diag(s) for s in np.maximum(scale, SCALE_FLOOR)])
         self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
         self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
         stages = cycle_stages(chain, spec) if spec.cycles else []
@@ -217,7 +224,7 @@ class DesignProblem(eqx.Module):
                     rows.append((direction, initial, pair_mask(n, a, bb), a))
                     b.append(bb)
                     gap.append((t1.rates[1], t2.rates[0]))
-                    search.append((0.5 * lo_all, 2.0 * hi_all))
+                    search.append((SEARCH_BELOW * lo_all, SEARCH_ABOVE * hi_all))
                     stage.append(-1)
                     stage_mask.append(mask)
                     labels.append(f"critical_{Direction(direction).short}_{t1.element}_{t2.element}")
@@ -232,7 +239,7 @@ class DesignProblem(eqx.Module):
                 rows.append((st.direction, st.initial, pair_mask(n, a, bb), a))
                 b.append(bb)
                 gap.append((np.nan, np.nan))
-                search.append((0.5 * lo, 2.0 * hi))
+                search.append((SEARCH_BELOW * lo, SEARCH_ABOVE * hi))
                 stage.append(s)
                 stage_mask.append(mask)
                 labels.append(f"cycle_{st.state}_{Direction(st.direction).short}_{a + 1}_{bb + 1}")
@@ -281,7 +288,7 @@ def _reach(chain: Chain, spec: DesignSpec) -> np.ndarray:
     if c.reach is not None:
         return np.full(chain.n, c.reach)
     rest = np.asarray(chain.rest_phase1())
-    open_length = float(np.sum(np.where(np.isfinite(rest), rest, 1.5 * ext.eps_min)))
+    open_length = float(np.sum(np.where(np.isfinite(rest), rest, OPEN_WITHOUT_ZERO * ext.eps_min)))
     squeeze = c.compression * ext.eps_max
-    total = 1.5 * open_length + (np.sum(squeeze) - squeeze)
+    total = CYCLE_EXTENT * open_length + (np.sum(squeeze) - squeeze)
     return np.maximum(total, c.working_range * ext.eps_min)

@@ -8,7 +8,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from ._loss import CLEAN_MARGIN
+from ._loss import CLEAN_GOAL, CLEAN_MARGIN, INTERVAL_GOAL
 from ._problem import DesignProblem
 from ._state import DesignState
 
@@ -54,9 +54,9 @@ def progress(problem: DesignProblem, state: DesignState, report: Report, seconds
     if problem.stages:
         narrow = float(report.narrowest)
         found = "?" if not np.isfinite(narrow) else f"{narrow:+.2f}"
-        parts.append(f"narrowest interval {found} mm/s (goal {1.1 * spec.min_interval:.2f})")
+        parts.append(f"narrowest interval {found} mm/s (goal {INTERVAL_GOAL * spec.min_interval:.2f})")
         if int(report.missing):
             parts.append(f"{int(report.missing)} critical rates not bracketed")
         if np.isfinite(float(report.clean_worst)):
-            parts.append(f"cascade margin {float(report.clean_worst):+.3f} (goal {0.5 * CLEAN_MARGIN:.3f})")
+            parts.append(f"cascade margin {float(report.clean_worst):+.3f} (goal {CLEAN_GOAL * CLEAN_MARGIN:.3f})")
     return "  ".join(parts) + f"  ({seconds:.0f} s)"

@@ -34,7 +34,7 @@ from .._laws import Extrema, Polynomial, Trilinear
 from .._programs import program
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state
-from ._spec import Robust, Target
+from ._spec import MIN_SPEED, Robust, Target
 
 
 def fabrication_errors(robust: Robust, n: int, count: int, seed: int) -> np.ndarray:
@@ -159,7 +159,7 @@ def monte_carlo(
         # every draw at every commanded speed (plus its offset), in the sweeps' batches
         speeds = np.linspace(t.rates[0], t.rates[1], rates_per_target)
         draw = np.repeat(np.arange(count), speeds.size)
-        v = np.maximum(np.tile(speeds, count) + offsets[draw], 1e-6)
+        v = np.maximum(np.tile(speeds, count) + offsets[draw], MIN_SPEED)
         chains, extrema, y0 = jax.tree.map(lambda x, rows=draw: x[rows], drawn)
         c = crossings_by_speed(
             chains, y0, np.broadcast_to(mask, (v.size, chain.n)), v, np.full(v.size, t.direction), solver, extrema,

@@ -14,6 +14,9 @@ import numpy as np
 from .._direction import Direction
 from .._errors import SceneError
 
+MIN_SPEED = 1e-6  # mm/s: slowest |v| sampled, so that a rate less the motor error stays positive (by hand)
+DEGREES = (3, 12)  # design.degree: from a cubic, the lowest degree with two extrema, to 12 (by hand)
+
 
 @dataclass(frozen=True)
 class Target:
@@ -214,8 +217,8 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         kw["basis"] = d["basis"]
     if "degree" in d:
         x = d["degree"]
-        if not isinstance(x, int) or isinstance(x, bool) or not 3 <= x <= 12:
-            raise SceneError("design.degree", "must be an integer from 3 to 12")
+        if not isinstance(x, int) or isinstance(x, bool) or not DEGREES[0] <= x <= DEGREES[1]:
+            raise SceneError("design.degree", f"must be an integer from {DEGREES[0]} to {DEGREES[1]}")
         kw["degree"] = x
     constraints = _constraints(d.get("constraints"), d.get("intermediates"), number, keys, mapping)
     robust = _robust(d["robust"], number, keys, mapping) if "robust" in d else None
@@ -292,4 +295,4 @@ def sample_rates(target: Target, count: int, widen: float = 0.0) -> np.ndarray:
     """`count` log-spaced speeds covering the target interval, widened by `widen` mm/s
     on each side (the motor error of a robust design)."""
     lo, hi = target.rates
-    return np.geomspace(max(lo - widen, 1e-6), hi + widen, count)
+    return np.geomspace(max(lo - widen, MIN_SPEED), hi + widen, count)

@@ -29,6 +29,10 @@ from ._spec import DesignSpec
 
 CYCLE_RATES = 10  # log-spaced rates of the motor range at which complete cycles run
 NEAR = 0.05  # ... and these fractions below and above every critical rate
+SWEEP_RATES = 41  # rates per target of the fresh sweeps (docs/design.md, "Independent verification")
+CRITICAL_RATES = (0.0, 1000.0)  # |v| range `critical` is checked over: the scene's default (docs/scenes.md)
+VERIFY_BELOW = 0.5  # a stage's critical rates are searched from half its lowest target or motor rate (by hand)
+VERIFY_ABOVE = 1.5  # ... to 1.5 times its highest (by hand)
 CYCLE_SAMPLES = 2001  # output times of each cycle
 
 
@@ -37,8 +41,8 @@ def evaluate(
     spec: DesignSpec,
     solver: Solver = Solver(),
     log: Callable[[str], None] = lambda m: None,
-    samples: int = 41,
-    rates: tuple[float, float] = (0.0, 1000.0),
+    samples: int = SWEEP_RATES,
+    rates: tuple[float, float] = CRITICAL_RATES,
     safety: bool = True,
     workers=None,
 ) -> dict:
@@ -68,7 +72,7 @@ def evaluate(
         seen.add(t.stage_key)
         lo = min(lo_m, min(x.rates[0] for x in spec.targets if x.stage_key == t.stage_key))
         hi = max(hi_m, max(x.rates[1] for x in spec.targets if x.stage_key == t.stage_key))
-        cr = critical_rates(chain, t.direction, init, rates=(0.5 * lo, 1.5 * hi), solver=solver)
+        cr = critical_rates(chain, t.direction, init, rates=(VERIFY_BELOW * lo, VERIFY_ABOVE * hi), solver=solver)
         out["stages"].append(
             {
                 "direction": cr.direction,
@@ -123,7 +127,7 @@ def prepare(chain: Chain, motor: tuple[float, float], solver: Solver = Solver())
         pass
 
 
-def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=(0.0, 1000.0)) -> dict:
+def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=CRITICAL_RATES) -> dict:
     """Complete cycles at `CYCLE_RATES` log-spaced rates of `motor` and `NEAR` below and
     above every critical rate of the default stages inside it, and the critical rates
     of both default stages over `rates` (|v|, mm/s). Says which failed and why, and the
