@@ -1,0 +1,155 @@
+"""The `chaindiff design` command: tune the laws, write the designed scene, its
+report and figures, and print the independent verification."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from ._cli_io import RUN_ERROR, _fmt, _print_json, _say, _stamped, _UsageError, _workers, _write_text
+from ._provenance import comment
+
+
+def _design(args, scene, initial) -> int:
+    import dataclasses
+
+    from ._design import design
+    from ._plots import plot_design_laws, plot_loss, save
+    from ._scene import scene_dict, write_scene
+    from ._workers import available_cores
+
+    if scene.design is None:
+        raise _UsageError(f"{scene.source}: the scene has no design section")
+    spec = scene.design
+    if args.steps is not None:
+        if args.steps < 1:
+            raise _UsageError("--steps must be a positive integer")
+        spec = dataclasses.replace(spec, steps=args.steps)
+    out = Path(args.out)
+    if out.suffix not in (".yaml", ".yml"):
+        raise _UsageError("--out must name a .yaml file (the designed scene)")
+    stem = out.with_suffix("")
+    checkpoint = Path(f"{stem}.checkpoint.json")
+    if args.resume and not checkpoint.exists():
+        raise _UsageError(f"--resume: no checkpoint at {checkpoint}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    goals = f"{len(spec.targets)} targets" if spec.targets else "every cycle"
+    _say(f"designing {scene.name}: {goals}, tuning elements {list(spec.tune)}, up to {spec.steps} steps ...")
+    if args.workers is None and spec.cycles and len(available_cores()) > 1:
+        args.workers = 0  # the atlases of a whole-cycle goal take most of the time
+    t0 = time.perf_counter()
+    try:
+        with _workers(args) as workers:
+            result = design(
+                scene.chain, spec, scene.solver, checkpoint, args.resume, _say, rates=scene.rates, workers=workers
+            )
+    except KeyboardInterrupt:
+        _say(f"interrupted: checkpoint saved to {checkpoint}; continue with --resume")
+        return 130
+    seconds = time.perf_counter() - t0
+    last = result.history[-1] if result.history else {}
+    files = {
+        "scene": str(
+            write_scene(
+                scene_dict(dataclasses.replace(scene, design=None), chain=result.chain),
+                out,
+                header=f"# {scene.name}, designed by chaindiff ({result.stop_reason})\n{comment(args.provenance)}",
+            )
+        ),
+        "laws": str(
+            save(
+                plot_design_laws(
+                    result.initial_chain, result.chain, title=f"{scene.name}: force laws before and after"
+                ),
+                Path(f"{stem}.laws.png"),
+            )
+        ),
+        "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
+        "checkpoint": str(checkpoint),
+    }
+    margins = _target_margins(result)
+    doc = {
+        "scene": scene.name,
+        "steps": result.steps,
+        "stop_reason": result.stop_reason,
+        "met_in_loss": result.met,
+        "verified": result.verification["met"],
+        "seconds": seconds,
+        "timings": result.timings,
+        "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(result.verification["targets"], margins)],
+        "before": result.before,
+        "after": result.verification,
+        "final_loss": last.get("loss"),
+        "files": files,
+    }
+    report = Path(f"{stem}.report.json")
+    _write_text(report, json.dumps(_stamped(args, doc), indent=1))
+    doc["files"]["report"] = str(report)
+    if args.json:
+        _print_json(args, doc)
+    else:
+        _design_text(result, doc, seconds)
+    return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _design_text(result, doc: dict, seconds: float) -> None:
+    print(f"{result.stop_reason} after {result.steps} steps ({seconds:.0f} s)")
+    t = result.timings
+    print(
+        f"  time: {t['verification_before_s']:.1f} s checks before, {t['first_step_s']:.1f} s first step "
+        f"(tracing and compilation), {t['loop_s']:.1f} s loop ({1e3 * t['step_median_s']:.0f} ms a step), "
+        f"{t['verification_after_s']:.1f} s verification"
+    )
+    print("independent verification (fresh sweeps):")
+    for t in doc["targets"]:
+        print(
+            f"  {'met    ' if t['met'] else 'NOT met'}  {t['target']}  (won at {100 * t['fraction_won']:.0f} % of 41 rates, margin {t['margin']:+.2e})"
+        )
+    for b, a in zip(result.before["stages"], result.verification["stages"]):
+        print(
+            f"  {a['direction']} from {a['initial_state']}: critical rates {_fmt(b['critical_rates'])} -> {_fmt(a['critical_rates'])} mm/s"
+        )
+    if "atlas" in result.verification:
+        a, b = result.verification["atlas"], result.before.get("atlas", {})
+        narrow = (a["narrowest_interval"] or {}).get("width", 0.0)
+        print(
+            f"  atlas (motor {a['motor'][0]:g}-{a['motor'][1]:g} mm/s): {b.get('cycles_achievable', '?')} -> "
+            f"{a['cycles_achievable']} of {a['cycles_total']} cycles, narrowest interval {narrow:.2f} mm/s "
+            f"(asked {a['min_interval']:g})"
+        )
+    if "monte_carlo" in result.verification:
+        a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
+        print(
+            f"  Monte-Carlo ({a['count']} chains, f_max/f_min +-{100 * a['model']['f_max']:g}/"
+            f"{100 * a['model']['f_min']:g} %, motor +-{a['model']['motor']:g} mm/s): P(all targets met) "
+            f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
+        )
+    if "safety" in result.verification:
+        print(f"  {_safety_text(result.verification['safety'])}")
+    for name, path in doc["files"].items():
+        print(f"wrote {path}  ({name})")
+
+
+def _safety_text(safety: dict) -> str:
+    cycles = safety["cycles"]
+    done = sum(c["complete"] for c in cycles)
+    span = safety["elongation_range"]
+    where = f", elongations {span[0]:.2f} to {span[1]:.2f} mm" if span else ""
+    crit = ", ".join(f"{d} {'answers' if c['ok'] else 'FAILS'}" for d, c in safety["critical"].items())
+    bad = next((c for c in cycles if not c["complete"]), None)
+    text = f"safe to use: {done} of {len(cycles)} complete cycles over the motor range{where}; critical: {crit}"
+    return text + (f"; first failure at {bad['rate']:.4g} mm/s: {bad['reason']}" if bad else "")
+
+
+def _target_margins(result):
+    """Each target's smallest margin in the loss at the designed parameters (over its
+    sample rates and, for a robust design, the drawn chains)."""
+    import numpy as np
+
+    from ._design import step
+
+    _, report = step(result.problem, result.state)
+    m = np.asarray(report.margins)
+    owner = np.asarray(result.problem.sample_target)
+    return [float(m[owner == k].min()) for k in range(len(result.problem.spec.targets))]
