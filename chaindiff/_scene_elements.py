@@ -1,0 +1,156 @@
+"""Scene-file chain section: the elements, their laws (trilinear, polynomial from
+coefficients or fitted to measured points) and the chain's damping and masses."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ._chain import Element
+from ._errors import LawError, SceneError
+from ._fit import FitReport, fit_force_curve
+from ._laws import Polynomial, Trilinear
+from ._measured import MeasuredDataError, read_force_curve
+from ._scene_values import _keys, _mapping, _number, _positive, _range
+
+_CHAIN = {"damping", "elements", "masses"}
+_COMMON = {"law", "series_spring", "series_damping", "material_damping"}
+_LAW_KEYS = {
+    "trilinear": ({"eps_max", "f_max", "eps_min", "f_min"}, {"k1"}),
+    "polynomial": (set(), {"coeffs", "fit", "span", "trusted"}),
+}
+_FIT = {"points", "csv", "columns", "units", "scale", "degree", "through_origin"}
+
+
+def _chain(value, base):
+    chain = _mapping(value, "chain")
+    _keys(chain, "chain", required=_CHAIN - {"masses"}, allowed=_CHAIN)
+    elems = chain["elements"]
+    if not isinstance(elems, list):
+        raise SceneError("chain.elements", "must be a list of elements")
+    if not elems:
+        raise SceneError("chain.elements", "the chain is empty: give at least one element")
+    laws, elements, fits = [], [], {}
+    for i, spec in enumerate(elems):
+        law, element, fit = _element(spec, f"chain.elements[{i}]", base)
+        laws.append(law)
+        elements.append(element)
+        if fit is not None:
+            fits[i] = fit
+    n = len(elems)
+    damping = chain["damping"]
+    if isinstance(damping, list):
+        if len(damping) != n - 1:
+            raise SceneError(
+                "chain.damping", f"a list needs one value per inner node: {n - 1} for {n} elements, got {len(damping)}"
+            )
+        damping = [_positive(d, f"chain.damping[{j}]") for j, d in enumerate(damping)]
+    else:
+        damping = _positive(damping, "chain.damping")
+    masses = None
+    if "masses" in chain:
+        if n < 2:
+            raise SceneError("chain.masses", "a single element has no inner node to carry a mass")
+        masses = chain["masses"]
+        if isinstance(masses, list):
+            if len(masses) != n - 1:
+                raise SceneError("chain.masses", f"a list needs one mass per inner node (kg): {n - 1} for {n} elements")
+            masses = [_positive(m, f"chain.masses[{j}]") for j, m in enumerate(masses)]
+        else:
+            masses = _positive(masses, "chain.masses")
+    return laws, elements, damping, masses, fits
+
+
+def _element(spec, path, base):
+    spec = _mapping(spec, path)
+    if "law" not in spec:
+        raise SceneError(f"{path}.law", "missing (trilinear or polynomial)")
+    kind = spec["law"]
+    if not isinstance(kind, str) or kind not in _LAW_KEYS:
+        raise SceneError(f"{path}.law", f"must be 'trilinear' or 'polynomial', got {kind!r}")
+    required, optional = _LAW_KEYS[kind]
+    _keys(spec, path, required=required | {"law"}, allowed=required | optional | _COMMON)
+    fit = None
+    try:
+        if kind == "trilinear":
+            vals = {k: _number(spec[k], f"{path}.{k}") for k in ("eps_max", "f_max", "eps_min", "f_min")}
+            if vals["eps_max"] <= 0:
+                raise SceneError(f"{path}.eps_max", "must be positive")
+            if vals["f_max"] <= 0:
+                raise SceneError(f"{path}.f_max", "must be positive")
+            if vals["eps_min"] <= vals["eps_max"]:
+                raise SceneError(f"{path}.eps_min", f"must be greater than eps_max ({vals['eps_max']:g})")
+            if vals["f_min"] >= vals["f_max"]:
+                raise SceneError(f"{path}.f_min", f"must be less than f_max ({vals['f_max']:g})")
+            k1 = _positive(spec["k1"], f"{path}.k1") if "k1" in spec else None
+            law = Trilinear(**vals, k1=k1)
+        else:
+            law, fit = _polynomial(spec, path, base)
+    except LawError as err:
+        raise SceneError(path, str(err)) from None
+    spring = _positive(spec["series_spring"], f"{path}.series_spring") if "series_spring" in spec else None
+    damp = _positive(spec["series_damping"], f"{path}.series_damping") if "series_damping" in spec else None
+    if damp is not None and spring is None:
+        raise SceneError(f"{path}.series_damping", "needs series_spring")
+    material = _positive(spec["material_damping"], f"{path}.material_damping") if "material_damping" in spec else None
+    if material is not None and spring is not None:
+        raise SceneError(f"{path}.material_damping", "material damping together with a series spring is not modelled")
+    return law, Element(law, spring, damp, material), fit
+
+
+def _polynomial(spec, path, base) -> tuple[Polynomial, FitReport | None]:
+    """A polynomial law from `coeffs` or `fit` (with the fit's report, else None)."""
+    has_coeffs, has_fit = "coeffs" in spec, "fit" in spec
+    if has_coeffs == has_fit:
+        raise SceneError(path, "a polynomial law needs exactly one of 'coeffs' or 'fit'")
+    span = _positive(spec["span"], f"{path}.span") if "span" in spec else None
+    trusted = _range(spec["trusted"], f"{path}.trusted") if "trusted" in spec else None
+    if has_coeffs:
+        coeffs = spec["coeffs"]
+        if not isinstance(coeffs, list) or len(coeffs) < 4:
+            raise SceneError(f"{path}.coeffs", "must be a list of at least 4 numbers (ascending, degree >= 3)")
+        coeffs = [_number(c, f"{path}.coeffs[{k}]") for k, c in enumerate(coeffs)]
+        return Polynomial(coeffs, span, trusted), None
+    law, report = _fit(spec["fit"], f"{path}.fit", base)
+    if trusted is not None:  # the scene's range replaces the data's
+        report = replace(report, trusted=trusted)
+    if span is not None or trusted is not None:
+        law = Polynomial(law.coeffs, span, report.trusted)
+    return law, report
+
+
+def _fit(value, path, base) -> tuple[Polynomial, FitReport]:
+    """`fit: {points | csv, ...}`: the least-squares law and its report."""
+    fit = _mapping(value, path)
+    _keys(fit, path, required=set(), allowed=_FIT)
+    if ("points" in fit) == ("csv" in fit):
+        raise SceneError(path, "needs exactly one of 'points' or 'csv'")
+    degree = fit.get("degree", 5)
+    if not isinstance(degree, int) or isinstance(degree, bool) or degree < 3:
+        raise SceneError(f"{path}.degree", "must be an integer >= 3")
+    origin = fit.get("through_origin", True)
+    if not isinstance(origin, bool):
+        raise SceneError(f"{path}.through_origin", "must be true or false")
+    if "points" in fit:
+        pts = fit["points"]
+        if not isinstance(pts, list) or not pts or not all(isinstance(p, list) and len(p) == 2 for p in pts):
+            raise SceneError(f"{path}.points", "must be a list of [eps, force] pairs")
+        eps, force = np.array([[_number(v, f"{path}.points[{j}]") for v in p] for j, p in enumerate(pts)]).T
+        source = "points"
+    else:
+        csv = Path(fit["csv"]) if isinstance(fit["csv"], str) else None
+        if csv is None:
+            raise SceneError(f"{path}.csv", "must be a file name")
+        csv = csv if csv.is_absolute() or base is None else base / csv
+        columns = _mapping(fit.get("columns", {}), f"{path}.columns")
+        _keys(columns, f"{path}.columns", required=set(), allowed={"eps", "force"})
+        try:
+            eps, force = read_force_curve(
+                csv, columns.get("eps", 0), columns.get("force", 1), fit.get("units"), fit.get("scale")
+            )
+        except MeasuredDataError as err:
+            raise SceneError(path, str(err)) from None
+        source = str(csv)
+    return fit_force_curve(eps, force, degree, origin, source)
