@@ -48,7 +48,6 @@ def _design(args, scene, initial) -> int:
         _say(f"interrupted: checkpoint saved to {checkpoint}; continue with --resume")
         return 130
     seconds = time.perf_counter() - t0
-    last = result.history[-1] if result.history else {}
     files = {
         "scene": str(
             write_scene(
@@ -68,21 +67,7 @@ def _design(args, scene, initial) -> int:
         "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
         "checkpoint": str(checkpoint),
     }
-    margins = _target_margins(result)
-    doc = {
-        "scene": scene.name,
-        "steps": result.steps,
-        "stop_reason": result.stop_reason,
-        "met_in_loss": result.met,
-        "verified": result.verification["met"],
-        "seconds": seconds,
-        "timings": result.timings,
-        "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(result.verification["targets"], margins)],
-        "before": result.before,
-        "after": result.verification,
-        "final_loss": last.get("loss"),
-        "files": files,
-    }
+    doc = {"scene": scene.name, **result.to_dict(seconds), "files": files}
     report = Path(f"{stem}.report.json")
     _write_text(report, json.dumps(_stamped(args, doc), indent=1))
     doc["files"]["report"] = str(report)
@@ -140,16 +125,3 @@ def _safety_text(safety: dict) -> str:
     bad = next((c for c in cycles if not c["complete"]), None)
     text = f"safe to use: {done} of {len(cycles)} complete cycles over the motor range{where}; critical: {crit}"
     return text + (f"; first failure at {bad['rate']:.4g} mm/s: {bad['reason']}" if bad else "")
-
-
-def _target_margins(result):
-    """Each target's smallest margin in the loss at the designed parameters (over its
-    sample rates and, for a robust design, the drawn chains)."""
-    import numpy as np
-
-    from ._design import step
-
-    _, report = step(result.problem, result.state)
-    m = np.asarray(report.margins)
-    owner = np.asarray(result.problem.sample_target)
-    return [float(m[owner == k].min()) for k in range(len(result.problem.spec.targets))]

@@ -70,6 +70,44 @@ class DesignResult:
     def u(self) -> np.ndarray:
         return np.asarray(self.state.u)
 
+    def target_margins(self) -> list[float]:
+        """Each target's smallest margin in the loss at the designed parameters, one
+        float per target of `problem.spec.targets` (in their order; empty for a
+        whole-cycle goal): the minimum over the target's sample rates and, for a robust
+        design, the drawn chains. A margin is min over rivals of d_rival - d_target
+        (normalised distances to threshold, dimensionless; docs/design.md), positive
+        where the target element wins. Evaluates one `step`'s report at `state` (the
+        result itself is not changed)."""
+        _, report = step(self.problem, self.state)
+        m = np.asarray(report.margins)
+        owner = np.asarray(self.problem.sample_target)
+        return [float(m[owner == k].min()) for k in range(len(self.problem.spec.targets))]
+
+    def to_dict(self, seconds: float | None = None) -> dict:
+        """JSON-ready report (what `chaindiff design --json` prints, less the scene,
+        the files and the provenance): `steps`, `stop_reason`, `met_in_loss` (the
+        loss's own check), `verified` (the independent verification's), `seconds`
+        (the run's wall time in s; default `timings["total_s"]`), `timings` (s),
+        `targets` (the verification's targets, each with its `margin` from
+        `target_margins`), `before` and `after` (the verification of the starting and
+        the designed chain, as `evaluate` returns it) and `final_loss` (the last
+        step's loss, None before any step)."""
+        last = self.history[-1] if self.history else {}
+        targets = self.verification["targets"]
+        margins = self.target_margins()
+        return {
+            "steps": self.steps,
+            "stop_reason": self.stop_reason,
+            "met_in_loss": self.met,
+            "verified": self.verification["met"],
+            "seconds": self.timings.get("total_s") if seconds is None else seconds,
+            "timings": self.timings,
+            "targets": [{**t, "margin": m, "met": t["met"]} for t, m in zip(targets, margins)],
+            "before": self.before,
+            "after": self.verification,
+            "final_loss": last.get("loss"),
+        }
+
 
 def design(
     chain: Chain,
