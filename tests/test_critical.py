@@ -6,7 +6,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import PAPER_C, central_difference, paper_pair
+from conftest import (
+    PAPER_C,
+    PAPER_F_MAX,
+    central_difference,
+    linear_chain_critical_rate,
+    linear_pair_crossing,
+    linear_pair_threshold_times,
+    paper_pair,
+)
 
 import chaindiff as cd
 
@@ -121,13 +129,21 @@ def test_critical_rate_gradient_polynomial_contraction_from_moving_default_start
 
 
 def test_critical_rate_is_exactly_the_stage_tie(trilinear_pair):
-    """At the root, both candidates reach their thresholds at the same instant."""
+    """At the root, both candidates reach their thresholds at the same instant, by the
+    paper's closed form (Eq. (EOM2), `linear_pair_threshold_times`), not by chaindiff's
+    own margin: from rest both elements stay on their phase-0 branches (k = f_max /
+    eps_max) until the first one reaches eps_max, so the dynamics are exactly linear.
+    Measured: the two times agree to 5e-13 relative at chaindiff's root; asserted 1e-9
+    (the times move ~1 relative per relative change of v here, so this pins the root
+    to ~1e-9 of v, the default solver's rtol 1e-11 and Newton's step 1e-12 with room).
+    At 1e-3 below and above the root the closed form puts element 1, then element 2
+    first (there their times differ by ~1e-3 relative, far outside 1e-9)."""
     v = cd.critical_rates(trilinear_pair, "extend").critical_rates[0]
-    y0 = jnp.zeros(2)
-    m = float(cd.pair_margin(trilinear_pair, y0, v, 0, 1, +1, cd.Solver()))
-    assert abs(m) < 1e-9
-    assert float(cd.pair_margin(trilinear_pair, y0, v * 0.99, 0, 1, +1, cd.Solver())) > 0
-    assert float(cd.pair_margin(trilinear_pair, y0, v * 1.01, 0, 1, +1, cd.Solver())) < 0
+    k = [f / 2.0 for f in PAPER_F_MAX]  # eps_max = 2 mm for both elements
+    t1, t2 = linear_pair_threshold_times(v, k, (2.0, 2.0), PAPER_C)
+    np.testing.assert_allclose(t1, t2, rtol=1e-9)
+    assert linear_pair_crossing(v * (1 - 1e-3), k, (2.0, 2.0), PAPER_C)[0] == 1
+    assert linear_pair_crossing(v * (1 + 1e-3), k, (2.0, 2.0), PAPER_C)[0] == 2
 
 
 def test_contraction_needs_an_explicit_start_when_there_is_no_zero_force_rest():
@@ -155,14 +171,25 @@ def _chain(f_max, laws="trilinear"):
 
 @pytest.mark.parametrize("f_max", [(0.30, 0.33, 0.42), (0.30, 0.33, 0.42, 0.62)])
 def test_n_element_critical_rates_agree_with_a_tight_reference(f_max):
+    """Against chaindiff at rtol 1e-13 (1e-8), and against a reference without
+    chaindiff: from rest in 0...0 every element stays on its phase-0 branch (k = f_max
+    / eps_max) until the first reaches eps_max, so e' = A e + b v exactly; the
+    exponential of the node balance gives e(t), a brentq root each element's threshold
+    time, and a brentq root in v of t_k - t_{k+1} the critical rate
+    (`linear_chain_critical_rate`, bracketed at 1e-3 either side of chaindiff's).
+    Measured: 5e-13 to 1.4e-12 relative; asserted 1e-10 (the default solver's rtol is
+    1e-11 and Newton stops at a step of 1e-12 of v)."""
     chain = _chain(f_max)
     result = cd.critical_rates(chain, "extend", rates=(0.0, 300.0))
     n = len(f_max)
     assert [iv.element for iv in result.intervals] == list(range(1, n + 1))  # every element wins somewhere
     assert result.unreachable == []
-    for k, v in enumerate(result.critical_rates):
-        ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), k, k + 1, +1, solver=TIGHT)
+    k, a = [f / 2.0 for f in f_max], [2.0] * n  # _chain: eps_max = 2 mm
+    for i, v in enumerate(result.critical_rates):
+        ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), i, i + 1, +1, solver=TIGHT)
         np.testing.assert_allclose(v, float(ref), rtol=1e-8)
+        linear = linear_chain_critical_rate(k, a, PAPER_C, i, (v * (1 - 1e-3), v * (1 + 1e-3)))
+        np.testing.assert_allclose(v, linear, rtol=1e-10)
 
 
 def test_candidates_that_never_win_are_reported_unreachable():

@@ -43,7 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import PAPER_C, PAPER_F_MAX, PAPER_F_MIN, central_difference, paper_pair
+from conftest import PAPER_C, PAPER_F_MAX, PAPER_F_MIN, central_difference, linear_pair_crossing, paper_pair
 from scipy.optimize import brentq
 
 import chaindiff as cd
@@ -54,6 +54,8 @@ TIGHT = cd.Solver(rtol=1e-13, atol=1e-15)
 
 
 # -- references, independent of chaindiff ----------------------------------------------
+# (linear_pair_crossing, the paper's Eq. (EOM2) closed form, is in conftest.py: the
+# critical-rate and solver tests share it.)
 
 
 def linear_pair_vc(k, a, c):
@@ -65,21 +67,6 @@ def linear_pair_vc(k, a, c):
     big_a = (k[0] + k[1]) * (a[0] + a[1]) / c
     u = brentq(lambda u: u * -np.expm1(-big_a / (v_asym * u)) - 1.0, 1.0, 1e8, xtol=1e-16, rtol=1e-15)
     return u * v_asym
-
-
-def linear_pair_crossing(v, k, a, c):
-    """(winner 1-based, time) of the first threshold crossing of a linear pair from a
-    zero-force rest at constant speed v: u_1(t) = (k_2 v / K)(t - (c/K)(1 - e^{-Kt/c})),
-    u_2 = v t - u_1, K = k_1 + k_2 (the paper's Eq. (EOM2))."""
-    big_k = k[0] + k[1]
-
-    def u1(t):
-        return k[1] * v / big_k * (t + c / big_k * np.expm1(-big_k * t / c))
-
-    horizon = 10 * (a[0] + a[1]) / v + 10 * c / big_k
-    t1 = brentq(lambda t: u1(t) - a[0], 0.0, horizon, xtol=1e-300, rtol=1e-15)
-    t2 = brentq(lambda t: v * t - u1(t) - a[1], 0.0, horizon, xtol=1e-300, rtol=1e-15)
-    return (1, t1) if t1 < t2 else (2, t2)
 
 
 def paper_linear(direction, f_max=PAPER_F_MAX, f_min=PAPER_F_MIN, eps_max=2.0, k1=None):
