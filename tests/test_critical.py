@@ -134,10 +134,10 @@ def test_critical_rate_is_exactly_the_stage_tie(trilinear_pair):
     own margin: from rest both elements stay on their phase-0 branches (k = f_max /
     eps_max) until the first one reaches eps_max, so the dynamics are exactly linear.
     Measured: the two times agree to 5e-13 relative at chaindiff's root; asserted 1e-9
-    (the times move ~1 relative per relative change of v here, so this pins the root
-    to ~1e-9 of v, the default solver's rtol 1e-11 and Newton's step 1e-12 with room).
+    ((t1 - t2) / t2 moves 0.56 per relative change of v here, so this pins the root to
+    2e-9 of v, above the default solver's rtol 1e-11 and Newton's step 1e-12).
     At 1e-3 below and above the root the closed form puts element 1, then element 2
-    first (there their times differ by ~1e-3 relative, far outside 1e-9)."""
+    first (there their times differ by 5.6e-4 relative, far outside 1e-9)."""
     v = cd.critical_rates(trilinear_pair, "extend").critical_rates[0]
     k = [f / 2.0 for f in PAPER_F_MAX]  # eps_max = 2 mm for both elements
     t1, t2 = linear_pair_threshold_times(v, k, (2.0, 2.0), PAPER_C)
