@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import linear_chain_critical_rate
 
 import chaindiff as cd
 
@@ -37,12 +38,36 @@ def test_plan_replays_the_requested_states(three):
 def test_each_stage_starts_from_the_dynamic_handoff(three):
     """Stage 2's interval differs from the interval computed from rest in state 001:
     the chain is still moving when the rate switches."""
-    plan = cd.plan_cycle(three, (3, 1, 2))
+    plan_motor = (1.0, 100.0)  # the default, named: the rest reference uses it too
+    plan = cd.plan_cycle(three, (3, 1, 2), motor=plan_motor)
     stage2 = plan.stages[1]
     t = stage2.t_start
     k = np.searchsorted(plan.replay.times, t)
     moving = np.abs(np.diff(plan.replay.elongations[k - 2 : k], axis=0)).max()
     assert moving > 1e-6
+    # From rest in 001 (elements 1, 2 at e = 0, element 3 at the zero of its phase-1
+    # branch) element 1 wins up to its critical rate with element 2; the plan's stage 2
+    # (element 1 too) ends its interval elsewhere. Measured: 1.07e-6 relative apart;
+    # asserted > 1e-9, a thousand times the root's x tolerance (1e-12 of v) and far
+    # above the 1.8e-12 each edge is measured to against the reference below.
+    rest = cd.critical_rates(three, "extend", initial=three.rest_state(phase1=[False, False, True]), rates=plan_motor)
+    assert rest.initial_state == "001"
+    (edge,) = [iv.rates[1] for iv in rest.intervals if iv.element == stage2.element]
+    assert stage2.element == 1 and stage2.rates[0] == plan_motor[0]  # the upper edge is the critical rate
+    assert abs(stage2.rates[1] - edge) > 1e-9 * edge
+    # Both edges against a reference without chaindiff: until element 1 or 2 reaches
+    # eps_max every element is on a linear branch (1, 2 on phase 0, 3 on phase 1 with
+    # k1 = k0, zero force at e = 8 mm), so e - (0, 0, 8) follows e' = A e + b v from
+    # the handoff (the replay's state at the switch) or from rest (zero), and the edge
+    # is the rate where elements 1 and 2 tie (`linear_chain_critical_rate`).
+    # Measured: 1.8e-12 (handoff) and 1.6e-12 (rest) relative; asserted 1e-10, as for
+    # the N-element critical rates in test_critical.
+    assert plan.replay.times[k] == t
+    shift = np.array([0.0, 0.0, 8.0])
+    k0 = [f / 2.0 for f in (0.30, 0.33, 0.42)]  # configs/three_element.yaml: f_max / eps_max, c = 0.015
+    bracket = (edge * (1 - 1e-3), edge * (1 + 1e-3))
+    for e0, want in ((np.asarray(plan.replay.elongations[k]) - shift, stage2.rates[1]), (np.zeros(3), edge)):
+        np.testing.assert_allclose(want, linear_chain_critical_rate(k0, [2.0] * 3, 0.015, 0, bracket, e0), rtol=1e-10)
 
 
 def test_unreachable_order_names_the_stage_and_why():
