@@ -42,9 +42,9 @@ def test_stage_newton_does_not_read_rounding_noise_as_divergence():
     of rounding noise, their ratio read as divergence) and reached 16384 steps from a
     first step of 1e-9 s, but not from 1e-7 s; `StageNewton` takes 19-22 steps from
     either (docs/development.md), alone and vmapped. Asserted: fewer than 100 steps,
-    and the same crossing time (0.150686 s by the closed form of the linear branch is
-    tested in test_hard_cases; here the solves agree with each other to 1e-12)."""
-    from conftest import PAPER_C, PAPER_F_MAX, paper_pair
+    the same crossing time (the solves agree with each other to 1e-12), and that time
+    against the closed form of the linear branch, 0.150686 s (to 1e-10)."""
+    from conftest import PAPER_C, PAPER_F_MAX, PAPER_F_MIN, linear_pair_crossing, paper_pair
 
     import chaindiff as cd
     from chaindiff._stage import branch_codes
@@ -56,6 +56,10 @@ def test_stage_newton_does_not_read_rounding_noise_as_divergence():
     mask = jnp.ones(2, bool)
     solver = cd.Solver(name="kvaerno5")
     ext = chain.extrema()
+    # phase-1 branches k1 = k0 = f_max / eps_max from their zero-force rest down to
+    # eps_min, where the force is f_min: a displacement of -f_min / k
+    k = [f / 2.0 for f in PAPER_F_MAX]
+    a = [-f / ki for f, ki in zip(PAPER_F_MIN, k)]
 
     def solve(rate, dt0):
         def cond_fn(t, y, args, **kwargs):
@@ -76,6 +80,13 @@ def test_stage_newton_does_not_read_rounding_noise_as_divergence():
             assert bool(fired) and int(steps) < 100
             times.append(float(t))
     np.testing.assert_allclose(times, times[0], rtol=1e-12)
+    # The closed form of the linear branch (the paper's Eq. (EOM2)): element 1 first,
+    # at 0.150686 s. Measured: 3e-15 relative (the relaxation time c / (k1 + k2) is
+    # 3.3e-7 s, so the stage is nearly a ramp); asserted 1e-10, ten times the default
+    # rtol 1e-11 with the event's time tolerance (1e-12 s) inside it.
+    winner, t_ref = linear_pair_crossing(-rate, k, a, c)
+    assert winner == 1 and abs(t_ref - 0.150686) < 1e-6
+    np.testing.assert_allclose(times, t_ref, rtol=1e-10)
 
 
 def _stage(chain, rate, max_steps=16384, first=1.0):
