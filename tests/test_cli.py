@@ -163,7 +163,16 @@ def test_sweep_contraction_log(capsys, tmp_path):
         capsys, "sweep", PAPER, "--rates", "1:100:5", "--log", "--direction", "contract", "--json", "--out", tmp_path
     )
     doc = json.loads(out)
-    assert code == 0 and doc["rates"][0] == pytest.approx(-1.0) and doc["initial_state"] == "11"
+    assert code == 0 and doc["initial_state"] == "11"
+    # --log: 5 log-spaced rates from 1 to 100 mm/s; contraction signs them negative.
+    # rel 1e-12: the rates are parsed and spaced in float64, then printed as JSON.
+    rates = -np.geomspace(1.0, 100.0, 5)
+    assert doc["rates"] == pytest.approx(list(rates), rel=1e-12)
+    # The paper's contraction critical rate, 27.79 mm/s (Table 1, row 2; docs/paper.md):
+    # below it element 1 (the weaker in |f_min|) snaps first (11 -> 01), above it the
+    # driven-end element 2 (11 -> 10). No swept rate is within 10 % of it.
+    assert doc["element"] == [1 if abs(v) < 27.79 else 2 for v in rates] == [1, 1, 1, 2, 2]
+    assert doc["next_state"] == ["01" if abs(v) < 27.79 else "10" for v in rates]
 
 
 def test_equilibria_json(capsys, tmp_path):
