@@ -80,7 +80,13 @@ def test_a_default_contraction_of_the_designed_four_element_chain_ends_at_rest(t
     t = cd.default_duration(chain, -80.0)
     short = cd.simulate(chain, cd.Schedule.from_list([(0.0, t, -80.0), (t, 1.25 * t, 0.0)]))
     assert short.states[-1] == "s000"
-    for rate, first in ((-20, "1101"), (-80, "1110")):
+    # The first winner from the same start (rest in 1111 at zero force), by the
+    # critical rates of contraction: element 3 in (12.56, 22.21) mm/s, element 4 above
+    # (measured), so 1101 at -20 and 1110 at -80; the later states (1100, 1000: stages
+    # from moving handoffs) and "s000" above are this chain's regression outputs.
+    intervals = cd.critical_rates(chain, "contract").intervals
+    for rate in (-20, -80):
+        (first,) = [iv.next_state for iv in intervals if abs(iv.rates[0]) < abs(rate) < abs(iv.rates[1])]
         assert main(["simulate", str(FOUR), "--rate", str(rate), "--json", "--out", str(tmp_path)]) == 0
         doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert doc["binary_states"] == ["1111", first, "1100", "1000", "0000"], rate
