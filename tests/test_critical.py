@@ -1,6 +1,8 @@
 """Critical rates: the paper's Table 1, the tri-linear closed forms, a tight-tolerance
 reference for polynomial laws, and gradients against finite differences."""
 
+from pathlib import Path
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -188,6 +190,27 @@ def test_n_element_critical_rates_agree_with_a_tight_reference(f_max):
     for i, v in enumerate(result.critical_rates):
         ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), i, i + 1, +1, solver=TIGHT)
         np.testing.assert_allclose(v, float(ref), rtol=1e-8)
+        linear = linear_chain_critical_rate(k, a, PAPER_C, i, (v * (1 - 1e-3), v * (1 + 1e-3)))
+        np.testing.assert_allclose(v, linear, rtol=1e-10)
+
+
+def test_the_five_element_scene_lets_every_element_win_both_ways():
+    """configs/five_element.yaml, tuned by the quasi-steady rule: from rest every element
+    wins an interval, extending and contracting, and the extension's critical rates
+    equal the expm reference of the linear phase-0 dynamics (measured ~1e-12; asserted
+    1e-10, as above). Its laws mirror (|f_min| = f_max, eps_min - eps_max = eps_max), so
+    contraction's rates are extension's, negated (asserted 1e-9: two solves).
+    The atlas of its 14 400 cycles takes 10 minutes (docs/methods.md, "The atlas")."""
+    scene = cd.load_scene(Path(__file__).resolve().parents[1] / "configs" / "five_element.yaml")
+    ext = cd.critical_rates(scene.chain, "extend", rates=(0.0, 200.0))
+    con = cd.critical_rates(scene.chain, "contract", rates=(0.0, 200.0))
+    for result in (ext, con):
+        assert [iv.element for iv in result.intervals] == [1, 2, 3, 4, 5] and result.unreachable == []
+    np.testing.assert_allclose(con.critical_rates, -np.asarray(ext.critical_rates), rtol=1e-9)
+    f_max = [0.30, 0.33, 0.42, 0.62, 1.02]  # the scene's, eps_max = 2 mm
+    np.testing.assert_allclose(np.asarray(scene.chain.extrema().f_max), f_max, rtol=1e-15)
+    k, a = [f / 2.0 for f in f_max], [2.0] * 5
+    for i, v in enumerate(ext.critical_rates):
         linear = linear_chain_critical_rate(k, a, PAPER_C, i, (v * (1 - 1e-3), v * (1 + 1e-3)))
         np.testing.assert_allclose(v, linear, rtol=1e-10)
 
