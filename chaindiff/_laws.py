@@ -365,7 +365,16 @@ def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:
         raise LawError("polynomial law: coefficients must be finite")
     P = np.polynomial.polynomial
     d1, d2 = P.polyder(coeffs), P.polyder(coeffs, 2)
-    roots = P.polyroots(d1) if np.any(d1 != 0) else np.array([])
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        try:  # the companion matrix holds ratios of coefficients, which can overflow
+            roots = P.polyroots(d1) if np.any(d1 != 0) else np.array([])
+        except np.linalg.LinAlgError:
+            roots = np.array([np.nan])
+    if not np.all(np.isfinite(roots)):
+        raise LawError(
+            "polynomial law: the roots of F' cannot be computed in floating point "
+            "(the coefficients' ratios overflow); use coefficients of similar scale"
+        )
     scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
     real = np.sort(roots[np.abs(roots.imag) <= 1e-9 * scale].real)
     positive = real[real > 0]

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import chaindiff as cd
@@ -190,6 +190,8 @@ ALL_PATHS = [p for p in _paths(minimal()) if p]
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(ALL_PATHS), JUNK, st.booleans())
+# found by hypothesis: a coefficient of 6e305 overflowed numpy's companion matrix (LinAlgError)
+@example(path=("chain", "elements", 1, "coeffs", 2), junk=6.2559721093208594e305, delete=False)
 def test_mutated_scenes_either_parse_or_raise_scene_error(path, junk, delete):
     data = copy.deepcopy(minimal())
     node = data
