@@ -145,8 +145,10 @@ def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
     (the checkpointed loop) alike (to 1e-9: the step sizes are not differentiated in
     either, but the event root's tangent is found by different linear solves)."""
     rates, first = jnp.array([0.3, 5.0, 20.0, 60.0]), jnp.array([1.0, 1.0, 1e4, 1.0])
-    t, y, result, steps = jax.vmap(lambda v, f: _lean(quintic_pair, v, first=f))(rates, first)
-    t_d, y_d, result_d, steps_d, rejected = jax.vmap(lambda v, f: _diffrax(quintic_pair, v, first=f))(rates, first)
+    t, y, result, steps = jax.jit(jax.vmap(lambda v, f: _lean(quintic_pair, v, first=f)))(rates, first)
+    t_d, y_d, result_d, steps_d, rejected = jax.jit(jax.vmap(lambda v, f: _diffrax(quintic_pair, v, first=f)))(
+        rates, first
+    )
     assert np.all(result == dfx.RESULTS.event_occurred) and np.all(result_d == dfx.RESULTS.event_occurred)
     np.testing.assert_array_equal(steps, steps_d)
     assert int(np.max(rejected)) > 0  # the rejection path is exercised
@@ -154,19 +156,23 @@ def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
     np.testing.assert_allclose(y, y_d, rtol=1e-13, atol=1e-13)
     # t1 before the event, and the budget spent
     for kwargs in (dict(t1=0.01), dict(max_steps=5)):
-        ours, theirs = _lean(quintic_pair, 20.0, **kwargs), _diffrax(quintic_pair, 20.0, **kwargs)
+        ours = jax.jit(lambda v, kw=kwargs: _lean(quintic_pair, v, **kw))(20.0)
+        theirs = jax.jit(lambda v, kw=kwargs: _diffrax(quintic_pair, v, **kw))(20.0)
         assert ours[2] == theirs[2], kwargs
         np.testing.assert_allclose(ours[1], theirs[1], rtol=1e-13, atol=1e-13)
-    assert _lean(quintic_pair, 20.0, max_steps=5)[2] == dfx.RESULTS.max_steps_reached
+        if "max_steps" in kwargs:
+            assert ours[2] == dfx.RESULTS.max_steps_reached
     tangents = [
-        jax.jvp(lambda v: _lean(quintic_pair, v, reverse=False)[0], (20.0,), (1.0,))[1],
-        jax.jvp(lambda v: _diffrax(quintic_pair, v, adjoint=dfx.ForwardMode())[0], (20.0,), (1.0,))[1],
+        jax.jit(lambda v: jax.jvp(lambda v: _lean(quintic_pair, v, reverse=False)[0], (v,), (1.0,))[1])(20.0),
+        jax.jit(lambda v: jax.jvp(lambda v: _diffrax(quintic_pair, v, adjoint=dfx.ForwardMode())[0], (v,), (1.0,))[1])(
+            20.0
+        ),
     ]
     np.testing.assert_allclose(tangents[0], tangents[1], rtol=1e-9)
     # and reverse mode, through the checkpointed loop, as diffrax's checkpointed adjoint
     grads = [
-        jax.grad(lambda v: _lean(quintic_pair, v)[0])(20.0),
-        jax.grad(lambda v: _diffrax(quintic_pair, v)[0])(20.0),
+        jax.jit(jax.grad(lambda v: _lean(quintic_pair, v)[0]))(20.0),
+        jax.jit(jax.grad(lambda v: _diffrax(quintic_pair, v)[0]))(20.0),
     ]
     np.testing.assert_allclose(grads[0], grads[1], rtol=1e-9)
     np.testing.assert_allclose(grads[0], tangents[0], rtol=1e-9)
