@@ -460,3 +460,26 @@ def test_an_error_inside_compiled_code_is_reported_by_its_message(monkeypatch):
     with pytest.raises(eqx.EquinoxRuntimeError) as err:
         solve(jnp.asarray(1.0))
     assert loop._runtime_message(err.value) == "A linear solver received non-finite input"
+
+
+def test_a_run_reports_an_error_inside_its_step_as_a_design_error(problem, monkeypatch):
+    """`run`: a step that meets equinox's runtime check (a NaN inside a solve) stops the
+    run with a DesignError that names the step, what it means and the check's own
+    message (not equinox's stack-trace preamble)."""
+    import equinox as eqx
+    import equinox._errors
+
+    monkeypatch.setattr(equinox._errors, "EQX_ON_ERROR", "raise")
+
+    @eqx.filter_jit
+    def failing(x):
+        return eqx.error_if(x, x > 0, "A linear solver received non-finite input")
+
+    monkeypatch.setattr(loop, "step", lambda problem, state: failing(jnp.asarray(1.0)))
+    state = DesignState.init(problem)
+    with pytest.raises(cd.DesignError) as err:
+        loop.run(problem, state, steps=3)
+    assert str(err.value) == (
+        f"step {state.steps_taken}: the loss or its gradient is not finite (a tuned law left the bistable region, "
+        "or a solve failed); the last checkpoint holds the last good design: A linear solver received non-finite input"
+    )
