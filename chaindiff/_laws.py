@@ -400,6 +400,12 @@ def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:
             f"polynomial law is not bistable: the critical point after eps_max is at "
             f"eps = {eps_min:.6g} but is not a force minimum (F'' <= 0 there), so eps_min is missing"
         )
-    if P.polyval(eps_max, coeffs) <= 0:
-        raise LawError(f"polynomial law: f_max = F(eps_max) = {P.polyval(eps_max, coeffs):.6g} N must be positive")
+    f_max, f_min = P.polyval(eps_max, coeffs), P.polyval(eps_min, coeffs)
+    if f_max <= 0:
+        raise LawError(f"polynomial law: f_max = F(eps_max) = {f_max:.6g} N must be positive")
+    if not f_min < f_max:  # only in floating point: a huge offset F(0) hides the law's shape
+        raise LawError(
+            f"polynomial law: f_min = {f_min:.6g} N is not below f_max = {f_max:.6g} N in floating point "
+            "(the coefficients' scale hides the law's shape; is F(0) meant to be that large?)"
+        )
     return float(eps_max), float(eps_min)

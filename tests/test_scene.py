@@ -192,6 +192,8 @@ ALL_PATHS = [p for p in _paths(minimal()) if p]
 @given(st.sampled_from(ALL_PATHS), JUNK, st.booleans())
 # found by hypothesis: a coefficient of 6e305 overflowed numpy's companion matrix (LinAlgError)
 @example(path=("chain", "elements", 1, "coeffs", 2), junk=6.2559721093208594e305, delete=False)
+# and, once the parsed laws' extrema were checked: F(0) = 9e15 N left f_min == f_max in floating point
+@example(path=("chain", "elements", 1, "coeffs", 0), junk=9007199254740992.0, delete=False)
 def test_mutated_scenes_either_parse_or_raise_scene_error(path, junk, delete):
     data = copy.deepcopy(minimal())
     node = data
@@ -204,15 +206,21 @@ def test_mutated_scenes_either_parse_or_raise_scene_error(path, junk, delete):
     try:
         scene = cd.parse_scene(data)
     except cd.SceneError as err:
-        assert err.path == "" or err.path.split(".")[0].split("[")[0] in {
-            "chain",
-            "input",
-            "solver",
-            "critical",
-            "name",
-        }
+        # the error names the mutated section, and the mutated element where it was one
+        assert err.path.split(".")[0].split("[")[0] == path[0], (err.path, path)
+        if path[:2] == ("chain", "elements") and len(path) > 2:
+            assert err.path.startswith(f"chain.elements[{path[2]}]") or "[" not in err.path, (err.path, path)
         assert "\n" not in str(err)
         return
-    # A mutation that still parses must still be a valid, bistable chain.
+    # A mutation that still parses must still be a valid, bistable chain, and written
+    # back it parses to the same chain.
     ext = scene.chain.extrema()
-    assert all(math.isfinite(float(x)) for x in np.asarray(ext.f_max))
+    for x in (ext.eps_max, ext.f_max, ext.eps_min, ext.f_min):
+        assert all(math.isfinite(float(v)) for v in np.asarray(x))
+    assert np.all(np.asarray(ext.eps_max) < np.asarray(ext.eps_min))
+    assert np.all(np.asarray(ext.f_min) < np.asarray(ext.f_max)) and np.all(np.asarray(ext.f_max) > 0)
+    damping = np.asarray(scene.chain.damping)
+    assert np.all(np.isfinite(damping)) and np.all(damping > 0)
+    again = cd.parse_scene(cd.scene_dict(scene)).chain.extrema()
+    np.testing.assert_allclose(np.asarray(again.eps_max), np.asarray(ext.eps_max), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(again.f_max), np.asarray(ext.f_max), rtol=1e-12)
