@@ -62,6 +62,8 @@ def _names() -> dict[int, str]:
     return {int(item._value): key for key, item in _items().items()}
 
 
+_NONFINITE = "the solve met non-finite values: the chain may have left the laws' working range"
+
 # Where diffrax's own message would send a user to the wrong knob, chaindiff's names it.
 _ADVICE = {
     "max_steps_reached": "the solver reached max_steps before the end; raise solver.max_steps or loosen rtol/atol",
@@ -70,8 +72,8 @@ _ADVICE = {
         "or an implicit solver's Newton iteration); loosen solver.event_tol or rtol/atol"
     ),
     "singular": "the implicit solver met a singular Jacobian",
-    "breakdown": "the solve met non-finite values: the chain may have left the laws' working range",
-    "nonfinite": "the solve met non-finite values: the chain may have left the laws' working range",
+    "breakdown": _NONFINITE,
+    "nonfinite": _NONFINITE,
 }
 
 

@@ -170,8 +170,13 @@ class Solver(eqx.Module):
 def _resolvable(tol):
     """`tol`, raised to 10 eps of the working float type (float32: 1.2e-6): tighter
     tolerances than the arithmetic resolves make steps fail or pass by rounding."""
-    eps = float(jnp.finfo(jnp.result_type(float)).eps)
-    return jnp.maximum(jnp.asarray(tol, jnp.result_type(float)), 10 * eps)
+    return jnp.maximum(jnp.asarray(tol, jnp.result_type(float)), resolution())
+
+
+def resolution() -> float:
+    """The tightest tolerance `_resolvable` lets through: 10 eps of the working float
+    type (a Python float, no JAX call)."""
+    return 10 * float(jnp.finfo(jnp.result_type(float)).eps)
 
 
 # Accuracy presets of the command line (`--accuracy`), chosen from the measured

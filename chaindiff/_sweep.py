@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 from tqdm.auto import tqdm
@@ -26,7 +25,7 @@ from ._results import code as result_code
 from ._results import codes, message
 from ._results import name as result_name
 from ._sharding import padded_size
-from ._solver import Solver
+from ._solver import Solver, resolution
 from ._stage import law_range_message
 from ._start import Handoff, next_state, stage_candidates, start_state, state_string
 from ._workers import Workers, run_tasks
@@ -198,7 +197,7 @@ def sweep(
         time=time_,
         ok=ok,
         result=[texts[c] for c in code.tolist()],
-        ambiguous=ok & (runner_up < AMBIGUITY * _resolved(solver.rtol)),
+        ambiguous=ok & (runner_up < AMBIGUITY * max(float(solver.rtol), resolution())),
         reason=reason,
         implicit=implicit,
     )
@@ -286,8 +285,3 @@ def default_chunk(state_size: int, count: int | None = None, speeds=None, worker
                 break
         size = min(size, -(-s.size // max(workers, 1)))
     return int(np.clip(size, 64, MAX_CHUNK))
-
-
-def _resolved(tol) -> float:
-    """`_solver._resolvable(tol)` in numpy (a JAX call costs 0.2 ms here)."""
-    return max(float(tol), 10 * float(jnp.finfo(jnp.result_type(float)).eps))
