@@ -41,7 +41,7 @@ from .._solver import Solver
 from . import _loop, _verify
 from ._loop import run, step
 from ._problem import DesignError, DesignProblem
-from ._report import Report, progress
+from ._report import Report, progress, target_minima
 from ._robust import MonteCarlo, monte_carlo, perturbed
 from ._spec import Constraints, DesignSpec, Robust, Target
 from ._state import DesignState, load, save
@@ -79,9 +79,7 @@ class DesignResult:
         where the target element wins. Evaluates one `step`'s report at `state` (the
         result itself is not changed)."""
         _, report = step(self.problem, self.state)
-        m = np.asarray(report.margins)
-        owner = np.asarray(self.problem.sample_target)
-        return [float(m[owner == k].min()) for k in range(len(self.problem.spec.targets))]
+        return [float(x) for x in target_minima(self.problem, report)]
 
     def to_dict(self, seconds: float | None = None) -> dict:
         """JSON-ready report (what `chaindiff design --json` prints, less the scene,

@@ -41,16 +41,23 @@ def record(state: DesignState, report: Report) -> dict:
     }
 
 
+def target_minima(problem: DesignProblem, report: Report) -> np.ndarray:
+    """Each target's smallest margin in `report` (over its sample rates and drawn
+    chains; dimensionless, positive where the target element wins), shape `(targets,)`."""
+    m = np.asarray(report.margins)
+    owner = np.asarray(problem.sample_target)
+    return np.array([m[owner == k].min() for k in range(len(problem.spec.targets))])
+
+
 def progress(problem: DesignProblem, state: DesignState, report: Report, seconds: float) -> str:
     """One line of progress: step, loss, worst target margin and targets met, and for
     whole-cycle goals the narrowest interval against the one asked."""
     parts = [f"step {state.steps_taken:4d}  loss {float(report.loss):.4e}"]
     spec = problem.spec
     if spec.targets:
-        m = np.asarray(report.margins)
-        owner = np.asarray(problem.sample_target)
-        met = sum(bool(np.all(m[owner == k] > 0)) for k in range(len(spec.targets)))
-        parts.append(f"worst margin {float(np.min(m)):+.2e}  targets met {met}/{len(spec.targets)}")
+        minima = target_minima(problem, report)
+        met = int(np.sum(minima > 0))
+        parts.append(f"worst margin {float(np.min(report.margins)):+.2e}  targets met {met}/{len(spec.targets)}")
     if problem.stages:
         narrow = float(report.narrowest)
         found = "?" if not np.isfinite(narrow) else f"{narrow:+.2f}"
