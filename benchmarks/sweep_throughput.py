@@ -11,12 +11,13 @@ better) accuracy. scipy is timed on a subset of rates (its per-rate cost does no
 depend on the batch); chaindiff's compile time is reported apart.
 
 chaindiff runs two ways, both on every core: in worker processes (`chaindiff.Workers`,
-one per core, each pinned to its core: the headline number), and in this process with
-one XLA host device per core (set here through XLA_FLAGS; --one-device for a single
-device). On a GPU (or any non-CPU default backend) there are no workers and the
-in-process path is the headline. scipy's loop uses one core, as a user's loop would.
+one per core, each pinned to its core: the headline number), and in this process, as
+`sweep` runs by default (one XLA device, its batches on one thread per core;
+--host-devices for one XLA host device per core instead, set through XLA_FLAGS). On a
+GPU (or any non-CPU default backend) there are no workers and the in-process path is
+the headline. scipy's loop uses one core, as a user's loop would.
 
-    python benchmarks/sweep_throughput.py [--quick] [--one-device]
+    python benchmarks/sweep_throughput.py [--quick] [--host-devices]
 
 Writes benchmarks/out/sweep_throughput.csv.
 """
@@ -31,8 +32,8 @@ import sys
 import time
 from pathlib import Path
 
-if __name__ == "__main__" and "--one-device" not in sys.argv:
-    # Both cores: one XLA host device per core, each running its share of the batch.
+if __name__ == "__main__" and "--host-devices" in sys.argv:
+    # one XLA host device per core, each running its share of every batch
     os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 
 import jax
@@ -153,5 +154,7 @@ def measure(quick, workers):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="N = 2, 4 and 1000 rates only")
-    parser.add_argument("--one-device", action="store_true", help="do not split sweeps over one XLA device per core")
+    parser.add_argument(
+        "--host-devices", action="store_true", help="split every batch over one XLA host device per core"
+    )
     main(parser.parse_args().quick)

@@ -27,6 +27,7 @@ from ._sharding import padded_size, sharded_map
 from ._solver import Solver
 from ._stage import UNBOUNDED, Crossing, first_crossing
 from ._stiffness import failed_as_stiff, fallback, first_choice
+from ._workers import run_tasks
 
 
 @program
@@ -184,16 +185,21 @@ def crossings_by_speed(
     size = padded_size(bucket(1))
     shared = None if batched else Members(chain, size, extrema)
     order = np.argsort(members[2], kind="stable")
-    taken, outs = [], []
+    taken = []
     for start in range(0, m, size):
         idx = order[start : start + size]
-        idx = np.concatenate([idx, np.full(size - idx.size, idx[-1])])  # padded with the last one
-        part = jax.tree.map(lambda x, idx=idx: x[idx], members)
-        group = Members(part[4], size, part[5], batched=True) if batched else shared
-        outs.append(solve_members(group, *part[:4], solver)[0])
-        taken.append(idx)
+        taken.append(np.concatenate([idx, np.full(size - idx.size, idx[-1])]))  # padded with the last one
+    parts = [jax.tree.map(lambda x, idx=idx: x[idx], members) for idx in taken]
+    outs = dict(run_tasks(None, _solve_part, (shared, solver), parts))  # batches side by side
     _, first = np.unique(np.concatenate(taken), return_index=True)  # each member's own row
-    return jax.tree.map(lambda *xs: np.concatenate(xs)[first], *outs)
+    return jax.tree.map(lambda *xs: np.concatenate(xs)[first], *[outs[k] for k in range(len(parts))])
+
+
+def _solve_part(shared: Members | None, solver: Solver, part: tuple) -> Crossing:
+    """`solve_members` of one batch of `crossings_by_speed` (its members' own chains
+    where `shared` is None)."""
+    group = shared if shared is not None else Members(part[4], len(part[2]), part[5], batched=True)
+    return solve_members(group, *part[:4], solver)[0]
 
 
 def bucket(size: int, least: int = 64) -> int:

@@ -210,6 +210,17 @@ def _check_trilinear(law: Trilinear) -> None:
         raise LawError("trilinear law: k1 must be positive")
 
 
+def horner(coeffs: Float[Array, " d"], x: Float[Array, "*shape"]) -> Float[Array, "*shape"]:
+    """sum_k coeffs[k] x^k (coefficients ascending) by Horner's rule, written out: the
+    same arithmetic as `jnp.polyval` for finite x, without its scan, which costs a
+    vmapped sweep 20 ns of a 63 ns evaluation of 16 cubic laws (docs/development.md,
+    "Horner's rule written out")."""
+    acc = coeffs[-1] * jnp.ones_like(x)
+    for k in range(coeffs.shape[-1] - 2, -1, -1):
+        acc = acc * x + coeffs[k]
+    return acc
+
+
 class Polynomial(AbstractLaw):
     """F(eps) = sum_k coeffs[k] eps^k, coefficients ascending (numpy.polynomial order).
 
@@ -244,15 +255,15 @@ class Polynomial(AbstractLaw):
         return self.coeffs.shape[-1] - 1
 
     def force(self, eps):
-        return jnp.polyval(self.coeffs[::-1], jnp.asarray(eps))
+        return horner(self.coeffs, jnp.asarray(eps))
 
     def stiffness(self, eps):
         k = jnp.arange(1, self.coeffs.shape[-1], dtype=self.coeffs.dtype)
-        return jnp.polyval((k * self.coeffs[1:])[::-1], jnp.asarray(eps))
+        return horner(k * self.coeffs[1:], jnp.asarray(eps))
 
     def curvature(self, eps):
         k = jnp.arange(2, self.coeffs.shape[-1], dtype=self.coeffs.dtype)
-        return jnp.polyval((k * (k - 1) * self.coeffs[2:])[::-1], jnp.asarray(eps))
+        return horner(k * (k - 1) * self.coeffs[2:], jnp.asarray(eps))
 
     @eqx.filter_jit
     def extrema(self):

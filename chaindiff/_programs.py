@@ -29,6 +29,7 @@ import functools
 import gc
 import hashlib
 import pickle
+import threading
 from pathlib import Path
 
 import equinox as eqx
@@ -111,10 +112,13 @@ def program(fn):
     options only at the top level)."""
     loaded: dict = {}  # (structure, static values, avals) -> a callable of the flat arrays
     nested = eqx.filter_jit(fn)
+    lock = threading.Lock()  # batches run in threads (`_workers.run_tasks`): load or make once
 
     def jitted(*args, **kwargs):
         if call.jitted is None:
-            call.jitted = _jit(fn)
+            with lock:
+                if call.jitted is None:
+                    call.jitted = _jit(fn)
         return call.jitted(*args, **kwargs)
 
     @functools.wraps(fn)
@@ -137,8 +141,11 @@ def program(fn):
             return jitted(*args)
         entry = loaded.get(memo)
         if entry is None:
-            entry = _load_or_export(fn, folder, treedef, static, leaves, avals, statics, device)
-            loaded[memo] = entry
+            with lock:
+                entry = loaded.get(memo)
+                if entry is None:
+                    entry = _load_or_export(fn, folder, treedef, static, leaves, avals, statics, device)
+                    loaded[memo] = entry
         if entry is _FALLBACK:
             return jitted(*args)
         compiled, out_tree = entry

@@ -28,7 +28,7 @@ from ._sharding import padded_size
 from ._solver import Solver, resolution
 from ._stage import law_range_message
 from ._start import Handoff, next_state, stage_candidates, start_state, state_string
-from ._workers import Workers, run_tasks
+from ._workers import Workers, in_process_threads, run_tasks
 
 # A crossing is a near tie when the runner-up's normalised distance to its threshold
 # is below AMBIGUITY x rtol. The distances' error is far smaller (critical rates come
@@ -133,8 +133,9 @@ def sweep(
       one compilation serves all.
     - `progress`: a progress bar on stderr (default: when there is more than one chunk).
     - `workers`: a `Workers` pool: each chunk runs in a worker process pinned to one
-      core (2-2.3 times the throughput of two host devices in one process on 2 CPU
-      cores; `_workers`). Default: in this process, split over its devices.
+      core (`_workers`). Default: in this process, the chunks side by side on a thread
+      per core (`_workers.run_tasks`; as fast as the workers on the 2-core CPU), or
+      each split over the process's devices where it has several.
 
     Failed members are masked (`ok` False, `element` 0) and never classified.
     """
@@ -153,7 +154,7 @@ def sweep(
     # length share their compilations. Workers have one device each; in process a
     # batch is split over every device.
     if chunk is None:
-        count = 1 if workers is None else workers.count
+        count = in_process_threads() if workers is None else workers.count
         size = bucket(min(default_chunk(chain.state_size, speeds.size, speeds, count), speeds.size))
     else:
         size = min(chunk, speeds.size)

@@ -11,6 +11,12 @@ process with two host devices 2200-2800 rates/s, one process pinned to one core
     with Workers() as workers:                  # one process per available core
         result = sweep(chain, rates, workers=workers)
 
+In one process, `run_tasks` runs the same tasks on a thread per core instead (a
+compiled call releases the GIL): on the 2-core CPU the baseline sweep of
+benchmarks/sweep_baseline.py then takes as long in process as in two workers (both
+bound by one core's batch), and a pool pays off where the Python around the solves is
+a large share (an atlas's plans) or for isolation.
+
 Every batch of a sweep is one task, handed to whichever worker is free, slowest
 (lowest |v|) first; in an atlas, the contractions after each extension order are one
 task (`atlas(..., workers=...)`). A worker compiles each batch shape once and keeps it for the
@@ -32,7 +38,8 @@ import multiprocessing
 import os
 import pickle
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+import threading
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
 from ._errors import ChainDiffError
@@ -171,13 +178,58 @@ def _cache_on() -> bool:
 
 
 def run_tasks(workers: Workers | None, fn, shared: tuple, items):
-    """Yield `(k, fn(*shared, items[k]))` for every item: in `workers` as the tasks
-    finish, or one by one in this process where `workers` is None."""
+    """Yield `(k, fn(*shared, items[k]))` for every item as the tasks finish: in
+    `workers`, or where `workers` is None in this process, on `in_process_threads()`
+    threads (a compiled call releases the GIL, so the tasks' solves run side by side)."""
     if workers is not None:
         yield from workers.run(fn, shared, items)
-    else:
+        return
+    items = list(items)
+    threads = min(in_process_threads(), len(items))
+    if threads <= 1:
         for k, item in enumerate(items):
             yield k, fn(*shared, item)
+        return
+    futures = {_thread_pool(threads).submit(fn, *shared, item): k for k, item in enumerate(items)}
+    try:
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield futures[future], future.result()
+    finally:
+        for future in futures:
+            future.cancel()
+
+
+def in_process_threads() -> int:
+    """Threads that run a call's tasks in this process: one per available core on the
+    CPU with one device (several devices already split each batch between them), else
+    one. On the 2-core CPU machine two batches of the baseline sweep (benchmarks/
+    sweep_baseline.py) take 10 ms side by side against 26 ms one after the other
+    (docs/development.md, "Batches side by side")."""
+    import jax
+
+    if getattr(_HERE, "in_pool", False):  # a task's own tasks run in its thread (no deadlock)
+        return 1
+    if jax.default_backend() != "cpu" or jax.device_count() > 1:
+        return 1
+    return len(available_cores())
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_HERE = threading.local()
+
+
+def _thread_pool(threads: int) -> ThreadPoolExecutor:
+    """A pool of `threads` threads, made once and kept for the process."""
+    if threads not in _POOLS:
+        _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="chaindiff", initializer=_in_pool)
+    return _POOLS[threads]
+
+
+def _in_pool() -> None:
+    _HERE.in_pool = True
 
 
 def _start_worker(slots, x64: bool, cache: bool = False, started=None) -> None:

@@ -52,6 +52,40 @@ def test_worker_atlas_equals_the_in_process_atlas(workers):
     assert json.dumps(there) == json.dumps(here)  # every interval, rate and reason
 
 
+def test_in_process_batches_side_by_side_equal_one_after_the_other(quintic_pair, monkeypatch):
+    # In process, a sweep's batches run on a thread per core (`run_tasks`): the same
+    # results as one by one in one thread, to the last bit (the same compiled solve of
+    # the same batches), whatever order the threads finish in.
+    import chaindiff._workers as w
+
+    assert w.in_process_threads() == len(w.available_cores())
+    rates = np.geomspace(5.0, 100.0, 41)
+    side_by_side = cd.sweep(quintic_pair, rates, "contract", chunk=8, progress=False)
+    monkeypatch.setattr(w, "in_process_threads", lambda: 1)
+    in_turn = cd.sweep(quintic_pair, rates, "contract", chunk=8, progress=False)
+    assert json.dumps(side_by_side.to_dict()) == json.dumps(in_turn.to_dict())
+
+
+def test_tasks_that_hand_out_tasks_do_not_wait_on_themselves():
+    # A task running on the pool's threads that calls run_tasks again (a sweep inside
+    # an atlas task) runs its own tasks in its thread: with every pool thread waiting
+    # on tasks queued behind it, it would never finish.
+    import threading
+
+    from chaindiff._workers import run_tasks
+
+    def task(scale, x):
+        inner = dict(run_tasks(None, lambda s, y: s * y, (scale,), [x, x + 1]))
+        return inner[0] + inner[1]
+
+    out = {}
+    thread = threading.Thread(target=lambda: out.update(run_tasks(None, task, (2.0,), list(range(6)))), daemon=True)
+    thread.start()
+    thread.join(timeout=60)
+    assert not thread.is_alive(), "nested run_tasks did not finish"
+    assert out == {k: 2.0 * (2 * k + 1) for k in range(6)}
+
+
 def test_a_closed_pool_or_no_workers_is_refused(quintic_pair):
     with pytest.raises(cd.ChainDiffError, match="at least 1"):
         cd.Workers(0)
