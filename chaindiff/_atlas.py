@@ -4,8 +4,10 @@ which complete cycles one motor can drive, and with which rate intervals.
 Plans share prefixes: the handoff after "3, 2" is the same whatever comes next, so the
 orders are explored as a tree, one winning-interval computation per node (one sweep
 plus a bisection per change of winner). Each complete cycle found this way is then
-replayed (`simulate` under its schedule alone) and counted only if the replay visits
-its states: the count is exact because every counted cycle was proved by replay.
+replayed (its schedule alone, from rest) and counted only if the replay visits its
+states: the count is exact because every counted cycle was proved by replay. The
+cycles after one extension order are replayed together (`_plan.verify_all`, batched
+replays that keep the states visited, not the time responses).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from tqdm.auto import tqdm
 
 from ._chain import Chain
 from ._direction import Direction
-from ._plan import Plan, PlanError, Stage, StageRunner, verify
+from ._plan import Plan, PlanError, Stage, StageRunner, verify_all
 from ._schedule import DEFAULT_MOTOR
 from ._solver import Solver
 from ._stage import CONTRACT, EXTEND
@@ -175,17 +177,17 @@ def _contract_cycles(chain: Chain, motor, solver: Solver, reached) -> list[Cycle
     runner = StageRunner(chain, motor, solver)
     n = chain.n
     contractions = _explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
+    found = [order for order, result in contractions.items() if not isinstance(result, str)]
+    replays = dict(zip(found, verify_all(chain, [ext_stages + contractions[o][0] for o in found], solver)))
     cycles = []
     for con_order, con_result in contractions.items():
-        if isinstance(con_result, str):
+        replay = replays.get(con_order)
+        if replay is None:
             cycles.append(Cycle(ext_order, con_order, False, con_result))
-            continue
-        try:
-            plan = verify(chain, ext_stages + con_result[0], solver)
-        except PlanError as err:
-            cycles.append(Cycle(ext_order, con_order, False, str(err)))
+        elif isinstance(replay, PlanError):
+            cycles.append(Cycle(ext_order, con_order, False, str(replay)))
         else:
-            cycles.append(Cycle(ext_order, con_order, True, plan=plan))
+            cycles.append(Cycle(ext_order, con_order, True, plan=replay))
     return cycles
 
 

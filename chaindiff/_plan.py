@@ -24,9 +24,10 @@ from ._critical import critical_rates
 from ._direction import Direction
 from ._errors import ChainDiffError
 from ._programs import program
+from ._replay import replay_states
 from ._results import RESULTS, message
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
-from ._simulate import Simulation, ramp_term, simulate
+from ._simulate import Simulation, binary_states, ramp_term, simulate
 from ._solve import solve_until
 from ._solver import Solver
 from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard, stage_result
@@ -57,12 +58,13 @@ class Stage:
 @dataclass(frozen=True)
 class Plan:
     """A verified plan: the schedule, the binary states it visits, its stages, and
-    the replay that proves it."""
+    the replay that proves it (None for an atlas's cycles, which are replayed in
+    batches that keep only the states visited: `verify_all`)."""
 
     schedule: Schedule
     states: list[str]
     stages: list[Stage]
-    replay: Simulation
+    replay: Simulation | None
     verified: bool = True
 
     @property
@@ -275,13 +277,41 @@ def verify(chain: Chain, stages: list[Stage], solver: Solver, ramp: float = 0.0)
     binary states visited."""
     schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages), ramp)
     wanted = [stages[0].state] + [s.next_state for s in stages]
-    # Hold (v = 0) for a while after the last switch, so that the last snap, which
-    # the schedule ends on, completes in the replay too.
-    settle = 20 * chain.relaxation_time()
-    replay = simulate(chain, schedule, initial=np.zeros(chain.n), duration=schedule.end + settle, solver=solver)
+    replay = simulate(chain, schedule, initial=np.zeros(chain.n), duration=schedule.end + _settle(chain), solver=solver)
     if replay.binary_states != wanted:
-        raise PlanError(
-            f"the schedule does not replay: it visits {' -> '.join(replay.binary_states)} "
-            f"instead of {' -> '.join(wanted)}"
-        )
+        raise _not_replayed(replay.binary_states, wanted)
     return Plan(schedule, wanted, stages, replay)
+
+
+def verify_all(chain: Chain, plans: list[list[Stage]], solver: Solver) -> list[Plan | PlanError]:
+    """`verify` of many plans' stages (no motor ramp), replayed together
+    (`_replay.replay_states`): a `Plan` for each that replays, whose `replay` is None
+    (the batched replay keeps the states visited, not the time response), or the
+    `PlanError` that `verify` would raise. A plan the batched replay cannot answer is
+    replayed by `verify`."""
+    schedules = [Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages)) for stages in plans]
+    settle = _settle(chain)
+    visited = replay_states(chain, schedules, [s.end + settle for s in schedules], solver)
+    out: list[Plan | PlanError] = []
+    for stages, schedule, states in zip(plans, schedules, visited):
+        wanted = [stages[0].state] + [s.next_state for s in stages]
+        if states is None:
+            try:
+                out.append(verify(chain, stages, solver))
+            except PlanError as err:
+                out.append(err)
+        elif binary_states(states) != wanted:
+            out.append(_not_replayed(binary_states(states), wanted))
+        else:
+            out.append(Plan(schedule, wanted, stages, None))
+    return out
+
+
+def _settle(chain: Chain) -> float:
+    """How long (s) a replay holds v = 0 after the last switch, so that the last snap,
+    which the schedule ends on, completes in the replay too."""
+    return 20 * chain.relaxation_time()
+
+
+def _not_replayed(visited: list[str], wanted: list[str]) -> PlanError:
+    return PlanError(f"the schedule does not replay: it visits {' -> '.join(visited)} instead of {' -> '.join(wanted)}")

@@ -81,6 +81,15 @@ def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ra
     return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, result
 
 
+def binary_states(states: list[str]) -> list[str]:
+    """The states of `states` that have no element in "s", consecutive repeats merged."""
+    out: list[str] = []
+    for s in states:
+        if "s" not in s and (not out or out[-1] != s):
+            out.append(s)
+    return out
+
+
 @dataclass(frozen=True)
 class Transition:
     """A phase change: `element` (1-based) went from phase `before` to `after` at
@@ -124,11 +133,7 @@ class Simulation:
     @property
     def binary_states(self) -> list[str]:
         """The visited states that have no element in "s", consecutive repeats merged."""
-        out: list[str] = []
-        for s in self.states:
-            if "s" not in s and (not out or out[-1] != s):
-                out.append(s)
-        return out
+        return binary_states(self.states)
 
     def to_dict(self) -> dict:
         """JSON-ready summary (what `chaindiff simulate --json` prints, less the scene
