@@ -19,12 +19,12 @@ from math import factorial
 from tqdm.auto import tqdm
 
 from ._chain import Chain
-from ._direction import Direction
 from ._plan import Plan, PlanError, Stage, StageRunner, verify_all
 from ._schedule import DEFAULT_MOTOR
 from ._solver import Solver
 from ._stage import CONTRACT, EXTEND
 from ._start import Handoff
+from ._tree import explore
 from ._workers import Workers, run_tasks
 
 
@@ -145,7 +145,7 @@ def atlas(
     runner = StageRunner(chain, motor, solver)
     n = chain.n
     start = Handoff(chain.rest_state(), [0] * n)
-    extensions = _explore(runner, start, 0.0, EXTEND, tuple(range(1, n + 1)))
+    extensions = explore(runner, start, 0.0, EXTEND, tuple(range(1, n + 1)))
     contract_orders = list(itertools.permutations(range(1, n + 1)))
     cycles: list[Cycle] = []
     reached = []
@@ -176,7 +176,7 @@ def _contract_cycles(chain: Chain, motor, solver: Solver, reached) -> list[Cycle
     ext_order, ext_stages, handoff = reached
     runner = StageRunner(chain, motor, solver)
     n = chain.n
-    contractions = _explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
+    contractions = explore(runner, handoff, ext_stages[-1].t_end, CONTRACT, tuple(range(1, n + 1)))
     found = [order for order, result in contractions.items() if not isinstance(result, str)]
     replays = dict(zip(found, verify_all(chain, [ext_stages + contractions[o][0] for o in found], solver)))
     cycles = []
@@ -189,36 +189,6 @@ def _contract_cycles(chain: Chain, motor, solver: Solver, reached) -> list[Cycle
         else:
             cycles.append(Cycle(ext_order, con_order, True, plan=replay))
     return cycles
-
-
-def _explore(runner: StageRunner, start: Handoff, t0: float, direction: int, remaining: tuple[int, ...]):
-    """Every order of `remaining` from `start`: order -> (stages, end handoff), or
-    order -> reason (str) naming the first stage that fails."""
-    out: dict[tuple[int, ...], object] = {}
-
-    def walk(start, t, left, prefix, stages):
-        if not left:
-            out[prefix] = (stages, start)
-            return
-        options = runner.options(start, direction)
-        for element in left:
-            rest = tuple(e for e in left if e != element)
-            interval, reason = options[element]
-            if interval is None:
-                why = f"stage {len(stages) + 1 if direction == EXTEND else runner.chain.n + len(stages) + 1} ({Direction(direction)}, element {element}): {reason}"
-                for tail in itertools.permutations(rest):
-                    out[prefix + (element,) + tail] = why
-                continue
-            try:
-                nxt, stage = runner.run(start, t, element, direction, interval)
-            except PlanError as err:
-                for tail in itertools.permutations(rest):
-                    out[prefix + (element,) + tail] = str(err)
-                continue
-            walk(nxt, stage.t_end, rest, prefix + (element,), stages + [stage])
-
-    walk(start, t0, remaining, (), [])
-    return out
 
 
 def edge_label(intervals: list[tuple[float, float]]) -> tuple[float, float] | None:

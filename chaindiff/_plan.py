@@ -25,7 +25,8 @@ from ._direction import Direction
 from ._errors import ChainDiffError
 from ._programs import program
 from ._replay import replay_states
-from ._results import RESULTS, message
+from ._results import message
+from ._results import name as result_name
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, binary_states, ramp_term, simulate
 from ._solve import solve_until
@@ -96,6 +97,9 @@ class Plan:
 # far below what a motor could resolve.
 ENTERED = 1e-3
 
+# Rates swept to bracket a stage's changes of winner over the motor range (`options`).
+SWEPT = 24
+
 
 @program
 def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, ramp=None, adjoint=None):
@@ -164,22 +168,31 @@ class StageRunner:
         phases = np.asarray(start.phases)
         state = state_string(phases)
         mask = stage_candidates(phases, direction)
-        want = "0" if direction == EXTEND else "1"
-        out = {
-            j + 1: (None, f"element {j + 1} is in phase {state[j]} in state {state}, not {want}")
-            for j in range(phases.size)
-            if not mask[j]
-        }
+        out = self.not_candidates(state, mask, direction)
         if mask.sum() == 1:
             out[int(np.flatnonzero(mask)[0]) + 1] = (self.motor, "")
             return out
-        result = critical_rates(self.chain, direction, start, rates=self.motor, solver=self.solver, count=24)
+        result = critical_rates(self.chain, direction, start, rates=self.motor, solver=self.solver, count=SWEPT)
+        return {**out, **self.winning(state, mask, result.intervals)}
+
+    def not_candidates(self, state: str, mask, direction: int) -> dict[int, tuple[None, str]]:
+        """`options` of the elements outside the candidates `mask` from `state`: why not."""
+        want = "0" if direction == EXTEND else "1"
+        return {
+            j + 1: (None, f"element {j + 1} is in phase {state[j]} in state {state}, not {want}")
+            for j in range(len(mask))
+            if not mask[j]
+        }
+
+    def winning(self, state: str, mask, intervals) -> dict[int, tuple[tuple[float, float] | None, str]]:
+        """`options` of the candidates `mask` from `state`, given the stage's winning
+        `intervals` over the motor range (`CriticalRates.intervals`)."""
+        out = {}
         winners = ", ".join(
-            f"element {iv.element} for |v| in [{abs(iv.rates[0]):.4g}, {abs(iv.rates[1]):.4g}]"
-            for iv in result.intervals
+            f"element {iv.element} for |v| in [{abs(iv.rates[0]):.4g}, {abs(iv.rates[1]):.4g}]" for iv in intervals
         )
         for j in np.flatnonzero(mask):
-            interval = _widest(result.intervals, j + 1, self.motor)
+            interval = _widest(intervals, j + 1, self.motor)
             reason = (
                 ""
                 if interval
@@ -204,11 +217,17 @@ class StageRunner:
             ),
             self.solver,
         )
+        return self.handoff(start, t0, element, direction, interval, rate, (t, y, ok, result))
+
+    def handoff(self, start: Handoff, t0: float, element: int, direction: int, interval, rate: float, solved):
+        """`run`'s outcome from its stage solve `solved` = `complete_stage`'s `(t, y, ok,
+        result)` at `rate`: the handoff and the stage, or the `PlanError`."""
+        t, y, ok, result = solved
         state = state_string(start.phases)
         if not bool(ok):
             why = (
                 law_range_message(self.chain, np.asarray(self.chain.phase_coordinates(y)), rate, float(t))
-                if result == RESULTS.law_range_left
+                if result_name(result) == "law_range_left"
                 else message(result)
             )
             raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")

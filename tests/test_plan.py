@@ -1,6 +1,7 @@
 """Cycle plans and the atlas: every plan is proved by replay; unreachable orders say
 which stage fails and why; the atlas counts only replayed cycles."""
 
+import itertools
 from math import factorial
 from pathlib import Path
 
@@ -100,3 +101,86 @@ def test_atlas_with_a_narrow_motor_counts_fewer_cycles(three):
     assert 0 < doc["cycles_achievable"] < 36
     failed = [c for c in result.cycles if not c.verified]
     assert all("never snaps first" in c.reason or "replay" in c.reason or "changed phase" in c.reason for c in failed)
+
+
+def node_by_node_atlas(chain, motor):
+    """The atlas as it was computed before the levels were batched (the reference): a
+    depth-first walk, one winning-interval search (`StageRunner.options`) and one stage
+    solve (`StageRunner.run`) per node, and every cycle found replayed on its own by
+    `simulate` (`verify`). {(extend, contract): stages or the reason it fails}."""
+    from chaindiff._plan import StageRunner, verify
+    from chaindiff._stage import CONTRACT, EXTEND
+    from chaindiff._start import Handoff
+
+    runner, n = StageRunner(chain, motor), chain.n
+
+    def walk(start, t, left, direction, prefix=(), stages=()):
+        if not left:
+            return {prefix: (list(stages), start)}
+        out, options = {}, runner.options(start, direction)
+        for element in left:
+            rest = tuple(e for e in left if e != element)
+            interval, reason = options[element]
+            try:
+                if interval is None:
+                    number = len(stages) + 1 + (0 if direction == EXTEND else n)
+                    raise cd.PlanError(f"stage {number} ({cd.Direction(direction)}, element {element}): {reason}")
+                nxt, stage = runner.run(start, t, element, direction, interval)
+            except cd.PlanError as err:
+                out.update({prefix + (element,) + tail: str(err) for tail in itertools.permutations(rest)})
+                continue
+            out.update(walk(nxt, stage.t_end, rest, direction, prefix + (element,), stages + (stage,)))
+        return out
+
+    cycles = {}
+    for extend, found in walk(Handoff(chain.rest_state(), [0] * n), 0.0, tuple(range(1, n + 1)), EXTEND).items():
+        if isinstance(found, str):
+            cycles.update({(extend, c): found for c in itertools.permutations(range(1, n + 1))})
+            continue
+        stages, handoff = found
+        for contract, more in walk(handoff, stages[-1].t_end, tuple(range(1, n + 1)), CONTRACT).items():
+            try:
+                cycles[extend, contract] = (
+                    more if isinstance(more, str) else verify(chain, stages + more[0], cd.Solver()).stages
+                )
+            except cd.PlanError as err:
+                cycles[extend, contract] = str(err)
+    return cycles
+
+
+@pytest.mark.parametrize("motor", [(1.0, 100.0), (1.0, 8.0)])
+def test_the_atlas_a_level_at_a_time_equals_the_atlas_node_by_node(three, motor):
+    """The atlas's trees explored a level at a time, and its cycles replayed in batches
+    (`_tree`, `_replay`), against the walk node by node with one replay per cycle: the
+    same cycles achievable, each stage with the same element and, to 1e-9 relative, the
+    same rates (the batches vectorise the same arithmetic differently: stage end times
+    come out 1e-13 to 1e-10 s apart, within the event location's tolerance; measured
+    up to 1e-12 here and 5.6e-10 on configs/four_element.yaml, against critical rates
+    accurate to about 1e-8, docs/accuracy.md), and the failed cycles with the same
+    reasons, word for word (their numbers are printed to 4 digits)."""
+    reference = node_by_node_atlas(three, motor)
+    atlas = cd.atlas(three, motor=motor)
+    assert len(atlas.cycles) == len(reference) == 36
+    for cycle in atlas.cycles:
+        want = reference[cycle.extend, cycle.contract]
+        assert cycle.verified == (not isinstance(want, str))
+        if not cycle.verified:
+            assert cycle.reason == want
+            continue
+        assert [s.element for s in cycle.plan.stages] == [s.element for s in want]
+        got = np.array([[*s.rates, s.rate] for s in cycle.plan.stages])
+        np.testing.assert_allclose(got, np.array([[*s.rates, s.rate] for s in want]), rtol=1e-9)
+    assert 0 < len(atlas.achievable) <= 36
+
+
+@pytest.mark.slow  # 80 s on 2 cores: the node-by-node walk of 576 cycles
+def test_the_four_element_atlas_a_level_at_a_time_equals_the_atlas_node_by_node():
+    four = cd.load_scene(CONFIGS / "four_element.yaml").chain
+    reference = node_by_node_atlas(four, (1.0, 100.0))
+    atlas = cd.atlas(four)
+    assert sum(not isinstance(v, str) for v in reference.values()) == len(atlas.achievable) == 576
+    for cycle in atlas.achievable:
+        want = reference[cycle.extend, cycle.contract]
+        assert [s.element for s in cycle.plan.stages] == [s.element for s in want]
+        got = np.array([[*s.rates, s.rate] for s in cycle.plan.stages])
+        np.testing.assert_allclose(got, np.array([[*s.rates, s.rate] for s in want]), rtol=1e-9)

@@ -1,0 +1,227 @@
+"""The atlas's trees of orders, explored a level at a time.
+
+The orders of a stage sequence form a tree: the handoff after "3, 2" is the same
+whatever comes next, so each node needs one winning-interval computation (which
+element wins from its handoff at which rates, `StageRunner.options`) and one stage
+solve per child (`StageRunner.run`). Node by node that is some ten compiled calls a
+node: 25 000 nodes for the contraction trees of a five-element chain. `explore` takes
+every node of one depth together: one sweep of all their bracketing rates, one Newton
+batch of all their changes of winner, one check of all the roots, one batch of all
+their children's stage solves (`_batch.solve_members`, `_critical.critical_speeds`,
+a vmapped `_plan.complete_stage`). A node whose search needs more than that (a bracket
+hiding a third winner, a failed solve) is searched on its own by `options` or `run`,
+which say why where it fails.
+
+Units: mm, s, mm/s.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import numpy as np
+
+from ._batch import Members, solve_members
+from ._critical import Interval, critical_speeds, sweep_speeds
+from ._direction import Direction
+from ._plan import SWEPT, PlanError, StageRunner, choose_rate, complete_stage
+from ._programs import program
+from ._results import codes
+from ._stage import EXTEND
+from ._start import Handoff, next_state, stage_candidates, state_string
+from ._stiffness import failed_as_stiff, fallback, first_choice
+from ._workers import run_tasks
+
+BATCH = 64  # members per compiled call: the sweeps' smallest batch shape (`bucket`)
+
+
+def explore(runner: StageRunner, start: Handoff, t0: float, direction: int, remaining: tuple[int, ...]):
+    """Every order of `remaining` from `start` (at time `t0`, s): order -> (stages, end
+    handoff), or order -> the reason (str) naming the first stage that fails; in the
+    order of a depth-first walk, as `_atlas` expects."""
+    out: dict[tuple[int, ...], object] = {}
+    frontier = [(start, t0, remaining, (), [])]
+    while frontier:
+        inner = []
+        for node in frontier:
+            if node[2]:
+                inner.append(node)
+            else:
+                out[node[3]] = (node[4], node[0])
+        options = options_of(runner, [node[0] for node in inner], direction)
+        wanted = []
+        for (node_start, t, left, prefix, stages), opts in zip(inner, options):
+            for element in left:
+                rest = tuple(e for e in left if e != element)
+                interval, reason = opts[element]
+                if interval is None:
+                    n = runner.chain.n
+                    number = len(stages) + 1 if direction == EXTEND else n + len(stages) + 1
+                    why = f"stage {number} ({Direction(direction)}, element {element}): {reason}"
+                    for tail in itertools.permutations(rest):
+                        out[prefix + (element,) + tail] = why
+                    continue
+                wanted.append((node_start, t, element, interval, rest, prefix, stages))
+        done = runs_of(runner, [(w[0], w[1], w[2], w[3]) for w in wanted], direction)
+        frontier = []
+        for (_, _, element, _, rest, prefix, stages), result in zip(wanted, done):
+            if isinstance(result, PlanError):
+                for tail in itertools.permutations(rest):
+                    out[prefix + (element,) + tail] = str(result)
+                continue
+            nxt, stage = result
+            frontier.append((nxt, stage.t_end, rest, prefix + (element,), stages + [stage]))
+    return dict(sorted(out.items()))
+
+
+def options_of(runner: StageRunner, starts: list[Handoff], direction: int) -> list[dict]:
+    """`runner.options(start, direction)` of every start, the critical-rate searches of
+    all of them together (`_winning_intervals`)."""
+    out: list[dict | None] = [None] * len(starts)
+    searched = []
+    for k, start in enumerate(starts):
+        if stage_candidates(np.asarray(start.phases), direction).sum() == 1:
+            out[k] = runner.options(start, direction)  # no search: one candidate
+        else:
+            searched.append(k)
+    intervals = _winning_intervals(runner, [starts[k] for k in searched], direction)
+    for k, found in zip(searched, intervals):
+        if found is None:  # searched on its own (it says why where it fails)
+            out[k] = runner.options(starts[k], direction)
+            continue
+        phases = np.asarray(starts[k].phases)
+        state, mask = state_string(phases), stage_candidates(phases, direction)
+        out[k] = {**runner.not_candidates(state, mask, direction), **runner.winning(state, mask, found)}
+    return out
+
+
+def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: int) -> list[list | None]:
+    """`critical_rates(chain, direction, start, rates=motor, count=SWEPT).intervals` of
+    every start, or None where its search needs more than one round (a bracket that
+    hides a third winner, a failed solve or root)."""
+    if not starts:
+        return []
+    chain, solver, d = runner.chain, runner.solver, direction
+    lo, hi = runner.motor
+    speeds = sweep_speeds(chain, lo, hi, SWEPT)
+    y0 = np.stack([np.asarray(s.y) for s in starts])
+    masks = np.stack([stage_candidates(np.asarray(s.phases), d) for s in starts])
+    k = len(starts)
+    node = np.repeat(np.arange(k), speeds.size)
+    winner, ok, implicit = _crossings(chain, y0[node], masks[node], np.tile(speeds, k), d, solver)
+    element = (winner + 1).reshape(k, speeds.size)
+    good = ok.reshape(k, speeds.size).all(axis=1)
+    stiff_at = implicit.reshape(k, speeds.size)
+    # every change of winner between neighbouring swept rates, of every start
+    rows, cols = np.nonzero(element[:, 1:] != element[:, :-1])
+    keep = good[rows]
+    rows, cols = rows[keep], cols[keep]
+    a, b = element[rows, cols] - 1, element[rows, cols + 1] - 1
+    pair = np.zeros((rows.size, chain.n), bool)
+    pair[np.arange(rows.size), a] = pair[np.arange(rows.size), b] = True
+    stiff = stiff_at[rows, cols] if fallback(solver) is not None else np.zeros(rows.size, bool)
+    found = np.full(rows.size, np.nan)
+    for group, chosen in ((~stiff, solver), (stiff, fallback(solver))):
+        if group.any():
+            found[group], _ = critical_speeds(
+                chain, y0[rows[group]], pair[group], a[group], np.full(group.sum(), d),
+                speeds[cols[group]], speeds[cols[group] + 1], solver=chosen,
+            )  # fmt: skip
+    # each root checked as `critical_rates` does: the winners just below and above it
+    finite = np.isfinite(found)
+    probe = np.where(finite, found, speeds[cols])
+    both = np.concatenate([rows, rows])
+    check, check_ok, _ = _crossings(
+        chain, y0[both], masks[both], np.concatenate([probe * (1 - 1e-6), probe * (1 + 1e-6)]), d, solver
+    )
+    below, above = check[: rows.size] + 1, check[rows.size :] + 1
+    sound = finite & check_ok[: rows.size] & check_ok[rows.size :] & (below == a + 1) & (above == b + 1)
+    out: list[list | None] = []
+    for i in range(k):
+        mine = rows == i
+        if not good[i] or not sound[mine].all():
+            out.append(None)
+            continue
+        order = np.argsort(found[mine])
+        roots, ends = found[mine][order], b[mine][order] + 1
+        winners = [int(element[i, 0])] + [int(e) for e in ends]
+        edges = [d * lo if lo else 0.0] + [d * float(r) for r in roots] + [d * hi]
+        state = state_string(np.asarray(starts[i].phases))
+        out.append(
+            [
+                Interval((edges[j], edges[j + 1]), winners[j], next_state(state, winners[j] - 1, d))
+                for j in range(len(winners))
+            ]
+        )
+    return out
+
+
+def _crossings(chain, y0, mask, speeds, direction: int, solver):
+    """Winner (0-based), ok and whether solved implicitly, numpy `(m,)`, of the stages
+    from `y0[k]` over `mask[k]` at `speeds[k]`, in batches of `BATCH` side by side."""
+    m = speeds.size
+    members = Members(chain, BATCH)
+    parts = []
+    for first in range(0, m, BATCH):
+        idx = np.arange(first, min(first + BATCH, m))
+        pad = np.concatenate([idx, np.full(BATCH - idx.size, idx[-1])])
+        parts.append((y0[pad], mask[pad], speeds[pad]))
+    done = dict(run_tasks(None, _crossings_part, (members, direction, solver), parts))
+    winner, ok, implicit = (
+        np.concatenate([done[j][q][: min(BATCH, m - j * BATCH)] for j in range(len(parts))]) for q in range(3)
+    )
+    return winner, ok, implicit
+
+
+def _crossings_part(members: Members, direction: int, solver, part):
+    y0, mask, speeds = part
+    crossing, implicit = solve_members(members, y0, mask, speeds, np.full(speeds.size, direction), solver)
+    return crossing.winner, crossing.ok, implicit
+
+
+def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]], direction: int) -> list:
+    """`runner.run(start, t0, element, direction, interval)` of every `(start, t0,
+    element, interval)` in `wanted` (the handoff and stage, or the `PlanError`), their
+    stage solves together (`_complete_stages`); where a solve failed as a stiff one
+    does, `run` again, which solves it implicitly."""
+    if not wanted:
+        return []
+    chain, solver = runner.chain, runner.solver
+    m = len(wanted)
+    size = max(8, 1 << (m - 1).bit_length()) if m < BATCH else BATCH
+    y0 = np.stack([np.asarray(w[0].y) for w in wanted])
+    rate = np.array([direction * choose_rate(w[3]) for w in wanted])
+    element = np.array([w[2] - 1 for w in wanted])
+    parts = []
+    for first in range(0, m, size):
+        idx = np.arange(first, min(first + size, m))
+        pad = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
+        parts.append((y0[pad], rate[pad], element[pad]))
+    done = dict(run_tasks(None, _runs_part, (chain, direction, first_choice(solver)), parts))
+    t, y, ok, result = (np.concatenate([done[j][q] for j in range(len(parts))])[:m] for q in range(4))
+    out = []
+    for k, (start, t0, el, interval) in enumerate(wanted):
+        if fallback(solver) is not None and failed_as_stiff(result[k]):
+            try:
+                out.append(runner.run(start, t0, el, direction, interval))
+            except PlanError as err:
+                out.append(err)
+            continue
+        try:
+            out.append(runner.handoff(start, t0, el, direction, interval, rate[k], (t[k], y[k], ok[k], result[k])))
+        except PlanError as err:
+            out.append(err)
+    return out
+
+
+def _runs_part(chain, direction: int, solver, part):
+    y0, rate, element = part
+    t, y, ok, result = _complete_stages(chain, y0, rate, element, direction, solver)
+    return np.asarray(t), np.asarray(y), np.asarray(ok), codes(result)
+
+
+@program
+def _complete_stages(chain, y0, rate, element, direction: int, solver):
+    """`complete_stage` of every member `(y0[k], rate[k], element[k])` on one chain."""
+    return jax.vmap(lambda y, r, e: complete_stage(chain, y, r, e, direction, solver))(y0, rate, element)
