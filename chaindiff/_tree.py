@@ -161,6 +161,8 @@ def _crossings(chain, y0, mask, speeds, direction: int, solver):
     """Winner (0-based), ok and whether solved implicitly, numpy `(m,)`, of the stages
     from `y0[k]` over `mask[k]` at `speeds[k]`, in batches of `BATCH` side by side."""
     m = speeds.size
+    if m == 0:
+        return np.zeros(0, int), np.zeros(0, bool), np.zeros(0, bool)
     members = Members(chain, BATCH)
     parts = []
     for first in range(0, m, BATCH):

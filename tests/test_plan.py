@@ -184,3 +184,15 @@ def test_the_four_element_atlas_a_level_at_a_time_equals_the_atlas_node_by_node(
         assert [s.element for s in cycle.plan.stages] == [s.element for s in want]
         got = np.array([[*s.rates, s.rate] for s in cycle.plan.stages])
         np.testing.assert_allclose(got, np.array([[*s.rates, s.rate] for s in want]), rtol=1e-9)
+
+
+def test_an_atlas_whose_stages_never_change_winner_equals_the_walk_node_by_node(quintic_pair):
+    # Below the pair's critical rates (25.6 / -26.3 mm/s) element 1 wins every stage
+    # from 00 and from 11: no level has a change of winner to refine.
+    reference = node_by_node_atlas(quintic_pair, (5.0, 20.0))
+    atlas = cd.atlas(quintic_pair, motor=(5.0, 20.0))
+    assert [c.verified for c in atlas.cycles] == [
+        not isinstance(reference[c.extend, c.contract], str) for c in atlas.cycles
+    ]
+    assert [c.extend + c.contract for c in atlas.achievable] == [(1, 2, 1, 2)]
+    assert all(c.reason == reference[c.extend, c.contract] for c in atlas.cycles if not c.verified)
