@@ -15,9 +15,11 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field
 from math import factorial
+from pathlib import Path
 
 from tqdm.auto import tqdm
 
+from ._atlas_table import CycleTable, table_key
 from ._chain import Chain
 from ._plan import Plan, PlanError, Stage, StageRunner, verify_all
 from ._schedule import DEFAULT_MOTOR
@@ -135,13 +137,19 @@ def atlas(
     solver: Solver = Solver(),
     progress: bool = False,
     workers: Workers | None = None,
+    table: str | Path | None = None,
 ) -> Atlas:
     """Explore every extension and contraction order of `chain` within `motor` (|v|
     range, mm/s) and replay every cycle found. Progress on stderr if `progress`.
 
     With `workers` (a `Workers` pool), the contractions after each extension order,
     and their replays, run in the worker processes: the same atlas, in a fraction of
-    the time for a chain with many orders (each worker compiles once)."""
+    the time for a chain with many orders (each worker compiles once).
+
+    With `table` (a path, e.g. "cycles.csv.gz"), every cycle is written there as it is
+    found (`_atlas_table.CycleTable`), and an atlas interrupted (Ctrl-C) resumes from
+    the table when called again with the same arguments: the extension orders already
+    in it are read back, not computed. The finished table is the same file either way."""
     runner = StageRunner(chain, motor, solver)
     n = chain.n
     start = Handoff(chain.rest_state(), [0] * n)
@@ -154,11 +162,17 @@ def atlas(
             cycles += [Cycle(ext_order, c, False, ext_result) for c in contract_orders]
         else:
             reached.append((ext_order, *ext_result))
-    results = run_tasks(workers, _contract_cycles, (chain, runner.motor, solver), reached)
-    found: list[list[Cycle] | None] = [None] * len(reached)
-    with tqdm(total=factorial(n) ** 2, initial=len(cycles), desc="atlas", unit="cycle", disable=not progress) as bar:
-        for k, part in results:
-            found[k] = part
+    store = None if table is None else CycleTable(table, table_key(chain, runner.motor, solver))
+    stored = {} if store is None else store.resume()
+    found: list[list[Cycle] | None] = [stored.get(r[0]) for r in reached]
+    todo = [k for k in range(len(reached)) if found[k] is None]
+    results = run_tasks(workers, _contract_cycles, (chain, runner.motor, solver), [reached[k] for k in todo])
+    done = len(cycles) + sum(len(part) for part in found if part is not None)
+    with tqdm(total=factorial(n) ** 2, initial=done, desc="atlas", unit="cycle", disable=not progress) as bar:
+        for j, part in results:
+            found[todo[j]] = part
+            if store is not None:
+                store.append(part)
             bar.update(len(part))
     edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for part in found:  # in extension order, whatever order the workers finished in
@@ -167,6 +181,8 @@ def atlas(
             for s in c.plan.stages if c.plan else ():
                 edges.setdefault((s.state, s.next_state), []).append(s.rates)
     cycles.sort(key=lambda c: (c.extend, c.contract))
+    if store is not None:
+        store.finish(cycles)
     return Atlas(n, runner.motor, cycles, edges)
 
 

@@ -284,17 +284,22 @@ def _atlas(args, scene, initial) -> int:
     _say(
         f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
     )
-    with _workers(args) as workers:
-        result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers)
-    _say(f"done in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
+    table = out / "cycles.csv.gz"
+    if table.exists():
+        _say(
+            f"{table} exists: the orders it holds for this atlas are read back, not computed (delete it to start anew)"
+        )
+    with _workers(args) as workers:
+        result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers, table=table)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
     chosen = result.achievable_cycle(*(wanted or ()))
     if wanted is not None and chosen is None:
         _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable")
     highlight = [(s.state, s.next_state) for s in chosen.plan.stages] if chosen is not None else []
     fig = save(plot_transitions(scene.chain.n, result.edge_labels(), highlight), out / "atlas_diagram.png")
-    doc = {**result.to_dict(), "files": {"diagram": str(fig)}}
+    doc = {**result.to_dict(), "files": {"diagram": str(fig), "table": str(table)}}
     if args.json:
         _print_json(args, doc)
     else:
@@ -310,6 +315,7 @@ def _atlas(args, scene, initial) -> int:
         bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
         print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
         print(f"wrote {fig}")
+        print(f"wrote {table}  (every cycle, its stages and rates)")
     return 0
 
 

@@ -2,6 +2,7 @@
 nothing written, and the files each command promises."""
 
 import csv
+import gzip
 import hashlib
 import json
 import subprocess
@@ -223,3 +224,11 @@ def test_atlas_json(capsys, tmp_path):
     assert len(doc["cycles"]) == 36 and all(c["verified"] for c in doc["cycles"])
     assert Path(doc["files"]["diagram"]).exists()
     assert "atlas:" in err  # progress on stderr
+    with gzip.open(doc["files"]["table"], "rt") as f:  # every cycle, its rates to every digit
+        rows = list(csv.DictReader(f.readlines()[1:]))
+    assert [(r["extend"], r["contract"]) for r in rows] == [
+        (" ".join(map(str, c["extend"])), " ".join(map(str, c["contract"]))) for c in doc["cycles"]
+    ]
+    assert [float(r["s1_hi"]) for r in rows] == [c["stages"][0]["rates"][1] for c in doc["cycles"]]
+    code, out, err = run(capsys, "atlas", THREE, "--json", "--out", tmp_path)  # run again: read back
+    assert code == 0 and "read back" in err and json.loads(out)["cycles"] == doc["cycles"]
