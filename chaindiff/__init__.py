@@ -6,7 +6,7 @@ float64 is not switched on here; entry points (the CLI, the tests) do it with
 """
 
 from ._analytic import two_element_closed_form, two_element_linear
-from ._atlas import Atlas, Cycle, atlas
+from ._atlas import Atlas, Cycle, atlas, distributed_atlas
 from ._cache import enable_compilation_cache
 from ._chain import Chain, Element
 from ._critical import CriticalRates, Interval, critical_rate, critical_rates
@@ -85,6 +85,7 @@ __all__ = [
     "PlanError",
     "Stage",
     "atlas",
+    "distributed_atlas",
     "branches",
     "equilibria",
     "hessian_eigenvalues",

@@ -138,6 +138,7 @@ def atlas(
     progress: bool = False,
     workers: Workers | None = None,
     table: str | Path | None = None,
+    share: tuple[int, int] | None = None,
 ) -> Atlas:
     """Explore every extension and contraction order of `chain` within `motor` (|v|
     range, mm/s) and replay every cycle found. Progress on stderr if `progress`.
@@ -149,7 +150,11 @@ def atlas(
     With `table` (a path, e.g. "cycles.csv.gz"), every cycle is written there as it is
     found (`_atlas_table.CycleTable`), and an atlas interrupted (Ctrl-C) resumes from
     the table when called again with the same arguments: the extension orders already
-    in it are read back, not computed. The finished table is the same file either way."""
+    in it are read back, not computed. The finished table is the same file either way.
+
+    `share` = (i, k): only the extension orders i, i + k, i + 2k, ... (of those whose
+    extension completes) are explored and replayed, and the atlas returned holds only
+    their cycles, its table only theirs: one process's part of `distributed_atlas`."""
     runner = StageRunner(chain, motor, solver)
     n = chain.n
     start = Handoff(chain.rest_state(), [0] * n)
@@ -165,7 +170,8 @@ def atlas(
     store = None if table is None else CycleTable(table, table_key(chain, runner.motor, solver))
     stored = {} if store is None else store.resume()
     found: list[list[Cycle] | None] = [stored.get(r[0]) for r in reached]
-    todo = [k for k in range(len(reached)) if found[k] is None]
+    mine = range(len(reached)) if share is None else range(share[0], len(reached), share[1])
+    todo = [k for k in mine if found[k] is None]
     results = run_tasks(workers, _contract_cycles, (chain, runner.motor, solver), [reached[k] for k in todo])
     done = len(cycles) + sum(len(part) for part in found if part is not None)
     with tqdm(total=factorial(n) ** 2, initial=done, desc="atlas", unit="cycle", disable=not progress) as bar:
@@ -174,6 +180,9 @@ def atlas(
             if store is not None:
                 store.append(part)
             bar.update(len(part))
+    if share is not None:
+        cycles = [] if share[0] else cycles  # the extensions that fail: in the first share
+        found = [found[k] for k in mine]
     edges: dict[tuple[str, str], list[tuple[float, float]]] = {}
     for part in found:  # in extension order, whatever order the workers finished in
         cycles += part
@@ -181,9 +190,37 @@ def atlas(
             for s in c.plan.stages if c.plan else ():
                 edges.setdefault((s.state, s.next_state), []).append(s.rates)
     cycles.sort(key=lambda c: (c.extend, c.contract))
-    if store is not None:
+    if store is not None and share is None:
         store.finish(cycles)
     return Atlas(n, runner.motor, cycles, edges)
+
+
+def distributed_atlas(
+    chain: Chain, motor=DEFAULT_MOTOR, solver: Solver = Solver(), table: str | Path = "cycles.csv.gz", progress=False
+) -> Atlas | None:
+    """`atlas` split over the processes of a `jax.distributed` run (after
+    `initialize_distributed`, in every process with the same arguments): process i of k
+    explores and replays the extension orders i, i + k, ... on its own devices, into
+    its own table beside `table` (`cycles.part<i>of<k>.csv.gz`, on a file system they
+    share); once all are done, process 0 merges the parts into `table` and returns the
+    whole atlas (the merged table read back: the same table as one process would
+    write), the others None. An interrupted run resumes from the parts."""
+    import jax
+    from jax.experimental import multihost_utils
+
+    from ._sharding import local_devices_only
+
+    index, count = jax.process_index(), jax.process_count()
+    table = Path(table)
+    parts = [table.with_name(f"{table.name.split('.')[0]}.part{i}of{count}.csv.gz") for i in range(count)]
+    with local_devices_only():
+        atlas(chain, motor, solver, progress, table=parts[index], share=(index, count))
+    multihost_utils.sync_global_devices("chaindiff atlas: every share written")
+    if index != 0:
+        return None
+    with local_devices_only():
+        CycleTable(table, table_key(chain, StageRunner(chain, motor, solver).motor, solver)).merge(parts)
+        return atlas(chain, motor, solver, progress, table=table)
 
 
 def _contract_cycles(chain: Chain, motor, solver: Solver, reached) -> list[Cycle]:

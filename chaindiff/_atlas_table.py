@@ -95,6 +95,18 @@ class CycleTable:
         write_atomically(self.path, lambda tmp: tmp.write_bytes(self._block([], header=True) + b"".join(blocks)))
         return done
 
+    def merge(self, parts: list[str | Path]) -> None:
+        """Write this table anew from the extension orders held in full by the tables
+        `parts` (shares of one atlas, made for the same atlas), as they hold them."""
+        blocks = []
+        for part in parts:
+            rows = CycleTable(part, self.key)._rows() or []
+            by_order: dict[tuple[int, ...], list] = {}
+            for row in rows:
+                by_order.setdefault(_order(row["extend"]), []).append([row[c] for c in self.columns])
+            blocks += [self._block(r) for r in by_order.values() if len(r) == factorial(self.n)]
+        write_atomically(self.path, lambda tmp: tmp.write_bytes(self._block([], header=True) + b"".join(blocks)))
+
     def append(self, cycles: list) -> None:
         """Write the cycles of one extension order (one gzip member), to disk now."""
         with open(self.path, "ab") as f:

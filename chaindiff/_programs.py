@@ -134,7 +134,7 @@ def program(fn):
         avals = tuple((tuple(x.shape), str(x.dtype)) for x in leaves)
         # uncommitted arrays run on the default device: the same key as arrays
         # committed to it, so that one program is not loaded and compiled twice
-        device = _device(leaves) or jax.devices()[0]
+        device = _device(leaves) or jax.local_devices()[0]
         try:
             memo = (treedef, avals, tuple(map(repr, statics)), device)
         except Exception:  # an unhashable static value: no key
@@ -166,7 +166,7 @@ def _device(leaves: list):
 def _compile(exported, leaves, device):
     """`exported` compiled ahead of time for arrays like `leaves` on `device` (the
     default one if None): it then takes them weakly typed or not, committed or not."""
-    sharding = jax.sharding.SingleDeviceSharding(device or jax.devices()[0])
+    sharding = jax.sharding.SingleDeviceSharding(device or jax.local_devices()[0])
     specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding) for x in leaves]
     return jax.jit(exported.call, compiler_options=compiler_options() or None).lower(*specs).compile()
 

@@ -17,6 +17,8 @@ several GPUs, or every device of a multi-process run after `jax.distributed.init
 
 from __future__ import annotations
 
+import contextlib
+
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -46,13 +48,34 @@ def sharded_map(fn, *batches: np.ndarray):
     return jax.tree.map(lambda x: x[inverse], result)
 
 
+_LOCAL = [False]  # `local_devices_only`: batches stay on this process's devices
+
+
+@contextlib.contextmanager
+def local_devices_only():
+    """Within it, batches are split over this process's own devices only, and each
+    process computes its own work: for a multi-process run whose processes take shares
+    of a task (an atlas's extension orders) rather than shares of every batch."""
+    before, _LOCAL[0] = _LOCAL[0], True
+    try:
+        yield
+    finally:
+        _LOCAL[0] = before
+
+
+def devices() -> list:
+    """The devices batches are split over: every process's, or this process's own
+    (`local_devices_only`)."""
+    return jax.local_devices() if _LOCAL[0] else jax.devices()
+
+
 def device_count() -> int:
-    return len(jax.devices())
+    return len(devices())
 
 
 def batch_sharding() -> NamedSharding:
     """Sharding of an array's leading (batch) axis over every device."""
-    return NamedSharding(Mesh(np.asarray(jax.devices()), ("batch",)), PartitionSpec("batch"))
+    return NamedSharding(Mesh(np.asarray(devices()), ("batch",)), PartitionSpec("batch"))
 
 
 def padded_size(size: int) -> int:
@@ -73,7 +96,7 @@ def shard_batch(x) -> jax.Array:
 
 def gather(tree):
     """Every leaf of `tree` as a numpy array holding the whole batch, in every process."""
-    if jax.process_count() == 1:
+    if jax.process_count() == 1 or _LOCAL[0]:
         return jax.tree.map(np.asarray, tree)
     from jax.experimental import multihost_utils
 

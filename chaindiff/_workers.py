@@ -212,7 +212,9 @@ def in_process_threads() -> int:
 
     if getattr(_HERE, "in_pool", False):  # a task's own tasks run in its thread (no deadlock)
         return 1
-    if jax.default_backend() != "cpu" or jax.device_count() > 1:
+    from ._sharding import device_count
+
+    if jax.default_backend() != "cpu" or device_count() > 1:
         return 1
     return len(available_cores())
 

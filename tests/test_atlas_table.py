@@ -80,3 +80,56 @@ def test_a_resumed_atlas_computes_only_the_orders_missing(three, finished, tmp_p
     assert json.dumps(narrow.to_dict()) == json.dumps(cd.atlas(three, motor=(1.0, 8.0)).to_dict())
     first = gzip.decompress(path.read_bytes()).decode().splitlines()[0]
     assert json.loads(first.removeprefix("# chaindiff atlas table "))["motor"] == [1.0, 8.0]
+
+
+DISTRIBUTED = """
+import json, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+import chaindiff as cd
+from chaindiff._atlas import distributed_atlas
+cd.initialize_distributed(sys.argv[1], 2, int(sys.argv[2]))
+chain = cd.load_scene(sys.argv[3]).chain
+result = distributed_atlas(chain, table=sys.argv[4])
+print(json.dumps(None if result is None else result.to_dict()))
+"""
+
+
+@pytest.mark.slow  # 47 s on 2 cores: two processes compile the atlas (the sweep's two-process test runs in CI)
+def test_two_processes_share_the_extension_orders_and_merge_the_same_table(three, finished, tmp_path):
+    # `jax.distributed` with two processes on this machine: each takes every other
+    # extension order into its own part of the table; process 0 merges the parts into
+    # the table one process writes, byte for byte, and returns the same atlas.
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    result, table = finished
+    with socket.socket() as sock:  # a free port for the coordinator
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {**os.environ, "PYTHONPATH": str(CONFIGS.parent)}
+    env.pop("XLA_FLAGS", None)
+    path = tmp_path / "cycles.csv.gz"
+    args = [f"127.0.0.1:{port}", "RANK", str(CONFIGS / "three_element.yaml"), str(path)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", DISTRIBUTED, *[str(k) if a == "RANK" else a for a in args]],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for k in range(2)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-3000:]
+    docs = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+    assert docs[1] is None and json.dumps(docs[0]) == json.dumps(result.to_dict())
+    assert path.read_bytes() == table
+    parts = sorted(p.name for p in tmp_path.glob("cycles.part*"))
+    assert parts == ["cycles.part0of2.csv.gz", "cycles.part1of2.csv.gz"]
+    sizes = [len(gzip.decompress((tmp_path / p).read_bytes()).decode().splitlines()) - 2 for p in parts]
+    assert sizes == [18, 18]  # three extension orders of six cycles each
