@@ -219,7 +219,7 @@ def distributed_atlas(
     if index != 0:
         return None
     with local_devices_only():
-        CycleTable(table, table_key(chain, StageRunner(chain, motor, solver).motor, solver)).merge(parts)
+        CycleTable(table, table_key(chain, motor, solver)).merge(parts)
         return atlas(chain, motor, solver, progress, table=table)
 
 

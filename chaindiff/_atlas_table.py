@@ -29,6 +29,7 @@ import hashlib
 import io
 import json
 import os
+import zlib
 from math import factorial
 from pathlib import Path
 
@@ -82,29 +83,26 @@ class CycleTable:
         then rewritten with just those, or started anew (with its first line)."""
         from ._atlas import Cycle
 
-        done: dict[tuple[int, ...], list] = {}
-        rows = self._rows() if self.path.exists() else None
-        if rows is not None:
-            by_order: dict[tuple[int, ...], list] = {}
-            for row in rows:
-                by_order.setdefault(_order(row["extend"]), []).append(row)
-            for order, part in by_order.items():
-                if len(part) == factorial(self.n):
-                    done[order] = [self._cycle(row, Cycle) for row in part]
-        blocks = [self._block([self._row(c) for c in done[o]]) for o in done]
-        write_atomically(self.path, lambda tmp: tmp.write_bytes(self._block([], header=True) + b"".join(blocks)))
-        return done
+        held = self._orders()
+        self._write(held.values())
+        return {order: [self._cycle(row, Cycle) for row in rows] for order, rows in held.items()}
 
     def merge(self, parts: list[str | Path]) -> None:
         """Write this table anew from the extension orders held in full by the tables
         `parts` (shares of one atlas, made for the same atlas), as they hold them."""
-        blocks = []
-        for part in parts:
-            rows = CycleTable(part, self.key)._rows() or []
-            by_order: dict[tuple[int, ...], list] = {}
-            for row in rows:
-                by_order.setdefault(_order(row["extend"]), []).append([row[c] for c in self.columns])
-            blocks += [self._block(r) for r in by_order.values() if len(r) == factorial(self.n)]
+        self._write([rows for part in parts for rows in CycleTable(part, self.key)._orders().values()])
+
+    def _orders(self) -> dict[tuple[int, ...], list[dict]]:
+        """The rows of every extension order held in full (none where the table does not
+        exist or was made for another atlas)."""
+        by_order: dict[tuple[int, ...], list[dict]] = {}
+        for row in (self._rows() if self.path.exists() else None) or []:
+            by_order.setdefault(_order(row["extend"]), []).append(row)
+        return {order: rows for order, rows in by_order.items() if len(rows) == factorial(self.n)}
+
+    def _write(self, orders) -> None:
+        """The table anew, atomically: its first line, the header, one block an order."""
+        blocks = [self._block([[row[c] for c in self.columns] for row in rows]) for rows in orders]
         write_atomically(self.path, lambda tmp: tmp.write_bytes(self._block([], header=True) + b"".join(blocks)))
 
     def append(self, cycles: list) -> None:
@@ -180,19 +178,13 @@ def _read_members(path: Path) -> str:
     data = path.read_bytes()
     out, start = [], 0
     while start < len(data):
-        d = gzip_decompressor()
+        member = zlib.decompressobj(16 + zlib.MAX_WBITS)  # one gzip member
         try:
-            chunk = d.decompress(data[start:])
-        except Exception:  # noqa: BLE001 (a damaged member: the rest is not trusted)
+            chunk = member.decompress(data[start:])
+        except zlib.error:  # a damaged member: the rest is not trusted
             break
-        if not d.eof:
+        if not member.eof:
             break  # cut short
         out.append(chunk.decode(errors="replace"))
-        start = len(data) - len(d.unused_data)
+        start = len(data) - len(member.unused_data)
     return "".join(out)
-
-
-def gzip_decompressor():
-    import zlib
-
-    return zlib.decompressobj(16 + zlib.MAX_WBITS)

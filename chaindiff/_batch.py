@@ -185,14 +185,28 @@ def crossings_by_speed(
     size = padded_size(bucket(1))
     shared = None if batched else Members(chain, size, extrema)
     order = np.argsort(members[2], kind="stable")
-    taken = []
-    for start in range(0, m, size):
-        idx = order[start : start + size]
-        taken.append(np.concatenate([idx, np.full(size - idx.size, idx[-1])]))  # padded with the last one
-    parts = [jax.tree.map(lambda x, idx=idx: x[idx], members) for idx in taken]
-    outs = dict(run_tasks(None, _solve_part, (shared, solver), parts))  # batches side by side
-    _, first = np.unique(np.concatenate(taken), return_index=True)  # each member's own row
-    return jax.tree.map(lambda *xs: np.concatenate(xs)[first], *[outs[k] for k in range(len(parts))])
+    out = in_batches(_solve_part, (shared, solver), jax.tree.map(lambda x: x[order], members), size)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(m)
+    return jax.tree.map(lambda x: x[inverse], out)
+
+
+def in_batches(fn, shared: tuple, members, size: int):
+    """`fn(*shared, part)` of the `members` (a PyTree of numpy arrays with one leading
+    member axis) in batches of `size`, the last padded with its last member (a padded
+    member runs in lock step with the rest), the batches side by side
+    (`_workers.run_tasks`); `fn`'s outputs (a PyTree of arrays with the batch as their
+    leading axis) joined in the members' order, without the padding (numpy)."""
+    m = len(jax.tree.leaves(members)[0])
+    parts = []
+    for first in range(0, m, size):
+        idx = np.arange(first, min(first + size, m))
+        idx = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
+        parts.append(jax.tree.map(lambda x, idx=idx: x[idx], members))
+    done = dict(run_tasks(None, fn, shared, parts))
+    return jax.tree.map(
+        lambda *xs: np.concatenate([np.asarray(x) for x in xs])[:m], *[done[k] for k in range(len(parts))]
+    )
 
 
 def _solve_part(shared: Members | None, solver: Solver, part: tuple) -> Crossing:

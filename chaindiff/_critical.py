@@ -220,6 +220,9 @@ class CriticalRates:
         }
 
 
+# Each root is checked by classifying the rates this far (relative) below and above it.
+CHECKED = 1e-6
+
 STRADDLE = 0.05  # the runs either side of a critical rate are this fraction off it
 
 
@@ -279,12 +282,8 @@ def critical_rates(
     _resolve(chain, init, d, solver, base.rates, base.element, roots, depth=0, implicit=base.implicit)
     roots.sort()
     crit = [d * r for r, _, _ in roots]
-    winners = [int(base.element[0])] + [b for _, _, b in roots]
-    edges = [d * lo if lo else 0.0] + crit + [d * hi]
-    intervals = [
-        Interval((edges[k], edges[k + 1]), winners[k], next_state(base.initial_state, winners[k] - 1, d))
-        for k in range(len(winners))
-    ]
+    intervals = intervals_from(roots, int(base.element[0]), (lo, hi), d, base.initial_state)
+    winners = [iv.element for iv in intervals]
     analytic = two_element_closed_form(chain, d) if initial is None else None
     cands = np.flatnonzero(stage_candidates(start_phases(chain, d, init), d)) + 1
     unreachable = [int(i) for i in cands if i not in winners]
@@ -298,6 +297,19 @@ def critical_rates(
         unreachable=unreachable,
         swept=len(speeds),
     )
+
+
+def intervals_from(roots, first: int, rates: tuple[float, float], d: int, state: str) -> list[Interval]:
+    """The winning intervals over |v| in `rates` of a stage from `state` in direction
+    `d`: `first` (1-based) wins below the first of the sorted `roots` (speed, winner
+    below, winner above), each root's winner above it up to the next."""
+    lo, hi = rates
+    winners = [first] + [b for _, _, b in roots]
+    edges = [d * lo if lo else 0.0] + [d * r for r, _, _ in roots] + [d * hi]
+    return [
+        Interval((edges[k], edges[k + 1]), winners[k], next_state(state, winners[k] - 1, d))
+        for k in range(len(winners))
+    ]
 
 
 def _as_start(initial):
@@ -341,7 +353,8 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth, implicit=N
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise SolverError(f"the critical-rate iteration between {lo[k]:.6g} and {hi[k]:.6g} mm/s did not converge")
-    check = sweep(chain, np.concatenate([found * (1 - 1e-6), found * (1 + 1e-6)]), d, initial, solver, progress=False)
+    near = np.concatenate([found * (1 - CHECKED), found * (1 + CHECKED)])
+    check = sweep(chain, near, d, initial, solver, progress=False)
     _raise_failed(check)
     below, above = check.element[: ks.size], check.element[ks.size :]
     fine = []

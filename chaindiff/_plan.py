@@ -319,8 +319,8 @@ def verify_all(chain: Chain, plans: list[list[Stage]], solver: Solver) -> list[P
                 out.append(verify(chain, stages, solver))
             except PlanError as err:
                 out.append(err)
-        elif binary_states(states) != wanted:
-            out.append(_not_replayed(binary_states(states), wanted))
+        elif (seen := binary_states(states)) != wanted:
+            out.append(_not_replayed(seen, wanted))
         else:
             out.append(Plan(schedule, wanted, stages, None))
     return out

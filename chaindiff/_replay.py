@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._batch import Members, bucket
+from ._batch import Members, bucket, in_batches
 from ._chain import Chain
 from ._laws import phase_of
 from ._programs import program
@@ -35,7 +35,6 @@ from ._solver import Solver
 from ._stage import edge_offset, guarded, outcome, range_guard
 from ._start import state_string
 from ._stiffness import first_choice
-from ._workers import run_tasks
 
 # Phase changes a replay records per element: a cycle snaps each element twice, each
 # snap two phase changes (into the spinodal region and out of it). A replay with more
@@ -130,24 +129,13 @@ def replay_states(chain: Chain, schedules: list[Schedule], durations, solver: So
         raise ValueError("replay_states: every schedule needs the same number of pieces")
     t_end = np.array([[q.t_end for q in p] for p in pieces])
     rate = np.array([[q.rate for q in p] for p in pieces])
-    m = len(schedules)
-    size = min(bucket(m, least=8), BATCH)
+    size = min(bucket(len(schedules), least=8), BATCH)
     members = Members(chain, size)
     y0 = np.asarray(chain.state_from_elongations(np.zeros(chain.n)))
     start = state_string(phase_of(np.asarray(chain.phase_coordinates(y0)), members.own[1]))
-    parts = []
-    for first in range(0, m, size):
-        idx = np.arange(first, min(first + size, m))
-        pad = np.concatenate([idx, np.full(size - idx.size, idx[-1])])  # padded with the last one
-        parts.append((idx.size, t_end[pad], rate[pad]))
-    done = dict(run_tasks(None, _replay_part, (members, y0, first_choice(solver)), parts))
-    out: list[list[str] | None] = []
-    for k in range(len(parts)):
-        visited, count, result = done[k]
-        for row in range(parts[k][0]):
-            ok = result[row] == result_code("successful")
-            out.append([start] + [state_string(v) for v in visited[row, : count[row]]] if ok else None)
-    return out
+    visited, count, result = in_batches(_replay_part, (members, y0, first_choice(solver)), (t_end, rate), size)
+    ok = result == result_code("successful")
+    return [[start] + [state_string(v) for v in visited[k, : count[k]]] if ok[k] else None for k in range(len(ok))]
 
 
 # Schedules per batch. A batch runs in lock step until its longest replay is done, so
@@ -158,8 +146,8 @@ BATCH = 64
 
 
 def _replay_part(members: Members, y0, solver: Solver, part):
-    """`_replay_batch` of one batch `(count, t_end, rate)`, numpy out."""
-    _, t_end, rate = part
+    """`_replay_batch` of one batch `(t_end, rate)`, numpy out."""
+    t_end, rate = part
     chains, extrema, bounds = members.shared
     y0s = np.broadcast_to(y0, (members.size, y0.size))
     visited, count, result = _replay_batch(chains, extrema, bounds, y0s, t_end, rate, solver)

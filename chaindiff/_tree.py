@@ -22,16 +22,15 @@ import itertools
 import jax
 import numpy as np
 
-from ._batch import Members, solve_members
-from ._critical import Interval, critical_speeds, sweep_speeds
+from ._batch import Members, bucket, in_batches, solve_members
+from ._critical import CHECKED, critical_speeds, intervals_from, sweep_speeds
 from ._direction import Direction
 from ._plan import SWEPT, PlanError, StageRunner, choose_rate, complete_stage
 from ._programs import program
 from ._results import codes
 from ._stage import EXTEND
-from ._start import Handoff, next_state, stage_candidates, state_string
+from ._start import Handoff, stage_candidates, state_string
 from ._stiffness import failed_as_stiff, fallback, first_choice
-from ._workers import run_tasks
 
 BATCH = 64  # members per compiled call: the sweeps' smallest batch shape (`bucket`)
 
@@ -44,11 +43,11 @@ def explore(runner: StageRunner, start: Handoff, t0: float, direction: int, rema
     frontier = [(start, t0, remaining, (), [])]
     while frontier:
         inner = []
-        for node in frontier:
-            if node[2]:
-                inner.append(node)
+        for node_start, t, left, prefix, stages in frontier:
+            if left:
+                inner.append((node_start, t, left, prefix, stages))
             else:
-                out[node[3]] = (node[4], node[0])
+                out[prefix] = (stages, node_start)
         options = options_of(runner, [node[0] for node in inner], direction)
         wanted = []
         for (node_start, t, left, prefix, stages), opts in zip(inner, options):
@@ -109,7 +108,8 @@ def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: in
     masks = np.stack([stage_candidates(np.asarray(s.phases), d) for s in starts])
     k = len(starts)
     node = np.repeat(np.arange(k), speeds.size)
-    winner, ok, implicit = _crossings(chain, y0[node], masks[node], np.tile(speeds, k), d, solver)
+    members = Members(chain, BATCH)  # (once for both searches below)
+    winner, ok, implicit = _crossings(members, y0[node], masks[node], np.tile(speeds, k), d, solver)
     element = (winner + 1).reshape(k, speeds.size)
     good = ok.reshape(k, speeds.size).all(axis=1)
     stiff_at = implicit.reshape(k, speeds.size)
@@ -132,9 +132,8 @@ def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: in
     finite = np.isfinite(found)
     probe = np.where(finite, found, speeds[cols])
     both = np.concatenate([rows, rows])
-    check, check_ok, _ = _crossings(
-        chain, y0[both], masks[both], np.concatenate([probe * (1 - 1e-6), probe * (1 + 1e-6)]), d, solver
-    )
+    near = np.concatenate([probe * (1 - CHECKED), probe * (1 + CHECKED)])
+    check, check_ok, _ = _crossings(members, y0[both], masks[both], near, d, solver)
     below, above = check[: rows.size] + 1, check[rows.size :] + 1
     sound = finite & check_ok[: rows.size] & check_ok[rows.size :] & (below == a + 1) & (above == b + 1)
     out: list[list | None] = []
@@ -143,37 +142,19 @@ def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: in
         if not good[i] or not sound[mine].all():
             out.append(None)
             continue
-        order = np.argsort(found[mine])
-        roots, ends = found[mine][order], b[mine][order] + 1
-        winners = [int(element[i, 0])] + [int(e) for e in ends]
-        edges = [d * lo if lo else 0.0] + [d * float(r) for r in roots] + [d * hi]
+        roots = sorted(zip(found[mine].tolist(), (a[mine] + 1).tolist(), (b[mine] + 1).tolist()))
         state = state_string(np.asarray(starts[i].phases))
-        out.append(
-            [
-                Interval((edges[j], edges[j + 1]), winners[j], next_state(state, winners[j] - 1, d))
-                for j in range(len(winners))
-            ]
-        )
+        out.append(intervals_from(roots, int(element[i, 0]), (lo, hi), d, state))
     return out
 
 
-def _crossings(chain, y0, mask, speeds, direction: int, solver):
+def _crossings(members: Members, y0, mask, speeds, direction: int, solver):
     """Winner (0-based), ok and whether solved implicitly, numpy `(m,)`, of the stages
-    from `y0[k]` over `mask[k]` at `speeds[k]`, in batches of `BATCH` side by side."""
-    m = speeds.size
-    if m == 0:
+    from `y0[k]` over `mask[k]` at `speeds[k]` (`members`: the chain side of a batch of
+    `BATCH`), in batches of `BATCH` side by side."""
+    if speeds.size == 0:
         return np.zeros(0, int), np.zeros(0, bool), np.zeros(0, bool)
-    members = Members(chain, BATCH)
-    parts = []
-    for first in range(0, m, BATCH):
-        idx = np.arange(first, min(first + BATCH, m))
-        pad = np.concatenate([idx, np.full(BATCH - idx.size, idx[-1])])
-        parts.append((y0[pad], mask[pad], speeds[pad]))
-    done = dict(run_tasks(None, _crossings_part, (members, direction, solver), parts))
-    winner, ok, implicit = (
-        np.concatenate([done[j][q][: min(BATCH, m - j * BATCH)] for j in range(len(parts))]) for q in range(3)
-    )
-    return winner, ok, implicit
+    return in_batches(_crossings_part, (members, direction, solver), (y0, mask, speeds), BATCH)
 
 
 def _crossings_part(members: Members, direction: int, solver, part):
@@ -190,18 +171,12 @@ def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]]
     if not wanted:
         return []
     chain, solver = runner.chain, runner.solver
-    m = len(wanted)
-    size = max(8, 1 << (m - 1).bit_length()) if m < BATCH else BATCH
+    size = min(bucket(len(wanted), least=8), BATCH)
     y0 = np.stack([np.asarray(w[0].y) for w in wanted])
     rate = np.array([direction * choose_rate(w[3]) for w in wanted])
     element = np.array([w[2] - 1 for w in wanted])
-    parts = []
-    for first in range(0, m, size):
-        idx = np.arange(first, min(first + size, m))
-        pad = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
-        parts.append((y0[pad], rate[pad], element[pad]))
-    done = dict(run_tasks(None, _runs_part, (chain, direction, first_choice(solver)), parts))
-    t, y, ok, result = (np.concatenate([done[j][q] for j in range(len(parts))])[:m] for q in range(4))
+    shared = (chain, direction, first_choice(solver))
+    t, y, ok, result = in_batches(_runs_part, shared, (y0, rate, element), size)
     out = []
     for k, (start, t0, el, interval) in enumerate(wanted):
         if fallback(solver) is not None and failed_as_stiff(result[k]):

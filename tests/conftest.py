@@ -165,3 +165,33 @@ def linear_chain_critical_rate(k, a, c, i, bracket, e0=None):
         return t[0] - t[1]
 
     return brentq(gap, *bracket, xtol=1e-300, rtol=1e-15)
+
+
+def run_processes(script: str, args, count: int = 2, timeout: float = 600) -> list[str]:
+    """Run `python -c script COORDINATOR RANK *args` as `count` processes of one
+    `jax.distributed` run on this machine (a free port for the coordinator, the
+    repository on the path, no forced host devices); each must exit 0. Their stdouts."""
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env.pop("XLA_FLAGS", None)
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, f"127.0.0.1:{port}", str(k), *map(str, args)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for k in range(count)
+    ]
+    outs = [p.communicate(timeout=timeout) for p in procs]
+    for p, (_, err) in zip(procs, outs):
+        assert p.returncode == 0, err[-3000:]
+    return [out for out, _ in outs]

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+from conftest import run_processes
 
 import chaindiff as cd
 
@@ -100,33 +101,10 @@ def test_two_processes_share_the_extension_orders_and_merge_the_same_table(three
     # `jax.distributed` with two processes on this machine: each takes every other
     # extension order into its own part of the table; process 0 merges the parts into
     # the table one process writes, byte for byte, and returns the same atlas.
-    import os
-    import socket
-    import subprocess
-    import sys
-
     result, table = finished
-    with socket.socket() as sock:  # a free port for the coordinator
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    env = {**os.environ, "PYTHONPATH": str(CONFIGS.parent)}
-    env.pop("XLA_FLAGS", None)
     path = tmp_path / "cycles.csv.gz"
-    args = [f"127.0.0.1:{port}", "RANK", str(CONFIGS / "three_element.yaml"), str(path)]
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", DISTRIBUTED, *[str(k) if a == "RANK" else a for a in args]],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for k in range(2)
-    ]
-    outs = [p.communicate(timeout=600) for p in procs]
-    for p, (_, err) in zip(procs, outs):
-        assert p.returncode == 0, err[-3000:]
-    docs = [json.loads(out.strip().splitlines()[-1]) for out, _ in outs]
+    outs = run_processes(DISTRIBUTED, [CONFIGS / "three_element.yaml", path])
+    docs = [json.loads(out.strip().splitlines()[-1]) for out in outs]
     assert docs[1] is None and json.dumps(docs[0]) == json.dumps(result.to_dict())
     assert path.read_bytes() == table
     parts = sorted(p.name for p in tmp_path.glob("cycles.part*"))

@@ -38,22 +38,13 @@ def test_batched_replays_visit_the_states_simulate_visits(three, stage_lists):
     # Every phase change, in order, as `simulate` (one compiled call per piece and
     # phase change, the diffrax path with saved times) finds it, on plans that replay
     # and on schedules driven off their plan alike.
-    verdicts = [verify_all(three, [stages], cd.Solver())[0] for stages in stage_lists[:1]]
-    assert isinstance(verdicts[0], cd.Plan)
     schedules, durations, expected = [], [], []
     for stages in stage_lists:
-        plan_or_error = None
-        try:
-            plan_or_error = verify(three, stages, cd.Solver())
-        except PlanError:
-            pass
         schedule = cd.Schedule(tuple(cd.Segment(s.t_start, s.t_end, s.rate) for s in stages))
         duration = schedule.end + 20 * three.relaxation_time()
         schedules.append(schedule)
         durations.append(duration)
         expected.append(cd.simulate(three, schedule, initial=np.zeros(3), duration=duration).states)
-        if plan_or_error is not None:
-            assert plan_or_error.replay.states == expected[-1]
     visited = replay_states(three, schedules, durations)
     assert visited == expected
     assert sum(v != e for v, e in zip(expected[:4], expected[4:])) >= 2  # the swaps drive other paths

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_processes
 
 import chaindiff as cd
 from chaindiff._design._robust import monte_carlo
@@ -68,28 +69,9 @@ print(json.dumps({{"element": s.element.tolist(), "time": s.time.tolist()}}))
 
 
 def test_two_processes_give_the_single_process_results():
-    import socket
-
-    with socket.socket() as sock:  # a free port for the coordinator
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    env.pop("XLA_FLAGS", None)
-    procs = [
-        subprocess.Popen(
-            [sys.executable, "-c", MULTIHOST, f"127.0.0.1:{port}", str(k)],
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        for k in range(2)
-    ]
-    outs = [p.communicate(timeout=600) for p in procs]
-    for p, (_, err) in zip(procs, outs):
-        assert p.returncode == 0, err[-3000:]
+    outs = run_processes(MULTIHOST, [])
     one = cd.sweep(cd.load_scene(SCENE).chain, RATES, "extend", progress=False, chunk=16)
-    for stdout, _ in outs:
+    for stdout in outs:
         got = json.loads(stdout.strip().splitlines()[-1])  # every process holds the whole result
         assert got["element"] == one.element.tolist()
         np.testing.assert_allclose(got["time"], one.time, rtol=1e-10)  # as above
