@@ -325,8 +325,10 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     term is a hinge of them). Solves at rtol 1e-11, differences at h = 1e-6 (at 1e-5
     their truncation error was 1e-4 relative on the second direction: -1.265464 at
     h = 1e-5, -1.2654268 at 1e-6, forward mode -1.2654282). Forward mode, which the
-    step uses, to 1e-5 relative; reverse mode to 1e-4: it is 8e-5 off (-1.265329),
-    open (docs/development.md)."""
+    step uses (`margins_and_tangents`), to 1e-5 relative. (Reverse mode, which no step
+    uses, was 8e-5 off: docs/development.md.)"""
+    import diffrax as dfx
+
     from chaindiff._design._loss import cascade_speeds
 
     problem = cycle_problem
@@ -336,23 +338,18 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     rng = np.random.default_rng(5)
     weights = jnp.asarray(np.where(use, rng.normal(size=use.size), 0.0))
 
-    def combined(u):
-        return jnp.vdot(weights, clean_margins(problem, problem.chain_of(u), jnp.asarray(speeds)))
+    def combined(u, adjoint=None):
+        return jnp.vdot(weights, clean_margins(problem, problem.chain_of(u), jnp.asarray(speeds), adjoint))
 
-    import diffrax as dfx
-
-    f = jax.jit(jax.value_and_grad(lambda u: combined(u)))
+    f = jax.jit(combined)
+    fwd = jax.jit(lambda u, d: jax.jvp(lambda u: combined(u, dfx.ForwardMode()), (u,), (d,))[1])
     u0 = jnp.zeros(problem.shape)
-    _, grad = f(u0)
-    fwd = jax.jit(lambda u, d: jax.jvp(lambda u: jnp.vdot(weights, clean_margins(
-        problem, problem.chain_of(u), jnp.asarray(speeds), dfx.ForwardMode())), (u,), (d,))[1])  # fmt: skip
-    assert float(jnp.linalg.norm(grad)) > 0
     for _ in range(2):
         d = jnp.asarray(rng.normal(size=u0.shape))
         h = 1e-6
-        fd = (float(f(u0 + h * d)[0]) - float(f(u0 - h * d)[0])) / (2 * h)
+        fd = (float(f(u0 + h * d)) - float(f(u0 - h * d))) / (2 * h)
+        assert abs(fd) > 1e-3  # the margins move with the laws
         np.testing.assert_allclose(float(fwd(u0, d)), fd, rtol=1e-5)  # forward mode, as the step uses it
-        np.testing.assert_allclose(float(jnp.vdot(grad, d)), fd, rtol=1e-4)
 
 
 def test_cascade_tangents_are_taken_only_where_the_loss_has_a_gradient(cycle_problem, monkeypatch):

@@ -1,5 +1,6 @@
 """Batched sweeps equal a Python loop of single solves; failures are masked."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -15,8 +16,9 @@ def test_sweep_equals_a_loop_of_single_solves(trilinear_pair):
     result = cd.sweep(trilinear_pair, rates, "extend", chunk=3)  # three chunks, one padded
     mask = jnp.array([True, True])
     solver = cd.Solver()
+    one = jax.jit(lambda v: first_crossing(trilinear_pair, jnp.zeros(2), v, mask, +1, solver))  # a solve alone
     for k, v in enumerate(rates):
-        single = first_crossing(trilinear_pair, jnp.zeros(2), jnp.asarray(v), mask, +1, solver)
+        single = one(jnp.asarray(v))
         assert result.element[k] == int(single.winner) + 1
         # Under vmap the event's Newton iterations stop for the batch, not per member:
         # crossing times agree to the event tolerance scale, classification exactly.

@@ -1,0 +1,27 @@
+# Demo 4 of the design tool: five quintic elements (the extrema of five_element.yaml,
+# built with polynomial_with_extrema) tuned so that every one of the 14 400 cycles is
+# achievable within a motor range of 5-120 mm/s with every stage interval at least
+# 2 mm/s wide, verified at the end by an atlas (every cycle replayed). The loss is
+# demo 2's (docs/design.md): from rest in every binary state the candidates win in
+# order of their index along |v|, and each winner snaps alone.
+# Units: mm, N, s.
+name: five_element_design
+chain:
+  damping: 0.015
+  elements:
+    - {law: polynomial, coeffs: [0.0, 0.3, -0.075, 0.0006944444444, -0.0006944444444, 0.0001736111111]}
+    - {law: polynomial, coeffs: [0.0, 0.33, -0.0825, 0.0007638888889, -0.0007638888889, 0.0001909722222]}
+    - {law: polynomial, coeffs: [0.0, 0.42, -0.105, 0.0009722222222, -0.0009722222222, 0.0002430555556]}
+    - {law: polynomial, coeffs: [0.0, 0.62, -0.155, 0.001435185185, -0.001435185185, 0.0003587962963]}
+    - {law: polynomial, coeffs: [0.0, 1.02, -0.255, 0.002361111111, -0.002361111111, 0.0005902777778]}
+motor:
+  rates: [5.0, 120.0]
+design:
+  cycles: all
+  motor: {rates: [5.0, 120.0]}
+  min_interval: 2.0
+  steps: 300
+  basis: bernstein
+  optimizer: lbfgs
+  learning_rate: 0.3
+  constraints: {ordered: true, bistable: true}
