@@ -5,12 +5,17 @@ from __future__ import annotations
 
 from ._plot_style import plt
 
+LABELLED = 4  # chains up to this many elements get each arrow's interval written on it;
+# with five, 160 labels overlap each other, and the intervals are in the atlas's table
+BEND = -0.22  # arrows' bend (matplotlib's arc3 rad, relative to the direction of travel)
+
 
 def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
     """The transition diagram (paper Fig. 1d-f, 6a): binary states as nodes in columns
     by their number of ones, one-flip transitions as arrows labelled with their rate
-    intervals (|v|, mm/s; extension above, contraction below), the stages of a plan
-    (`highlight`, a list of (state, next_state)) drawn bold."""
+    intervals (|v|, mm/s; extension above, contraction below; up to `LABELLED`
+    elements), the stages of a plan (`highlight`, a list of (state, next_state)) drawn
+    bold. Transitions that no cycle uses are grey."""
     from itertools import combinations
 
     cols = {}
@@ -56,13 +61,18 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
                         lw=2.2 if on else 0.8,
                         shrinkA=14,
                         shrinkB=14,
-                        connectionstyle=f"arc3,rad={0.22 * sign}",
+                        # the same bend relative to the direction of travel: extension
+                        # arcs (left to right) above the line, contraction arcs below it
+                        connectionstyle=f"arc3,rad={BEND}",
                     ),
                     zorder=2,
                 )
-                label = edges.get((src, dst))
+                label = edges.get((src, dst)) if n <= LABELLED else None
                 if label:
-                    xm, ym = (x0 + x1) / 2, (y0 + y1) / 2 + 0.2 * sign
+                    # on the arc's middle (a quadratic Bezier's: half its control
+                    # point's offset from the chord)
+                    xm = (x0 + x1) / 2 + 0.5 * BEND * (y1 - y0)
+                    ym = (y0 + y1) / 2 - 0.5 * BEND * (x1 - x0)
                     ax.text(
                         xm,
                         ym,
@@ -77,5 +87,6 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
     ys = [y for _, y in pos.values()]
     ax.set_ylim(min(ys) - 1, max(ys) + 1)
     ax.axis("off")
-    ax.set_title(title or "transitions and their rate intervals |v| (mm/s): blue extension, orange contraction")
+    what = "transitions and their rate intervals |v| (mm/s)" if n <= LABELLED else "transitions"
+    ax.set_title(title or f"{what}: blue extension, orange contraction")
     return fig
