@@ -185,6 +185,23 @@ def critical_speeds(
     return np.asarray(speed)[:m], np.asarray(converged)[:m]
 
 
+def refine_brackets(chain: Chain, y0, mask, element, direction: int, lo, hi, stiff, solver: Solver) -> np.ndarray:
+    """The critical speed (|v|, mm/s; NaN where unconverged) in each bracket [`lo[k]`,
+    `hi[k]`] of the stage from `y0[k]` over the pair `mask[k]`, `element[k]` winning at
+    `lo[k]` (numpy, one leading axis): `critical_speeds` of all of them in one batch,
+    two where some are `stiff` (a bracket whose slow end a sweep solved implicitly is
+    refined with `solver`'s implicit fallback, where it has one)."""
+    stiff = np.asarray(stiff, bool) & (fallback(solver) is not None)
+    found = np.full(len(lo), np.nan)
+    for group, chosen in ((~stiff, solver), (stiff, fallback(solver))):
+        if group.any():
+            found[group], _ = critical_speeds(
+                chain, y0[group], mask[group], element[group], np.full(group.sum(), direction), lo[group],
+                hi[group], solver=chosen,
+            )  # fmt: skip
+    return found
+
+
 @dataclass(frozen=True)
 class Interval:
     """A range of signed rates (by increasing |v|) in which `element` (1-based) wins."""
@@ -342,13 +359,8 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth, implicit=N
     y0 = np.broadcast_to(np.asarray(start_state(chain, d, initial)), (ks.size, chain.state_size))
     mask = np.zeros((ks.size, chain.n), bool)
     mask[np.arange(ks.size), a] = mask[np.arange(ks.size), b] = True
-    stiff = np.zeros(ks.size, bool) if implicit is None or fallback(solver) is None else implicit[ks]
-    found = np.full(ks.size, np.nan)
-    for group, chosen in ((~stiff, solver), (stiff, fallback(solver))):
-        if group.any():
-            found[group], _ = critical_speeds(
-                chain, y0[group], mask[group], a[group], np.full(group.sum(), d), lo[group], hi[group], solver=chosen
-            )
+    stiff = np.zeros(ks.size, bool) if implicit is None else implicit[ks]
+    found = refine_brackets(chain, y0, mask, a, d, lo, hi, stiff, solver)
     bad = ~np.isfinite(found)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])

@@ -7,7 +7,7 @@ solve per child (`StageRunner.run`). Node by node that is some ten compiled call
 node: 25 000 nodes for the contraction trees of a five-element chain. `explore` takes
 every node of one depth together: one sweep of all their bracketing rates, one Newton
 batch of all their changes of winner, one check of all the roots, one batch of all
-their children's stage solves (`_batch.solve_members`, `_critical.critical_speeds`,
+their children's stage solves (`_batch.solve_members`, `_critical.refine_brackets`,
 a vmapped `_plan.complete_stage`). A node whose search needs more than that (a bracket
 hiding a third winner, a failed solve) is searched on its own by `options` or `run`,
 which say why where it fails.
@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 from ._batch import Members, bucket, in_batches, solve_members
-from ._critical import CHECKED, critical_speeds, intervals_from, sweep_speeds
+from ._critical import CHECKED, intervals_from, refine_brackets, sweep_speeds
 from ._direction import Direction
 from ._plan import SWEPT, PlanError, StageRunner, choose_rate, complete_stage
 from ._programs import program
@@ -120,14 +120,7 @@ def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: in
     a, b = element[rows, cols] - 1, element[rows, cols + 1] - 1
     pair = np.zeros((rows.size, chain.n), bool)
     pair[np.arange(rows.size), a] = pair[np.arange(rows.size), b] = True
-    stiff = stiff_at[rows, cols] if fallback(solver) is not None else np.zeros(rows.size, bool)
-    found = np.full(rows.size, np.nan)
-    for group, chosen in ((~stiff, solver), (stiff, fallback(solver))):
-        if group.any():
-            found[group], _ = critical_speeds(
-                chain, y0[rows[group]], pair[group], a[group], np.full(group.sum(), d),
-                speeds[cols[group]], speeds[cols[group] + 1], solver=chosen,
-            )  # fmt: skip
+    found = refine_brackets(chain, y0[rows], pair, a, d, speeds[cols], speeds[cols + 1], stiff_at[rows, cols], solver)
     # each root checked as `critical_rates` does: the winners just below and above it
     finite = np.isfinite(found)
     probe = np.where(finite, found, speeds[cols])
