@@ -37,9 +37,8 @@ import jax
 import numpy as np
 
 from ._files import write_atomically
-from ._plan import Plan, Stage
+from ._plan import Plan, Stage, schedule_of, states_of
 from ._provenance import VERSION
-from ._schedule import Schedule, Segment
 from ._stage import CONTRACT, EXTEND
 from ._start import next_state
 
@@ -163,8 +162,7 @@ class CycleTable:
             lo, hi, rate, t0, t1 = (float(row[f"s{k}_{f}"]) for f in FIELDS[1:])
             stages.append(Stage(element, direction, state, after, (lo, hi), rate, t0, t1))
             state = after
-        schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages))
-        plan = Plan(schedule, [stages[0].state] + [s.next_state for s in stages], stages, None)
+        plan = Plan(schedule_of(stages), states_of(stages), stages, None)
         return cycle_type(extend, contract, True, plan=plan)
 
 

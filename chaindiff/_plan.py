@@ -294,8 +294,7 @@ def _rate_reached(v_from: float, stage: Stage, ramp: float) -> float:
 def verify(chain: Chain, stages: list[Stage], solver: Solver, ramp: float = 0.0) -> Plan:
     """Replay the schedule of `stages` alone (with the motor's ramp) and check the
     binary states visited."""
-    schedule = Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages), ramp)
-    wanted = [stages[0].state] + [s.next_state for s in stages]
+    schedule, wanted = schedule_of(stages, ramp), states_of(stages)
     replay = simulate(chain, schedule, initial=np.zeros(chain.n), duration=schedule.end + _settle(chain), solver=solver)
     if replay.binary_states != wanted:
         raise _not_replayed(replay.binary_states, wanted)
@@ -308,12 +307,12 @@ def verify_all(chain: Chain, plans: list[list[Stage]], solver: Solver) -> list[P
     (the batched replay keeps the states visited, not the time response), or the
     `PlanError` that `verify` would raise. A plan the batched replay cannot answer is
     replayed by `verify`."""
-    schedules = [Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages)) for stages in plans]
+    schedules = [schedule_of(stages) for stages in plans]
     settle = _settle(chain)
     visited = replay_states(chain, schedules, [s.end + settle for s in schedules], solver)
     out: list[Plan | PlanError] = []
     for stages, schedule, states in zip(plans, schedules, visited):
-        wanted = [stages[0].state] + [s.next_state for s in stages]
+        wanted = states_of(stages)
         if states is None:
             try:
                 out.append(verify(chain, stages, solver))
@@ -324,6 +323,16 @@ def verify_all(chain: Chain, plans: list[list[Stage]], solver: Solver) -> list[P
         else:
             out.append(Plan(schedule, wanted, stages, None))
     return out
+
+
+def schedule_of(stages: list[Stage], ramp: float = 0.0) -> Schedule:
+    """The motor input that holds each stage's rate from its start to its end (s)."""
+    return Schedule(tuple(Segment(s.t_start, s.t_end, s.rate) for s in stages), ramp)
+
+
+def states_of(stages: list[Stage]) -> list[str]:
+    """The binary states the stages visit: the first one's start, then each one's end."""
+    return [stages[0].state] + [s.next_state for s in stages]
 
 
 def _settle(chain: Chain) -> float:

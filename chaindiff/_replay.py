@@ -4,10 +4,10 @@
 one compiled call per piece and per phase change, keeping the whole time response. An
 atlas replays every cycle it finds (14 400 of a five-element chain, some twenty calls
 each) and needs only the states each visits. `replay_states` replays a batch of
-schedules in one compiled call: per member a loop over its legs, each a `solve_until`
-from the last phase change to the end of its piece or the next phase change, with
-`simulate`'s event (`region_distances` with `edge_offset`, the law-range guard) and
-its phase update; vmapped over the members, which share one chain.
+schedules in one compiled call: per member a loop over its legs, each a
+`_simulate.piece_until` from the last phase change to the end of its piece or the next
+phase change, as `simulate` runs it, then `simulate`'s phase update (`next_phase`);
+vmapped over the members, which share one chain.
 
 A member that fails (a solve failure, or more phase changes than it records) is
 reported as such, and its caller replays it with `verify`, which says why.
@@ -29,10 +29,9 @@ from ._programs import program
 from ._results import RESULTS, codes
 from ._results import code as result_code
 from ._schedule import Schedule
-from ._simulate import region_distances
-from ._solve import solve_until
+from ._simulate import next_phase, piece_until
 from ._solver import Solver
-from ._stage import edge_offset, guarded, outcome, range_guard
+from ._stage import range_guard
 from ._start import state_string
 from ._stiffness import first_choice
 
@@ -74,21 +73,14 @@ def _replay_batch(chains: Chain, extrema, bounds, y0, t_end, rate, solver: Solve
 
         def leg(s):
             t, y, phase, k, count, visited, _ = s
-            offset = edge_offset(region_distances(p(y), phase, extrema))
             guard = range_guard(chain, y, extrema, bounds)
-            stop = guarded(guard, lambda y: jnp.min(region_distances(p(y), phase, extrema) + offset))
-            term = dfx.ODETerm(chain.vector_field)
             # (a member already done runs on in lock step with the batch: to no time)
             t1 = jnp.where(running(s), t_end[k], t)
-            t_new, y_new, solved, _ = solve_until(term, solver, t, t1, y, rate[k], stop)
-            dist = region_distances(p(y_new), phase, extrema) + offset
-            event, result = outcome(solved, y_new, t_new, guard, jnp.min(dist))
-            ok = event | (result == RESULTS.successful)
+            t_new, y_new, _, j, event, ok, result = piece_until(
+                chain, extrema, guard, dfx.ODETerm(chain.vector_field), rate[k], y, t, t1, phase, solver
+            )
             # the crossing element's new phase, as `simulate` sets it
-            j = jnp.argmin(dist)
-            pj = p(y_new)[j]
-            nearer_max = jnp.abs(pj - extrema.eps_max[j]) < jnp.abs(pj - extrema.eps_min[j])
-            after = jnp.where(phase[j] != 1, 1, jnp.where(nearer_max, 0, 2)).astype(phase.dtype)
+            after = next_phase(phase[j], p(y_new)[j], extrema, j).astype(phase.dtype)
             phase_new = jnp.where(event, phase.at[j].set(after), phase)
             full = event & (count >= changes)
             visited = jnp.where(event & ~full, visited.at[jnp.minimum(count, changes - 1)].set(phase_new), visited)

@@ -59,26 +59,47 @@ def ramp_term(chain: Chain) -> dfx.ODETerm:
     return dfx.ODETerm(field)
 
 
+def piece_until(chain: Chain, extrema: Extrema, guard, term, args, y0, t0, t1, phase, solver: Solver, ts=None):
+    """Integrate `term` (with `args`) from `(t0, y0)` to `t1` or the first phase change
+    of an element from its `phase` (codes 0 / 1 / 2), or until an element leaves the
+    range of the law `guard` watches (traced). Returns `(t_end, y_end, saved,
+    element, event, ok, result)`: `saved` the solution at `ts` (None without), the
+    element nearest its edge (0-based; the one that crossed where `event`), and `ok`
+    where the piece ran to `t1` or to a phase change. `simulate` runs it a piece at a
+    time, `_replay` many schedules in one loop."""
+    p = chain.phase_coordinates
+    offset = edge_offset(region_distances(p(y0), phase, extrema))
+    stop = guarded(guard, lambda y: jnp.min(region_distances(p(y), phase, extrema) + offset))
+    t_end, y_end, solved, saved = solve_until(term, solver, t0, t1, y0, args, stop, ts=ts)
+    dist = region_distances(p(y_end), phase, extrema) + offset
+    event, result = outcome(solved, y_end, t_end, guard, jnp.min(dist))
+    ok = event | (result == RESULTS.successful)
+    return t_end, y_end, saved, jnp.argmin(dist), event, ok, result
+
+
+def next_phase(before, p, extrema: Extrema, j):
+    """The phase (code) element `j` enters when it crosses an edge of its phase
+    `before` at elongation `p` (mm): the spinodal region (1) from a stable phase, from
+    the spinodal region the stable phase on the nearer side (0 or 2)."""
+    nearer_max = jnp.abs(p - extrema.eps_max[j]) < jnp.abs(p - extrema.eps_min[j])
+    return jnp.where(before != 1, 1, jnp.where(nearer_max, 0, 2))
+
+
 @program
 def _solve_piece(chain: Chain, y0, t0, t1, rate, phase, grid, solver: Solver, ramp=None):
     """One piece from t0 to t1 (or the first phase change): at constant `rate`, or with
     `ramp` = (v_from, t_start, ramp time) under the ramped rate."""
     extrema = chain.extrema()
-    offset = edge_offset(region_distances(chain.phase_coordinates(y0), phase, extrema))
     guard = range_guard(chain, y0, extrema)  # the range where each law is valid bounds every region
-    stop = guarded(guard, lambda y: jnp.min(region_distances(chain.phase_coordinates(y), phase, extrema) + offset))
-
-    ts = jnp.clip(grid, t0, t1)
     if ramp is None:
         term, args = dfx.ODETerm(chain.vector_field), rate
     else:
         v_from, t_start, tau = ramp
         term, args = ramp_term(chain), (v_from, rate, t_start, tau)
-    t_end, y_end, solved, (ts_out, ys_out) = solve_until(term, solver, t0, t1, y0, args, stop, ts=ts)
-    dist = region_distances(chain.phase_coordinates(y_end), phase, extrema) + offset
-    event, result = outcome(solved, y_end, t_end, guard, jnp.min(dist))
-    ok = event | (result == RESULTS.successful)
-    return ts_out, ys_out, t_end, y_end, jnp.argmin(dist), event, ok, result
+    t_end, y_end, (ts_out, ys_out), j, event, ok, result = piece_until(
+        chain, extrema, guard, term, args, y0, t0, t1, phase, solver, ts=jnp.clip(grid, t0, t1)
+    )
+    return ts_out, ys_out, t_end, y_end, j, event, ok, result
 
 
 def binary_states(states: list[str]) -> list[str]:
@@ -237,7 +258,7 @@ def simulate(
             j = int(j)
             before = phase[j]
             phase = phase.copy()
-            phase[j] = _next_phase(before, float(chain.phase_coordinates(y)[j]), extrema, j)
+            phase[j] = int(next_phase(before, float(chain.phase_coordinates(y)[j]), extrema, j))
             states.append(state_string(phase))
             transitions.append(Transition(t, j + 1, PHASE_LABELS[before], PHASE_LABELS[phase[j]], states[-1]))
             if len(transitions) > MAX_TRANSITIONS:
@@ -360,13 +381,6 @@ def stage_run(chain: Chain, rate: float, initial: ArrayLike | None = None, solve
     just below and above a critical rate)."""
     duration = STAGE_FRACTION * default_duration(chain, rate, initial)
     return simulate(chain, Schedule.constant(rate, 1.0), initial, duration, solver)
-
-
-def _next_phase(before: int, p: float, extrema: Extrema, j: int) -> int:
-    if before in (0, 2):
-        return 1
-    eps_max, eps_min = float(extrema.eps_max[j]), float(extrema.eps_min[j])
-    return 0 if abs(p - eps_max) < abs(p - eps_min) else 2
 
 
 @eqx.filter_jit
