@@ -12,7 +12,7 @@ chaindiff runs at the tolerance that gives no larger crossing-time error than th
 kernel (against a tight chaindiff solve, checked against the kernel at rtol 1e-12):
 in this process (one XLA device) and in `Workers` (one process per core). The kernel
 runs serial (one numba thread) and threaded (one thread per core, a prange over rates).
-Every time is the best of 5 (3 for the workers), after a warm-up call that compiles.
+Every time is the best of 5, after a warm-up call that compiles.
 
     pip install -e '.[bench]'
     python benchmarks/sweep_baseline.py
@@ -228,7 +228,7 @@ def main():
     in_process = best_of(lambda: cd.sweep(chain, RATES, solver=solver, progress=False), 5)
     with cd.Workers() as workers:
         cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers)  # compiles in each worker
-        pooled = best_of(lambda: cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers), 3)
+        pooled = best_of(lambda: cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers), 5)
         count = workers.count
 
     rows = [

@@ -96,7 +96,7 @@ print(json.dumps(None if result is None else result.to_dict()))
 """
 
 
-@pytest.mark.slow  # 47 s on 2 cores: two processes compile the atlas (the sweep's two-process test runs in CI)
+@pytest.mark.slow  # 47 s on 2 cores: two processes compile the atlas
 def test_two_processes_share_the_extension_orders_and_merge_the_same_table(three, finished, tmp_path):
     # `jax.distributed` with two processes on this machine: each takes every other
     # extension order into its own part of the table; process 0 merges the parts into

@@ -151,6 +151,7 @@ def test_sweep_json(capsys, tmp_path):
     assert header.startswith("rate_mm_per_s,")
 
 
+@pytest.mark.slow  # 6 s on 2 cores: a worker process started and compiled (scale-out)
 def test_sweep_in_a_worker_process(capsys, tmp_path):
     code, out, _ = run(capsys, "sweep", PAPER, "--rates", "20:30:11", "--json", "--workers", "1", "--out", tmp_path)
     assert code == 0

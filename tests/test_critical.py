@@ -123,6 +123,7 @@ def test_critical_rate_gradient_trilinear_extension(trilinear_pair):
     _check_gradient(trilinear_pair, (24.0, 28.0), +1, rtol=1e-6, solver=TIGHT, rel_step=1e-4)
 
 
+@pytest.mark.slow  # 20 s on 2 cores (the tri-linear and three-element gradients run in the quick tier)
 def test_critical_rate_gradient_polynomial_contraction_from_moving_default_start(quintic_pair):
     # The default contraction start (zero force in phase 1) moves with the coefficients.
     v = cd.critical_rates(quintic_pair, "contract").critical_rates[0]

@@ -117,13 +117,13 @@ def test_a_step_compiles_once():
     from chaindiff._batch import stage_batch as _sweep_batch
     from chaindiff._critical import _roots_batch
 
-    problem = problem_of({**DESIGN, "samples": 2})
+    problem = problem_of(DESIGN)  # the module's problem, rebuilt: the same program
     state = DesignState.init(problem)
     new, _ = step(problem, state)  # searches every pair (nothing found yet): both shared programs
     traced = loop.TRACES["step"]
     shared = [f.jitted._cached._cache_size() for f in (_roots_batch, _sweep_batch)]
     step(problem, new)
-    step(problem_of({**DESIGN, "samples": 2}), dataclasses.replace(state, u=state.u + 0.01))
+    step(problem_of(DESIGN), dataclasses.replace(state, u=state.u + 0.01))
     cd.critical_rates(loop.chain_at(problem, new.u), "extend", rates=(5.0, 60.0), solver=problem.solver)
     assert loop.TRACES["step"] == traced
     assert [f.jitted._cached._cache_size() for f in (_roots_batch, _sweep_batch)] == shared
@@ -316,6 +316,7 @@ def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_problem):
     assert terms["cycles"] > 0 or terms["cycle_anchors"] > 0
 
 
+@pytest.mark.slow  # 18 s on 2 cores: compiles the cascade margins and their tangents (the whole-cycle gradient test above runs in the quick tier)
 def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     """The cascade margins (a whole-cycle winner must snap alone: when it has entered
     its new phase, the smallest distance of every other element to the edge of its own
@@ -352,6 +353,7 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
         np.testing.assert_allclose(float(fwd(u0, d)), fd, rtol=1e-5)  # forward mode, as the step uses it
 
 
+@pytest.mark.slow  # 30 s on 2 cores: compiles the cascade margins in batches of 4 and of all samples
 def test_cascade_tangents_are_taken_only_where_the_loss_has_a_gradient(cycle_problem, monkeypatch):
     """The step differentiates only the live cascade samples (`_loop._cascade_margins`),
     in batches. Its derivatives equal those of one forward-mode solve of all samples
@@ -403,6 +405,7 @@ def test_cascade_tangents_are_taken_only_where_the_loss_has_a_gradient(cycle_pro
     assert np.all(np.asarray(g)[~live] == 0) and np.all(np.asarray(g)[live & (values > CLEAN_MARGIN - CLEAN_CAP)] != 0)
 
 
+@pytest.mark.slow  # 25 s on 2 cores: compiles the margins in batches of one row and of all rows
 def test_target_tangents_are_taken_only_for_roots_and_short_samples(problem, monkeypatch):
     """The step differentiates the target samples only where their margin is short of
     the one asked (the loss's hinge) and every pair at its root (`_loop._member_margins`),

@@ -68,6 +68,7 @@ def test_critical_on_the_designed_scene_from_the_command_line(capsys, critical):
 FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  # demo 2's output
 
 
+@pytest.mark.slow  # 14 s on 2 cores: four simulations of demo 2's chain
 def test_a_default_contraction_of_the_designed_four_element_chain_ends_at_rest(tmp_path, capsys):
     # Contracting to zero length leaves element 1 mid-snap ("s000") when the motor
     # stops, at -20 mm/s without a hold and at -80 mm/s with one of a quarter of the

@@ -279,6 +279,7 @@ def _slow_times(rate):
 SLOW = cd.Solver(max_steps=65536)
 
 
+@pytest.mark.slow  # 12 s on 2 cores: a 65536-step budget
 def test_stable_intermediate_at_a_thousandth_of_a_millimetre_per_second(trilinear_pair):
     """At 1e-3 mm/s element 1 creeps through "s0" for ~1665 s. Measured: t1 and t2 to
     7e-11 and 3.5e-10 (simulate), the sweep's crossing time to 9e-13. The default
@@ -507,6 +508,7 @@ def _one_spring_pair(k_s):
 K_STAR = abs((PAPER_F_MIN[0] - PAPER_F_MAX[0]) / 4.0)  # element 1's spinodal stiffness, 0.1692 N/mm
 
 
+@pytest.mark.slow  # 26 s on 2 cores (the stiff spring's gradient below runs in the quick tier)
 def test_gradient_through_a_folding_spring_near_the_fold_threshold():
     """k_s = 0.99 k*: folds (internal state). Gradients w.r.t. f_max and k_s against
     central differences of critical_rate (step 1e-4: the root is accurate to ~1e-10

@@ -61,6 +61,7 @@ def test_bad_mechanisms_are_refused(mechanism, where):
         cd.parse_scene({**data, "mechanism": mechanism})
 
 
+@pytest.mark.slow  # 15 s on 2 cores: two simulations with the three-link output, through the command line
 def test_pin_latched_and_released_compare(tmp_path, capsys):
     configs = SCENE.parent
     args = ["compare", str(configs / "pin_latched.yaml"), str(configs / "pin_released.yaml"), "--rate", "10"]

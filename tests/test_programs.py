@@ -11,6 +11,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 import chaindiff as cd
 from chaindiff._programs import program
@@ -48,6 +49,7 @@ def run_cached(cache) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow  # 11 s on 2 cores: two processes started on an empty cache
 def test_a_second_process_loads_programs_instead_of_tracing(tmp_path):
     first = run_cached(tmp_path)
     assert first["traced"] == 1  # traced once, to export it

@@ -69,6 +69,7 @@ ROBUST = {
 }
 
 
+@pytest.mark.slow  # 13 s on 2 cores: compiles a robust design's step
 def test_robust_loss_gradient_matches_finite_differences():
     """The robust loss (every target sample on every drawn chain) through the step,
     against central differences along two random directions (tight loop solves)."""

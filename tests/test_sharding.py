@@ -36,7 +36,7 @@ print(json.dumps({{"element": s.element.tolist(), "time": s.time.tolist(), "mc":
 """
 
 
-@pytest.mark.slow  # 18 s on 2 cores in a subprocess (scale-out; the two-process test below runs in CI)
+@pytest.mark.slow  # 18 s on 2 cores in a subprocess (scale-out)
 def test_four_devices_give_the_single_device_results():
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "PYTHONPATH": str(ROOT)}
     out = subprocess.run(
@@ -68,6 +68,7 @@ print(json.dumps({{"element": s.element.tolist(), "time": s.time.tolist()}}))
 """
 
 
+@pytest.mark.slow  # 14 s on 2 cores: two processes started and compiled (scale-out)
 def test_two_processes_give_the_single_process_results():
     outs = run_processes(MULTIHOST, [])
     one = cd.sweep(cd.load_scene(SCENE).chain, RATES, "extend", progress=False, chunk=16)

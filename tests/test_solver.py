@@ -7,6 +7,7 @@ import diffrax as dfx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from chaindiff._tsit5 import Tsit5Unrolled
 
@@ -135,6 +136,7 @@ def _diffrax(chain, rate, t1=100.0, max_steps=16384, first=1.0, adjoint=dfx.Recu
     return sol.ts[-1], sol.ys[-1], sol.result, sol.stats["num_steps"], sol.stats["num_rejected_steps"]
 
 
+@pytest.mark.slow  # 28 s on 2 cores: compiles diffrax's loop beside the lean one (the unrolled Tsit5 test runs in the quick tier)
 def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
     """`_tsit5.tsit5_until` is `diffeqsolve` with Tsit5, the PI controller and the
     terminal event, step for step: the same number of steps (rejected ones included:

@@ -87,7 +87,8 @@ def f_max_over_c(chain):
     return float(np.min(chain.extrema().f_max)) / float(np.min(chain.damping))
 
 
-@pytest.mark.parametrize("n", [4, 32])
+# N = 32: 26 s on 2 cores (N = 4 runs in the quick tier)
+@pytest.mark.parametrize("n", [4, pytest.param(32, marks=pytest.mark.slow)])
 def test_both_ends_of_the_rate_range_answer_for_four_and_thirty_two_elements(n):
     """|v| = 1e-4 and 1e4 f_max/c (the weakest element's f_max over the smallest
     damping): the slow end is stiff (solved implicitly), the fast end is a snap of
@@ -119,6 +120,7 @@ def test_a_slow_simulation_switches_to_the_implicit_solver(quintic_four):
     np.testing.assert_allclose(sim.transitions[0].time, t, rtol=1e-7)
 
 
+@pytest.mark.slow  # 11 s on 2 cores (the other fallbacks run in the quick tier)
 def test_an_event_root_find_defeated_by_stiff_steps_falls_back_too(paper_poly):
     """At rtol 1e-4 and 0.001 mm/s Tsit5 (with budget to spare) reaches the crossing,
     but its steps at the stability limit leave the event's root find unconverged
@@ -135,6 +137,7 @@ def test_an_event_root_find_defeated_by_stiff_steps_falls_back_too(paper_poly):
     np.testing.assert_allclose(swept.time[0], t, rtol=3e-4)
 
 
+@pytest.mark.slow  # 14 s on 2 cores (the folding-spring hard cases run in the quick tier)
 def test_folding_series_springs_at_both_ends_of_the_rate_range():
     """The paper's pair behind series springs below their spinodal stiffness (k_s =
     0.1 N/mm: both fold, each with an internal state and damping 1e-2 c), at 1e-4 and
@@ -166,6 +169,7 @@ def test_the_implicit_crossing_is_not_the_interpolants():
     np.testing.assert_allclose(swept.time[0], t, rtol=2e-10)
 
 
+@pytest.mark.slow  # 15 s on 2 cores: a simulation that switches to Kvaerno5 (the switching test below runs in the quick tier)
 def test_a_designed_pair_simulates_through_a_slow_relaxation():
     """Demo 1's designed pair extended at 0.05 mm/s (about 2e-3 f_max/c): element 1
     snaps, is pushed back into its spinodal region, and the chain relaxes for 190 s in

@@ -18,6 +18,7 @@ def workers():
         yield pool
 
 
+@pytest.mark.slow  # 9 s on 2 cores: worker processes started and compiled (scale-out)
 def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers, monkeypatch):
     # Both directions, 41 rates in chunks of 8 (six chunks, the last one padded), two
     # workers: every chunk is a task, so both workers and the padding are exercised.
@@ -42,7 +43,7 @@ def test_worker_sweep_equals_the_in_process_sweep(quintic_pair, workers, monkeyp
     assert not workers._first  # the first run took its first task alone, later ones do not
 
 
-@pytest.mark.slow  # 40 s on 2 cores: each worker compiles the atlas's stages (the sweep test above runs in CI)
+@pytest.mark.slow  # 40 s on 2 cores: each worker compiles the atlas's stages
 def test_worker_atlas_equals_the_in_process_atlas(workers):
     # Six extension orders, so six tasks over the two workers.
     three = cd.load_scene(CONFIGS / "three_element.yaml").chain
