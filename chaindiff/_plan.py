@@ -40,6 +40,11 @@ class PlanError(ChainDiffError):
     """An order that cannot be driven: names the first stage that fails and why."""
 
 
+class CascadeError(PlanError):
+    """A stage whose element did not snap alone at the rate tried: another element
+    changed phase too (`StageRunner.handoff`). Another rate of the interval may do."""
+
+
 @dataclass(frozen=True)
 class Stage:
     """One stage of a plan: `element` (1-based) snaps in `direction` (+1/-1) from
@@ -131,10 +136,19 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
     return t, y, event, stage_result(event, result)
 
 
-def choose_rate(interval: tuple[float, float]) -> float:
-    """The speed well inside [a, b]: their geometric mean (equal relative margin)."""
+# The points of a winning interval [a, b] at which a stage is tried, as fractions of its
+# width in log |v|: the middle first (equal relative margin to both critical rates),
+# then, where a neighbour snaps too there (a cascade), nearer and nearer the edges. The
+# element wins at every rate of the interval, so any of them at which it snaps alone
+# drives the stage; the critical rates are at least 8 % of the log width away.
+RATE_POINTS = (0.5, 0.35, 0.65, 0.2, 0.8, 0.08, 0.92)
+
+
+def choose_rate(interval: tuple[float, float], point: float = 0.5) -> float:
+    """The speed at `point` (0 to 1) of [a, b] in log |v|: a (b / a)^point; the
+    geometric mean by default."""
     a, b = interval
-    return float(np.sqrt(a * b))
+    return float(a * (b / a) ** point)
 
 
 def _widest(intervals, element: int, motor) -> tuple[float, float] | None:
@@ -207,9 +221,23 @@ class StageRunner:
     def run(
         self, start: Handoff, t0: float, element: int, direction: int, interval, v_from: float = 0.0
     ) -> tuple[Handoff, Stage]:
-        """Hold the rate chosen in `interval` until `element` has entered its new phase;
-        with a motor ramp, ramping there from the rate `v_from` the motor had."""
-        rate = direction * choose_rate(interval)
+        """Hold a rate of `interval` until `element` has entered its new phase; with a
+        motor ramp, ramping there from the rate `v_from` the motor had. The rate is the
+        interval's middle (`choose_rate`), or where another element snaps too there, the
+        first of the other `RATE_POINTS` at which `element` snaps alone."""
+        first = None
+        for point in RATE_POINTS:
+            try:
+                return self.run_at(start, t0, element, direction, interval, point, v_from)
+            except CascadeError as err:
+                first = first or err
+        raise cascades_throughout(first)
+
+    def run_at(
+        self, start: Handoff, t0: float, element: int, direction: int, interval, point: float, v_from: float = 0.0
+    ) -> tuple[Handoff, Stage]:
+        """`run` at the one rate at `point` of `interval` (`choose_rate`)."""
+        rate = direction * choose_rate(interval, point)
         ramp = None if self.ramp == 0 else (jnp.asarray(float(v_from)), jnp.asarray(self.ramp))
         t, y, ok, result = solve_stiff_again(
             lambda chosen: complete_stage(
@@ -237,12 +265,19 @@ class StageRunner:
         others = [j for j in range(len(phases)) if j != element - 1 and actual[j] != phases[j]]
         if others:
             moved = ", ".join(f"element {j + 1} ({state[j]} -> {state_string([actual[j]])})" for j in others)
-            raise PlanError(f"while element {element} snapped from {state} at {rate:g} mm/s, {moved} changed phase too")
+            raise CascadeError(
+                f"while element {element} snapped from {state} at {rate:g} mm/s, {moved} changed phase too"
+            )
         signed = (direction * interval[0], direction * interval[1])
         stage = Stage(
             element, direction, state, next_state(state, element - 1, direction), signed, rate, t0, t0 + float(t)
         )
         return Handoff(y, phases), stage
+
+
+def cascades_throughout(first: CascadeError) -> CascadeError:
+    """The error of a stage that cascaded at every one of `RATE_POINTS`: the middle's."""
+    return CascadeError(f"{first} (and at every other rate tried in its interval)")
 
 
 def plan_cycle(

@@ -25,7 +25,16 @@ import numpy as np
 from ._batch import Members, bucket, in_batches, solve_members
 from ._critical import CHECKED, intervals_from, refine_brackets, sweep_speeds
 from ._direction import Direction
-from ._plan import SWEPT, PlanError, StageRunner, choose_rate, complete_stage
+from ._plan import (
+    RATE_POINTS,
+    SWEPT,
+    CascadeError,
+    PlanError,
+    StageRunner,
+    cascades_throughout,
+    choose_rate,
+    complete_stage,
+)
 from ._programs import program
 from ._results import codes
 from ._stage import EXTEND
@@ -159,14 +168,36 @@ def _crossings_part(members: Members, direction: int, solver, part):
 def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]], direction: int) -> list:
     """`runner.run(start, t0, element, direction, interval)` of every `(start, t0,
     element, interval)` in `wanted` (the handoff and stage, or the `PlanError`), their
-    stage solves together (`_complete_stages`); where a solve failed as a stiff one
-    does, `run` again, which solves it implicitly."""
+    stage solves together (`_complete_stages`), a round for each of `RATE_POINTS`
+    that some stage still cascades at; where a solve failed as a stiff one does, `run_at`
+    again, which solves it implicitly."""
+    out: list = [None] * len(wanted)
+    first: dict[int, CascadeError] = {}  # the middle rate's error of the stages that cascade
+    pending = list(range(len(wanted)))
+    for point in RATE_POINTS:
+        if not pending:
+            break
+        again = []
+        for k, result in zip(pending, _runs_at(runner, [wanted[k] for k in pending], direction, point)):
+            if isinstance(result, CascadeError):
+                first.setdefault(k, result)
+                again.append(k)
+            else:
+                out[k] = result
+        pending = again
+    for k in pending:
+        out[k] = cascades_throughout(first[k])
+    return out
+
+
+def _runs_at(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]], direction: int, point: float):
+    """One round of `runs_of`: every stage of `wanted` at `point` of its interval."""
     if not wanted:
         return []
     chain, solver = runner.chain, runner.solver
     size = min(bucket(len(wanted), least=8), BATCH)
     y0 = np.stack([np.asarray(w[0].y) for w in wanted])
-    rate = np.array([direction * choose_rate(w[3]) for w in wanted])
+    rate = np.array([direction * choose_rate(w[3], point) for w in wanted])
     element = np.array([w[2] - 1 for w in wanted])
     shared = (chain, direction, first_choice(solver))
     t, y, ok, result = in_batches(_runs_part, shared, (y0, rate, element), size)
@@ -174,7 +205,7 @@ def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]]
     for k, (start, t0, el, interval) in enumerate(wanted):
         if fallback(solver) is not None and failed_as_stiff(result[k]):
             try:
-                out.append(runner.run(start, t0, el, direction, interval))
+                out.append(runner.run_at(start, t0, el, direction, interval, point))
             except PlanError as err:
                 out.append(err)
             continue

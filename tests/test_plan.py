@@ -96,11 +96,41 @@ def test_atlas_of_three_elements(three):
 
 
 def test_atlas_with_a_narrow_motor_counts_fewer_cycles(three):
-    result = cd.atlas(three, motor=(1.0, 8.0))
+    """At 1-8 mm/s some stages end, at their interval's middle rate, with another
+    element still out of its phase when the winner has entered its new one (a
+    cascade, `CascadeError`). Those stages are driven at another rate of the interval
+    (`RATE_POINTS`) where one can be found, and each cycle counted so is proved by its
+    replay (`simulate` under the schedule alone). Walked stage by stage (`StageRunner`,
+    unbatched), the middle rate of such a stage cascades and `run` picks the rate the
+    batched atlas holds. Measured: 9 of 36 cycles, 4 with the middle rates only."""
+    from chaindiff._plan import CascadeError, StageRunner, choose_rate, verify
+    from chaindiff._start import Handoff
+
+    motor = (1.0, 8.0)
+    result = cd.atlas(three, motor=motor)
     doc = result.to_dict()
     assert 0 < doc["cycles_achievable"] < 36
     failed = [c for c in result.cycles if not c.verified]
     assert all("never snaps first" in c.reason or "replay" in c.reason or "changed phase" in c.reason for c in failed)
+
+    def off_middle(stage):
+        return abs(stage.rate / (stage.direction * choose_rate(sorted(abs(r) for r in stage.rates))) - 1) > 1e-9
+
+    moved = [c for c in result.cycles if c.verified and any(off_middle(s) for s in c.plan.stages)]
+    assert moved  # some cycles are counted only thanks to another rate of an interval
+    stages = moved[0].plan.stages
+    assert verify(three, list(stages), cd.Solver()).states == moved[0].plan.states
+    runner = StageRunner(three, motor)
+    handoff, t = Handoff(three.rest_state(), (0,) * three.n), 0.0
+    for stage in stages:
+        interval = tuple(sorted(abs(r) for r in stage.rates))
+        if off_middle(stage):
+            with pytest.raises(CascadeError, match="changed phase too"):
+                runner.run_at(handoff, t, stage.element, stage.direction, interval, 0.5)
+        handoff, again = runner.run(handoff, t, stage.element, stage.direction, interval)
+        np.testing.assert_allclose(again.rate, stage.rate, rtol=1e-12)
+        assert again.next_state == stage.next_state
+        t = again.t_end
 
 
 def node_by_node_atlas(chain, motor):
