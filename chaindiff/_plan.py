@@ -247,6 +247,38 @@ class StageRunner:
         )
         return self.handoff(start, t0, element, direction, interval, rate, (t, y, ok, result))
 
+    def run_ahead(
+        self, start: Handoff, t0: float, element: int, direction: int, interval, remaining, v_from: float = 0.0
+    ):
+        """`run`, looking one stage ahead: of the `RATE_POINTS` at which `element` snaps
+        alone, the first from whose handoff every element of `remaining` (1-based, the
+        rest of this direction's order) wins the next stage at some rate of the motor
+        range; where none does, `run`'s. Returns the handoff, the stage, and the next
+        stage's `options` from that handoff (None where `remaining` is empty)."""
+        if not remaining:
+            return (*self.run(start, t0, element, direction, interval, v_from), None)
+        return self.ahead_from(start, t0, element, direction, interval, remaining, v_from)
+
+    def ahead_from(self, start, t0, element, direction, interval, remaining, v_from=0.0, first=None, after=-1):
+        """`run_ahead` from the point after `RATE_POINTS[after]`, where `first` is the
+        `(handoff, stage, options)` of the first point at which `element` snapped alone
+        (None: none has yet)."""
+        cascade = None
+        for point in RATE_POINTS[after + 1 :]:
+            try:
+                handoff, stage = self.run_at(start, t0, element, direction, interval, point, v_from)
+            except CascadeError as err:
+                cascade = cascade or err
+                continue
+            options = self.options(handoff, direction)
+            if first is None:
+                first = (handoff, stage, options)
+            if all(options[e][0] is not None for e in remaining):
+                return handoff, stage, options
+        if first is None:
+            raise cascades_throughout(cascade)
+        return first
+
     def handoff(self, start: Handoff, t0: float, element: int, direction: int, interval, rate: float, solved):
         """`run`'s outcome from its stage solve `solved` = `complete_stage`'s `(t, y, ok,
         result)` at `rate`: the handoff and the stage, or the `PlanError`."""
@@ -296,6 +328,10 @@ def plan_cycle(
     `Schedule`). The winning intervals are those of constant rates from each
     handoff; the ramped run and the replay prove that the chosen rate still works.
 
+    Each stage is held at the first rate of its interval (`RATE_POINTS`) at which its
+    element snaps alone and from whose handoff every element left in the order can win
+    the next stage (`StageRunner.run_ahead`), as the atlas chooses it.
+
     Raises `PlanError` naming the first stage that cannot be selected and why, or
     if the schedule does not replay.
     """
@@ -308,12 +344,12 @@ def plan_cycle(
     start = Handoff(chain.rest_state(), (0,) * n)
     t, stages, v = 0.0, [], 0.0
     for order, d in orders:
-        for element in order:
-            interval, reason = runner.options(start, d)[element]
+        options = runner.options(start, d)
+        for k, element in enumerate(order):
+            interval, reason = options[element]
             if interval is None:
-                k = len(stages) + 1
-                raise PlanError(f"stage {k} ({Direction(d)}, element {element}): {reason}")
-            start, stage = runner.run(start, t, element, d, interval, v)
+                raise PlanError(f"stage {len(stages) + 1} ({Direction(d)}, element {element}): {reason}")
+            start, stage, options = runner.run_ahead(start, t, element, d, interval, order[k + 1 :], v)
             stages.append(stage)
             t, v = stage.t_end, _rate_reached(v, stage, ramp)
     return verify(chain, stages, solver, ramp)

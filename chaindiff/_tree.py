@@ -47,19 +47,23 @@ BATCH = 64  # members per compiled call: the sweeps' smallest batch shape (`buck
 def explore(runner: StageRunner, start: Handoff, t0: float, direction: int, remaining: tuple[int, ...]):
     """Every order of `remaining` from `start` (at time `t0`, s): order -> (stages, end
     handoff), or order -> the reason (str) naming the first stage that fails; in the
-    order of a depth-first walk, as `_atlas` expects."""
+    order of a depth-first walk, as `_atlas` expects. Each stage is run as
+    `StageRunner.run_ahead` runs it: where some element left cannot win the next stage
+    from a node's handoff, the stage into the node is run again at the next rates of
+    its interval (`_look_ahead`)."""
     out: dict[tuple[int, ...], object] = {}
-    frontier = [(start, t0, remaining, (), [])]
+    frontier = [(start, t0, remaining, (), [], None)]
     while frontier:
         inner = []
-        for node_start, t, left, prefix, stages in frontier:
+        for node_start, t, left, prefix, stages, came in frontier:
             if left:
-                inner.append((node_start, t, left, prefix, stages))
+                inner.append((node_start, t, left, prefix, stages, came))
             else:
                 out[prefix] = (stages, node_start)
         options = options_of(runner, [node[0] for node in inner], direction)
+        inner, options = _look_ahead(runner, inner, options, direction)
         wanted = []
-        for (node_start, t, left, prefix, stages), opts in zip(inner, options):
+        for (node_start, t, left, prefix, stages, _), opts in zip(inner, options):
             for element in left:
                 rest = tuple(e for e in left if e != element)
                 interval, reason = opts[element]
@@ -73,14 +77,34 @@ def explore(runner: StageRunner, start: Handoff, t0: float, direction: int, rema
                 wanted.append((node_start, t, element, interval, rest, prefix, stages))
         done = runs_of(runner, [(w[0], w[1], w[2], w[3]) for w in wanted], direction)
         frontier = []
-        for (_, _, element, _, rest, prefix, stages), result in zip(wanted, done):
+        for (node_start, t, element, interval, rest, prefix, stages), result in zip(wanted, done):
             if isinstance(result, PlanError):
                 for tail in itertools.permutations(rest):
                     out[prefix + (element,) + tail] = str(result)
                 continue
-            nxt, stage = result
-            frontier.append((nxt, stage.t_end, rest, prefix + (element,), stages + [stage]))
+            nxt, stage, point = result
+            came = (node_start, t, element, interval, point)
+            frontier.append((nxt, stage.t_end, rest, prefix + (element,), stages + [stage], came))
     return dict(sorted(out.items()))
+
+
+def _look_ahead(runner: StageRunner, inner: list, options: list[dict], direction: int):
+    """The nodes `inner` with their `options`, where a node from which some element
+    left cannot win is reached again as `StageRunner.run_ahead` would: the stage into
+    it run at the next `RATE_POINTS` (one node at a time: few nodes need it)."""
+    nodes, out = [], []
+    for node, opts in zip(inner, options):
+        node_start, t, left, prefix, stages, came = node
+        if came is not None and any(opts[e][0] is None for e in left):
+            start, t0, element, interval, point = came
+            first = (node_start, stages[-1], opts)
+            handoff, stage, opts = runner.ahead_from(
+                start, t0, element, direction, interval, left, first=first, after=point
+            )
+            node = (handoff, stage.t_end, left, prefix, stages[:-1] + [stage], came)
+        nodes.append(node)
+        out.append(opts)
+    return nodes, out
 
 
 def options_of(runner: StageRunner, starts: list[Handoff], direction: int) -> list[dict]:
@@ -167,7 +191,8 @@ def _crossings_part(members: Members, direction: int, solver, part):
 
 def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]], direction: int) -> list:
     """`runner.run(start, t0, element, direction, interval)` of every `(start, t0,
-    element, interval)` in `wanted` (the handoff and stage, or the `PlanError`), their
+    element, interval)` in `wanted` (the handoff, the stage and the index of its rate in
+    `RATE_POINTS`, or the `PlanError`), their
     stage solves together (`_complete_stages`), a round for each of `RATE_POINTS`
     that some stage still cascades at; where a solve failed as a stiff one does, `run_at`
     again, which solves it implicitly."""
@@ -183,7 +208,7 @@ def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]]
                 first.setdefault(k, result)
                 again.append(k)
             else:
-                out[k] = result
+                out[k] = result if isinstance(result, PlanError) else (*result, RATE_POINTS.index(point))
         pending = again
     for k in pending:
         out[k] = cascades_throughout(first[k])

@@ -136,7 +136,7 @@ def test_atlas_with_a_narrow_motor_counts_fewer_cycles(three):
 def node_by_node_atlas(chain, motor):
     """The atlas as it was computed before the levels were batched (the reference): a
     depth-first walk, one winning-interval search (`StageRunner.options`) and one stage
-    solve (`StageRunner.run`) per node, and every cycle found replayed on its own by
+    solve (`StageRunner.run_ahead`, looking one stage ahead) per node, and every cycle found replayed on its own by
     `simulate` (`verify`). {(extend, contract): stages or the reason it fails}."""
     from chaindiff._plan import StageRunner, verify
     from chaindiff._stage import CONTRACT, EXTEND
@@ -155,7 +155,7 @@ def node_by_node_atlas(chain, motor):
                 if interval is None:
                     number = len(stages) + 1 + (0 if direction == EXTEND else n)
                     raise cd.PlanError(f"stage {number} ({cd.Direction(direction)}, element {element}): {reason}")
-                nxt, stage = runner.run(start, t, element, direction, interval)
+                nxt, stage, _ = runner.run_ahead(start, t, element, direction, interval, rest)
             except cd.PlanError as err:
                 out.update({prefix + (element,) + tail: str(err) for tail in itertools.permutations(rest)})
                 continue
@@ -226,3 +226,33 @@ def test_an_atlas_whose_stages_never_change_winner_equals_the_walk_node_by_node(
     ]
     assert [c.extend + c.contract for c in atlas.achievable] == [(1, 2, 1, 2)]
     assert all(c.reason == reference[c.extend, c.contract] for c in atlas.cycles if not c.verified)
+
+
+FIVE = Path(__file__).resolve().parent / "data" / "five_element_designed.yaml"  # demo 4's output
+
+
+@pytest.mark.slow  # five-element stages and searches compile: ~30 s on 2 cores
+def test_a_plan_looks_one_stage_ahead_for_a_rate_from_which_the_next_element_can_win():
+    """Demo 4's chain, 3,4,5,2,1 / 1,2,3,4,5 at 5-120 mm/s: at the middle of element 5's
+    interval from 00110 (70.7 mm/s) the handoff leaves element 2 no rate at which it
+    snaps first from 00111 (element 1 wins over all of 5-120 mm/s: measured). The plan
+    runs stage 3 at the next rate of the interval from whose handoff both remaining
+    elements can win (`run_ahead`), and the schedule replays."""
+    from chaindiff._plan import StageRunner, choose_rate
+    from chaindiff._start import Handoff
+
+    chain, motor = cd.load_scene(FIVE).chain, (5.0, 120.0)
+    plan = cd.plan_cycle(chain, (3, 4, 5, 2, 1), (1, 2, 3, 4, 5), motor=motor)
+    assert plan.states[:6] == ["00000", "00100", "00110", "00111", "01111", "11111"]
+    third = plan.stages[2]
+    interval = tuple(abs(r) for r in third.rates)
+    assert abs(third.rate / choose_rate(interval) - 1) > 1e-3  # not the middle
+    assert interval[0] < third.rate < interval[1]
+
+    runner = StageRunner(chain, motor)  # the same stages without looking ahead
+    handoff, t = Handoff(chain.rest_state(), (0,) * 5), 0.0
+    for stage in plan.stages[:3]:
+        handoff, again = runner.run(handoff, t, stage.element, +1, tuple(abs(r) for r in stage.rates))
+        t = again.t_end
+    np.testing.assert_allclose(again.rate, choose_rate(interval), rtol=1e-12)
+    assert runner.options(handoff, +1)[2][0] is None  # element 2 never snaps first from there
