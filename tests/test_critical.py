@@ -172,7 +172,8 @@ def _chain(f_max, laws="trilinear"):
     return cd.Chain([cd.Trilinear(2.0, f, 6.0, -f) for f in f_max], PAPER_C)
 
 
-@pytest.mark.parametrize("f_max", [(0.30, 0.33, 0.42), (0.30, 0.33, 0.42, 0.62)])
+# four elements: 12 s on 2 cores, in the slow tier (three in the quick tier)
+@pytest.mark.parametrize("f_max", [(0.30, 0.33, 0.42), pytest.param((0.30, 0.33, 0.42, 0.62), marks=pytest.mark.slow)])
 def test_n_element_critical_rates_agree_with_a_tight_reference(f_max):
     """Against chaindiff at rtol 1e-13 (1e-8), and against a reference without
     chaindiff: from rest in 0...0 every element stays on its phase-0 branch (k = f_max

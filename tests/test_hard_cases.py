@@ -184,7 +184,8 @@ def test_fast_preset_flags_a_billionth_from_the_critical_rate_as_a_tie():
 # -- 3. long chains ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("n", [32, pytest.param(64, marks=pytest.mark.slow)])
+# 15 s at N = 32 on 2 cores: both in the slow tier, beside N = 32 at both ends of the rate range
+@pytest.mark.parametrize("n", [pytest.param(32, marks=pytest.mark.slow), pytest.param(64, marks=pytest.mark.slow)])
 def test_long_chain_critical_rate(n):
     """f_max,i = 0.30 + 0.01 (i-1) N: the extra load c v i(i-1)/(2N) is convex in i, so
     only elements 1 and N can win, with one critical rate between them (~1.2 mm/s).
@@ -466,6 +467,7 @@ def _closed_form_extension(f_max, eps_max):
     return linear_pair_vc(k, list(eps_max), PAPER_C)
 
 
+@pytest.mark.slow  # 15 s on 2 cores, as its contraction twin below
 @pytest.mark.parametrize("width", [1e-2, 1e-9])
 def test_gradient_with_a_bracket_hugging_the_critical_rate(trilinear_pair, width):
     """The bisection runs on a bracket v_c (1 +- width); the implicit-function gradient

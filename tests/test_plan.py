@@ -144,10 +144,10 @@ def node_by_node_atlas(chain, motor):
 
     runner, n = StageRunner(chain, motor), chain.n
 
-    def walk(start, t, left, direction, prefix=(), stages=()):
+    def walk(start, t, left, direction, prefix=(), stages=(), options=None):
         if not left:
             return {prefix: (list(stages), start)}
-        out, options = {}, runner.options(start, direction)
+        out, options = {}, options or runner.options(start, direction)
         for element in left:
             rest = tuple(e for e in left if e != element)
             interval, reason = options[element]
@@ -155,11 +155,11 @@ def node_by_node_atlas(chain, motor):
                 if interval is None:
                     number = len(stages) + 1 + (0 if direction == EXTEND else n)
                     raise cd.PlanError(f"stage {number} ({cd.Direction(direction)}, element {element}): {reason}")
-                nxt, stage, _ = runner.run_ahead(start, t, element, direction, interval, rest)
+                nxt, stage, ahead = runner.run_ahead(start, t, element, direction, interval, rest)
             except cd.PlanError as err:
                 out.update({prefix + (element,) + tail: str(err) for tail in itertools.permutations(rest)})
                 continue
-            out.update(walk(nxt, stage.t_end, rest, direction, prefix + (element,), stages + (stage,)))
+            out.update(walk(nxt, stage.t_end, rest, direction, prefix + (element,), stages + (stage,), ahead))
         return out
 
     cycles = {}
