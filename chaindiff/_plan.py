@@ -225,13 +225,8 @@ class StageRunner:
         motor ramp, ramping there from the rate `v_from` the motor had. The rate is the
         interval's middle (`choose_rate`), or where another element snaps too there, the
         first of the other `RATE_POINTS` at which `element` snaps alone."""
-        first = None
-        for point in RATE_POINTS:
-            try:
-                return self.run_at(start, t0, element, direction, interval, point, v_from)
-            except CascadeError as err:
-                first = first or err
-        raise cascades_throughout(first)
+        handoff, stage, _ = self.run_ahead(start, t0, element, direction, interval, (), v_from)
+        return handoff, stage
 
     def run_at(
         self, start: Handoff, t0: float, element: int, direction: int, interval, point: float, v_from: float = 0.0
@@ -248,21 +243,16 @@ class StageRunner:
         return self.handoff(start, t0, element, direction, interval, rate, (t, y, ok, result))
 
     def run_ahead(
-        self, start: Handoff, t0: float, element: int, direction: int, interval, remaining, v_from: float = 0.0
-    ):
+        self, start, t0, element, direction, interval, remaining, v_from=0.0, first=None, after=-1
+    ) -> tuple[Handoff, Stage, dict | None]:
         """`run`, looking one stage ahead: of the `RATE_POINTS` at which `element` snaps
         alone, the first from whose handoff every element of `remaining` (1-based, the
         rest of this direction's order) wins the next stage at some rate of the motor
-        range; where none does, `run`'s. Returns the handoff, the stage, and the next
-        stage's `options` from that handoff (None where `remaining` is empty)."""
-        if not remaining:
-            return (*self.run(start, t0, element, direction, interval, v_from), None)
-        return self.ahead_from(start, t0, element, direction, interval, remaining, v_from)
-
-    def ahead_from(self, start, t0, element, direction, interval, remaining, v_from=0.0, first=None, after=-1):
-        """`run_ahead` from the point after `RATE_POINTS[after]`, where `first` is the
-        `(handoff, stage, options)` of the first point at which `element` snapped alone
-        (None: none has yet)."""
+        range; where none does, the first at which it snaps alone. Returns the handoff,
+        the stage, and the next stage's `options` from that handoff (None where
+        `remaining` is empty). The atlas, which has tried the points up to
+        `RATE_POINTS[after]` in its batches, goes on from the next one, with `first` the
+        `(handoff, stage, options)` of the first point at which `element` snapped alone."""
         cascade = None
         for point in RATE_POINTS[after + 1 :]:
             try:
@@ -270,10 +260,10 @@ class StageRunner:
             except CascadeError as err:
                 cascade = cascade or err
                 continue
-            options = self.options(handoff, direction)
+            options = self.options(handoff, direction) if remaining else None
             if first is None:
                 first = (handoff, stage, options)
-            if all(options[e][0] is not None for e in remaining):
+            if not remaining or all(options[e][0] is not None for e in remaining):
                 return handoff, stage, options
         if first is None:
             raise cascades_throughout(cascade)

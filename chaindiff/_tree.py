@@ -98,7 +98,7 @@ def _look_ahead(runner: StageRunner, inner: list, options: list[dict], direction
         if came is not None and any(opts[e][0] is None for e in left):
             start, t0, element, interval, point = came
             first = (node_start, stages[-1], opts)
-            handoff, stage, opts = runner.ahead_from(
+            handoff, stage, opts = runner.run_ahead(
                 start, t0, element, direction, interval, left, first=first, after=point
             )
             node = (handoff, stage.t_end, left, prefix, stages[:-1] + [stage], came)
@@ -192,14 +192,13 @@ def _crossings_part(members: Members, direction: int, solver, part):
 def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]], direction: int) -> list:
     """`runner.run(start, t0, element, direction, interval)` of every `(start, t0,
     element, interval)` in `wanted` (the handoff, the stage and the index of its rate in
-    `RATE_POINTS`, or the `PlanError`), their
-    stage solves together (`_complete_stages`), a round for each of `RATE_POINTS`
-    that some stage still cascades at; where a solve failed as a stiff one does, `run_at`
-    again, which solves it implicitly."""
+    `RATE_POINTS`, or the `PlanError`), their stage solves together (`_complete_stages`),
+    a round for each of `RATE_POINTS` that some stage still cascades at; where a solve
+    failed as a stiff one does, `run_at` again, which solves it implicitly."""
     out: list = [None] * len(wanted)
     first: dict[int, CascadeError] = {}  # the middle rate's error of the stages that cascade
     pending = list(range(len(wanted)))
-    for point in RATE_POINTS:
+    for j, point in enumerate(RATE_POINTS):
         if not pending:
             break
         again = []
@@ -208,7 +207,7 @@ def runs_of(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]]
                 first.setdefault(k, result)
                 again.append(k)
             else:
-                out[k] = result if isinstance(result, PlanError) else (*result, RATE_POINTS.index(point))
+                out[k] = result if isinstance(result, PlanError) else (*result, j)
         pending = again
     for k in pending:
         out[k] = cascades_throughout(first[k])
