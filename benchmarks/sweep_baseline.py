@@ -12,7 +12,9 @@ chaindiff runs at the tolerance that gives no larger crossing-time error than th
 kernel (against a tight chaindiff solve, checked against the kernel at rtol 1e-12):
 in this process (one XLA device) and in `Workers` (one process per core). The kernel
 runs serial (one numba thread) and threaded (one thread per core, a prange over rates).
-Every time is the best of 5, after a warm-up call that compiles.
+Every time is the best of 15 calls, after a warm-up call that compiles; the four are
+timed in interleaved rounds, and the table gives each against the threaded kernel as
+the ratio of the bests and as the median of the ratios within a round.
 
     pip install -e '.[bench]'
     python benchmarks/sweep_baseline.py
@@ -189,13 +191,32 @@ def kernel(rates, rtol=RTOL, atol=ATOL):
     return sweep_kernel(rates, K, C, np.full(N, EPS_MAX), rtol, atol, _A, _E, _P)
 
 
-def best_of(fn, repeat):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+# Rounds of the four timings, interleaved: on a shared (virtual) machine whose cores
+# are taken away in bursts (steal time), timings run one method after another would
+# each catch a different burst.
+ROUNDS = 15
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, all) ticks of every core since boot, from /proc/stat ((0, 0) elsewhere):
+    steal is the time the hypervisor ran something else while this machine wanted to run."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields)
+
+
+def interleaved(fns: dict, rounds: int) -> dict:
+    """Seconds of every call of each of `fns`, called in turn, `rounds` times."""
+    times = {k: [] for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t0)
+    return times
 
 
 def main():
@@ -211,10 +232,6 @@ def main():
 
     winner, t_kernel, steps = kernel(RATES)
     err_kernel = float(np.max(np.abs(t_kernel / tight.time - 1)))
-    numba.set_num_threads(1)
-    serial = best_of(lambda: kernel(RATES), 5)
-    numba.set_num_threads(cores)
-    threaded = best_of(lambda: kernel(RATES), 5)
 
     # chaindiff at the loosest tolerance no less accurate than the kernel (from 1e-4 down:
     # chaindiff's Tsit5 at the kernel's rtol is about 7 times more accurate than it)
@@ -225,11 +242,33 @@ def main():
         if err_cd <= err_kernel:
             break
     assert result.ok.all() and np.array_equal(result.element, winner + 1)
-    in_process = best_of(lambda: cd.sweep(chain, RATES, solver=solver, progress=False), 5)
+
+    def on_threads(threads):
+        def call():
+            numba.set_num_threads(threads)
+            kernel(RATES)
+
+        return call
+
     with cd.Workers() as workers:
         cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers)  # compiles in each worker
-        pooled = best_of(lambda: cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers), 5)
         count = workers.count
+        steal0, all0 = cpu_ticks()
+        times = interleaved(
+            {
+                "serial": on_threads(1),
+                "threaded": on_threads(cores),
+                "in_process": lambda: cd.sweep(chain, RATES, solver=solver, progress=False),
+                "pooled": lambda: cd.sweep(chain, RATES, solver=solver, progress=False, workers=workers),
+            },
+            ROUNDS,
+        )
+        steal1, all1 = cpu_ticks()
+    steal = (steal1 - steal0) / max(all1 - all0, 1)
+    numba.set_num_threads(cores)
+    serial, threaded, in_process, pooled = (min(times[k]) for k in ("serial", "threaded", "in_process", "pooled"))
+    # the ratio within each round (the same seconds of a noisy machine), its median
+    per_round = {k: float(np.median(np.asarray(times[k]) / np.asarray(times["threaded"]))) for k in times}
 
     rows = [
         dict(method="numba DP5, 1 thread", rtol=RTOL, max_rel_err=err_kernel, ms=1e3 * serial),
@@ -237,18 +276,21 @@ def main():
         dict(method="chaindiff, in process", rtol=float(solver.rtol), max_rel_err=err_cd, ms=1e3 * in_process),
         dict(method=f"chaindiff, {count} workers", rtol=float(solver.rtol), max_rel_err=err_cd, ms=1e3 * pooled),
     ]
-    for row in rows:
+    for row, key in zip(rows, ("serial", "threaded", "in_process", "pooled")):
         row["x_threaded_numba"] = row["ms"] / (1e3 * threaded)
+        row["x_median"] = per_round[key]
     caption = (
         f"1000 rates, N = {N} cubic chain, {cores} CPU cores; kernel {int(np.median(steps))} DP5 steps a stage "
-        f"(median); tight solves agree to {agree:.1e}"
+        f"(median); tight solves agree to {agree:.1e}; {ROUNDS} interleaved rounds, {100 * steal:.0f} % of the "
+        "CPU time stolen by the hypervisor meanwhile"
     )
     columns = [
         ("method", "{method}"),
         ("rtol", "{rtol:.0e}"),
         ("max rel. error of t", "{max_rel_err:.1e}"),
         ("time (ms)", "{ms:.2f}"),
-        ("x threaded numba", "{x_threaded_numba:.2f}"),
+        ("x threaded numba (best / best)", "{x_threaded_numba:.2f}"),
+        ("x threaded numba (median of rounds)", "{x_median:.2f}"),
     ]
     write_tables("sweep_baseline", rows, caption, columns)
 

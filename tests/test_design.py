@@ -304,6 +304,7 @@ def cycle_problem():
     return DesignProblem(scene.chain, scene.design, scene.solver)
 
 
+@pytest.mark.slow  # 39-75 s on 2 cores, the quick tier's longest: compiles the whole-cycle step (no other quick test shares it)
 def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_problem):
     """The loss through every rest-start stage's critical rates (implicit-function
     gradients) and the anchors of pairs without a root in range, against central
@@ -316,7 +317,7 @@ def test_whole_cycle_loss_gradient_matches_finite_differences(cycle_problem):
     assert terms["cycles"] > 0 or terms["cycle_anchors"] > 0
 
 
-@pytest.mark.slow  # 18 s on 2 cores: compiles the cascade margins and their tangents (the whole-cycle gradient test above runs in the quick tier)
+@pytest.mark.slow  # 18 s on 2 cores: compiles the cascade margins and their tangents
 def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     """The cascade margins (a whole-cycle winner must snap alone: when it has entered
     its new phase, the smallest distance of every other element to the edge of its own
