@@ -39,8 +39,8 @@ import os
 import pickle
 import sys
 import threading
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from multiprocessing.connection import wait as wait_for_pipes
 
 from ._errors import ChainDiffError
 
@@ -57,7 +57,14 @@ class Workers:
     """A pool of `count` worker processes for `sweep(..., workers=...)` (default: one
     per available core). Each worker is pinned to its own core where there are at
     least `count` cores and the platform allows it. Use it as a context manager, or
-    call `close()`."""
+    call `close()`.
+
+    Each worker has a pipe of its own: the parent writes a task to a free worker's
+    pipe and waits on the pipes of the busy ones. No thread of the parent stands
+    between (`concurrent.futures`' process pool hands every task and result through
+    two threads of the parent, which must each get a core while every core runs a
+    worker: about 1.4 ms of a 15 ms sweep on the 2-core CPU, docs/development.md,
+    "Worker round trips")."""
 
     def __init__(self, count: int | None = None):
         import jax
@@ -73,9 +80,6 @@ class Workers:
             raise ChainDiffError("workers: the count must be at least 1")
         pin = count <= len(cores) and hasattr(os, "sched_setaffinity")
         ctx = multiprocessing.get_context("spawn")  # never fork a process that runs XLA
-        slots = ctx.Queue()
-        for k in range(count):
-            slots.put(cores[k] if pin else None)
         self._started = ctx.Event()  # set by the first worker that starts
         x64 = bool(jax.config.jax_enable_x64)
         cache = bool(jax.config.jax_compilation_cache_dir)  # workers keep the parent's choice
@@ -83,63 +87,108 @@ class Workers:
         self.pinned = pin
         self._closed = False
         self._first = True
-        self._pool = ProcessPoolExecutor(
-            count, mp_context=ctx, initializer=_start_worker, initargs=(slots, x64, cache, self._started)
-        )
+        self._pipes, self._processes = [], []
+        self._seen: list[str | None] = [None] * count  # the shared arguments each worker holds
+        for k in range(count):
+            here, there = ctx.Pipe()
+            process = ctx.Process(
+                target=_serve, args=(there, cores[k] if pin else None, x64, cache, self._started), daemon=True
+            )
+            process.start()
+            there.close()
+            self._pipes.append(here)
+            self._processes.append(process)
 
     def run(self, fn, shared, batches):
-        """Yield `(k, fn(*shared, batches[k]))` as tasks finish, submitted in order.
+        """Yield `(k, fn(*shared, batches[k]))` as tasks finish, handed out in order to
+        whichever worker is free.
 
-        `shared` (a tuple) is pickled once per call and unpickled once per worker
-        while it stays the same."""
+        `shared` (a tuple) is pickled once per call and sent to a worker only when it
+        differs from what that worker last received."""
         if self._closed:
             raise ChainDiffError("this Workers pool is closed; open a new one")
         blob = pickle.dumps(shared)
         key = hashlib.sha1(blob).hexdigest()
-        futures = {}
+        batches = list(batches)
+        busy: dict[int, int] = {}  # worker -> task
+        free = list(range(self.count))
+        # The pool's first task runs alone where the compilation cache is on: it
+        # compiles (or loads) the programs and leaves them in the cache, so that the
+        # other workers load them instead of each compiling them at the same time.
+        alone = self._first and self.count > 1 and len(batches) > 1 and _cache_on()
+        self._first = False
+        following = 0
         try:
-            batches = list(batches)
-            start = 0
-            if self._first and self.count > 1 and len(batches) > 1 and _cache_on():
-                # The pool's first task runs alone: it compiles (or loads) the programs
-                # and leaves them in the compilation cache, so that the other workers
-                # load them instead of each compiling them too at the same time.
-                first = self._pool.submit(_run_task, fn, key, blob, batches[0])
-                futures[first] = 0
-                yield 0, first.result()
-                start = 1
-            self._first = False
-            pending = set()
-            for k in range(start, len(batches)):
-                future = self._pool.submit(_run_task, fn, key, blob, batches[k])
-                futures[future] = k
-                pending.add(future)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    yield futures[future], future.result()
-        except BrokenProcessPool as err:
-            raise self._broken(err) from err
+            while following < len(batches) or busy:
+                while free and following < len(batches) and not (alone and busy):
+                    worker = free.pop(0)
+                    self._send(worker, fn, key, blob, batches[following])
+                    busy[worker] = following
+                    following += 1
+                ready = wait_for_pipes([self._pipes[w] for w in busy])
+                for worker in [w for w in list(busy) if self._pipes[w] in ready]:
+                    k = busy.pop(worker)
+                    free.append(worker)
+                    alone = False
+                    yield k, self._receive(worker)
         finally:
-            for future in futures:
-                future.cancel()
+            for worker in list(busy):  # a task already handed out finishes; its result is dropped
+                try:
+                    self._receive(worker)
+                except BaseException:  # noqa: BLE001 (the caller's error, not this one, is reported)
+                    pass
+
+    def _send(self, worker: int, fn, key: str, blob: bytes, batch) -> None:
+        held = self._seen[worker] == key
+        message = pickle.dumps((fn, key, None if held else blob, batch))
+        try:
+            self._pipes[worker].send_bytes(message)
+        except (OSError, EOFError) as err:
+            raise self._broken(err) from err
+        self._seen[worker] = key
+
+    def _receive(self, worker: int):
+        try:
+            ok, value = pickle.loads(self._pipes[worker].recv_bytes())
+        except (OSError, EOFError) as err:
+            self._seen[worker] = None
+            raise self._broken(err) from err
+        if not ok:
+            self._seen[worker] = None  # (it may have failed before holding the shared arguments)
+            raise value
+        return value
 
     def _broken(self, err) -> ChainDiffError:
         """The error for a pool whose process died: one that never started (it failed
         while re-importing the main script), or one that died at work."""
+        self._closed = True
         if not self._started.is_set():
             script = _main_script()
             if script is not None:
                 return ChainDiffError(_no_main_guard(script))
-            return ChainDiffError(f"the worker processes failed to start ({err}); see the errors they printed above")
+            return ChainDiffError(f"the worker processes failed to start ({err!r}); see the errors they printed above")
         return ChainDiffError(
-            f"a worker process died ({err}); it may have run out of memory: use fewer workers or smaller chunks"
+            f"a worker process died ({err!r}); it may have run out of memory: use fewer workers or smaller chunks"
         )
 
     def close(self) -> None:
-        """Stop the workers (pending tasks are cancelled)."""
+        """Stop the workers."""
+        if self._closed and not self._processes:
+            return
         self._closed = True
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        for pipe in self._pipes:
+            try:
+                pipe.send_bytes(b"")  # stop
+            except (OSError, EOFError):
+                pass
+        for process in self._processes:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+                process.join()
+        for pipe in self._pipes:
+            pipe.close()
+        self._pipes, self._processes = [], []
 
     def __enter__(self) -> Workers:
         return self
@@ -234,12 +283,38 @@ def _in_pool() -> None:
     _HERE.in_pool = True
 
 
-def _start_worker(slots, x64: bool, cache: bool = False, started=None) -> None:
+def _serve(pipe, core: int | None, x64: bool, cache: bool, started) -> None:
+    """A worker: pin this process to `core`, configure JAX, then run the tasks that
+    arrive on `pipe` until an empty message, sending back `(True, result)` or
+    `(False, the exception)`."""
+    started.set()
+    _start_worker(core, x64, cache)
+    shared: dict[str, tuple] = {}
+    while True:
+        try:
+            message = pipe.recv_bytes()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        if not message:
+            return
+        fn, key, blob, batch = pickle.loads(message)
+        try:
+            if key not in shared:
+                shared.clear()
+                shared[key] = pickle.loads(blob)
+            answer = (True, fn(*shared[key], batch))
+        except Exception as err:  # noqa: BLE001 (sent to the parent, which raises it)
+            answer = (False, err)
+        try:
+            reply = pickle.dumps(answer)
+        except Exception as err:  # noqa: BLE001 (an answer that cannot be pickled)
+            reply = pickle.dumps((False, ChainDiffError(f"a worker's result could not be sent back: {err!r}")))
+        pipe.send_bytes(reply)
+
+
+def _start_worker(core: int | None, x64: bool, cache: bool = False) -> None:
     """Pin this worker to its core and configure JAX, before JAX makes its CPU client
     (whose thread pool is sized by the cores the process may use)."""
-    if started is not None:
-        started.set()
-    core = slots.get()
     if core is not None:
         # Every thread of the process (sched_setaffinity(0) pins only the calling one),
         # in case the parent's main module, re-imported here, already started some.
@@ -259,13 +334,3 @@ def _start_worker(slots, x64: bool, cache: bool = False, started=None) -> None:
         from ._cache import enable_compilation_cache
 
         enable_compilation_cache()
-
-
-_SHARED: dict[str, tuple] = {}
-
-
-def _run_task(fn, key: str, blob: bytes, batch):
-    if key not in _SHARED:
-        _SHARED.clear()
-        _SHARED[key] = pickle.loads(blob)
-    return fn(*_SHARED[key], batch)
