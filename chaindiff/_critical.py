@@ -202,6 +202,35 @@ def refine_brackets(chain: Chain, y0, mask, element, direction: int, lo, hi, sti
     return found
 
 
+def checked_roots(chain: Chain, y0, element, speeds, direction: int, stiff, solver: Solver, classify):
+    """Every change of winner between neighbouring swept speeds of every start, refined
+    to a root and checked as `critical_rates` checks it: by the winners 1e-6 relative
+    (`CHECKED`) below and above the root.
+
+    `y0` `(k, state)`: the starts; `element`, `speeds`, `stiff` `(k, s)`: the winner
+    (1-based) at each swept speed |v| (mm/s) of each start, and whether the sweep
+    solved it implicitly. `classify(rows, speeds)`: the winners (1-based) and ok of the
+    stages from the starts `rows` at `speeds` (numpy `(m,)`).
+
+    Returns numpy arrays, one entry a bracket: its start `rows`, the winners below and
+    above it `a`, `b` (1-based), its edges `lo`, `hi`, the root `found` (NaN where the
+    iteration did not converge) and whether the check confirmed it (`sound`)."""
+    rows, cols = np.nonzero(element[:, 1:] != element[:, :-1])
+    a, b = element[rows, cols], element[rows, cols + 1]
+    lo, hi = speeds[rows, cols], speeds[rows, cols + 1]
+    pair = np.zeros((rows.size, chain.n), bool)
+    pair[np.arange(rows.size), a - 1] = pair[np.arange(rows.size), b - 1] = True
+    found = refine_brackets(chain, y0[rows], pair, a - 1, direction, lo, hi, stiff[rows, cols], solver)
+    probe = np.where(np.isfinite(found), found, lo)
+    check, check_ok = classify(
+        np.concatenate([rows, rows]), np.concatenate([probe * (1 - CHECKED), probe * (1 + CHECKED)])
+    )
+    m = rows.size
+    below_ok, above_ok = check_ok[:m], check_ok[m:]
+    sound = np.isfinite(found) & below_ok & above_ok & (check[:m] == a) & (check[m:] == b)
+    return rows, a, b, lo, hi, found, sound
+
+
 @dataclass(frozen=True)
 class Interval:
     """A range of signed rates (by increasing |v|) in which `element` (1-based) wins."""
@@ -351,28 +380,27 @@ def _resolve(chain, initial, d, solver, rates, element, roots, depth, implicit=N
     checks in one sweep; brackets that hide a third winner are swept finer, all
     together."""
     speeds = np.abs(rates)
-    ks = np.flatnonzero(element[1:] != element[:-1])
-    if ks.size == 0:
+    if not np.any(element[1:] != element[:-1]):
         return
-    lo, hi = speeds[ks], speeds[ks + 1]
-    a, b = element[ks] - 1, element[ks + 1] - 1
-    y0 = np.broadcast_to(np.asarray(start_state(chain, d, initial)), (ks.size, chain.state_size))
-    mask = np.zeros((ks.size, chain.n), bool)
-    mask[np.arange(ks.size), a] = mask[np.arange(ks.size), b] = True
-    stiff = np.zeros(ks.size, bool) if implicit is None else implicit[ks]
-    found = refine_brackets(chain, y0, mask, a, d, lo, hi, stiff, solver)
+    y0 = np.asarray(start_state(chain, d, initial))[None]
+    stiff = np.zeros(speeds.size, bool) if implicit is None else np.asarray(implicit, bool)
+
+    def classify(_, near):
+        check = sweep(chain, near, d, initial, solver, progress=False)
+        _raise_failed(check)
+        return check.element, check.ok
+
+    _, a, b, lo, hi, found, sound = checked_roots(
+        chain, y0, element[None], speeds[None], d, stiff[None], solver, classify
+    )
     bad = ~np.isfinite(found)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise SolverError(f"the critical-rate iteration between {lo[k]:.6g} and {hi[k]:.6g} mm/s did not converge")
-    near = np.concatenate([found * (1 - CHECKED), found * (1 + CHECKED)])
-    check = sweep(chain, near, d, initial, solver, progress=False)
-    _raise_failed(check)
-    below, above = check.element[: ks.size], check.element[ks.size :]
     fine = []
-    for k in range(ks.size):
-        if below[k] == a[k] + 1 and above[k] == b[k] + 1:
-            roots.append((float(found[k]), int(a[k]) + 1, int(b[k]) + 1))
+    for k in range(found.size):
+        if sound[k]:
+            roots.append((float(found[k]), int(a[k]), int(b[k])))
         elif depth >= 4:
             raise SolverError(f"could not separate the winners between {lo[k]:.6g} and {hi[k]:.6g} mm/s")
         else:

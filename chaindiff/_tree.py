@@ -23,7 +23,7 @@ import jax
 import numpy as np
 
 from ._batch import Members, bucket, in_batches, solve_members
-from ._critical import CHECKED, intervals_from, refine_brackets, sweep_speeds
+from ._critical import checked_roots, intervals_from, sweep_speeds
 from ._direction import Direction
 from ._plan import (
     RATE_POINTS,
@@ -146,29 +146,27 @@ def _winning_intervals(runner: StageRunner, starts: list[Handoff], direction: in
     element = (winner + 1).reshape(k, speeds.size)
     good = ok.reshape(k, speeds.size).all(axis=1)
     stiff_at = implicit.reshape(k, speeds.size)
-    # every change of winner between neighbouring swept rates, of every start
-    rows, cols = np.nonzero(element[:, 1:] != element[:, :-1])
-    keep = good[rows]
-    rows, cols = rows[keep], cols[keep]
-    a, b = element[rows, cols] - 1, element[rows, cols + 1] - 1
-    pair = np.zeros((rows.size, chain.n), bool)
-    pair[np.arange(rows.size), a] = pair[np.arange(rows.size), b] = True
-    found = refine_brackets(chain, y0[rows], pair, a, d, speeds[cols], speeds[cols + 1], stiff_at[rows, cols], solver)
-    # each root checked as `critical_rates` does: the winners just below and above it
-    finite = np.isfinite(found)
-    probe = np.where(finite, found, speeds[cols])
-    both = np.concatenate([rows, rows])
-    near = np.concatenate([probe * (1 - CHECKED), probe * (1 + CHECKED)])
-    check, check_ok, _ = _crossings(members, y0[both], masks[both], near, d, solver)
-    below, above = check[: rows.size] + 1, check[rows.size :] + 1
-    sound = finite & check_ok[: rows.size] & check_ok[rows.size :] & (below == a + 1) & (above == b + 1)
+    # every change of winner between neighbouring swept rates, of every start whose
+    # sweep succeeded, refined and checked as `critical_rates` does
+    searched = np.flatnonzero(good)
+
+    def classify(rows, near):
+        at = searched[rows]
+        check, check_ok, _ = _crossings(members, y0[at], masks[at], near, d, solver)
+        return check + 1, check_ok
+
+    rows, a, b, _, _, found, sound = checked_roots(
+        chain, y0[searched], element[searched], np.broadcast_to(speeds, (searched.size, speeds.size)), d,
+        stiff_at[searched], solver, classify,
+    )  # fmt: skip
+    rows = searched[rows]
     out: list[list | None] = []
     for i in range(k):
         mine = rows == i
         if not good[i] or not sound[mine].all():
             out.append(None)
             continue
-        roots = sorted(zip(found[mine].tolist(), (a[mine] + 1).tolist(), (b[mine] + 1).tolist()))
+        roots = sorted(zip(found[mine].tolist(), a[mine].tolist(), b[mine].tolist()))
         state = state_string(np.asarray(starts[i].phases))
         out.append(intervals_from(roots, int(element[i, 0]), (lo, hi), d, state))
     return out
