@@ -53,6 +53,34 @@ def test_worker_atlas_equals_the_in_process_atlas(workers):
     assert json.dumps(there) == json.dumps(here)  # every interval, rate and reason
 
 
+def _scaled_unless_two(scale, item):
+    if item == 2:
+        raise cd.ChainDiffError(f"item {item} refused")
+    return scale * item
+
+
+def _unpicklable(scale, item):
+    return lambda: scale * item
+
+
+@pytest.mark.slow  # shares the pool of the two tests above (its start and compilations)
+def test_a_task_that_fails_is_raised_here_and_the_pool_goes_on(workers):
+    # A task's exception comes back through its worker's pipe and is raised in the
+    # parent; the tasks still handed out finish, so the next run gets its own results.
+    assert dict(workers.run(_scaled_unless_two, (3,), [0, 1, 3, 4])) == {0: 0, 1: 3, 2: 9, 3: 12}
+    with pytest.raises(cd.ChainDiffError, match="item 2 refused"):
+        dict(workers.run(_scaled_unless_two, (3,), [0, 1, 2, 4, 5]))
+    assert dict(workers.run(_scaled_unless_two, (5,), [1, 3])) == {0: 5, 1: 15}
+    with pytest.raises(cd.ChainDiffError, match="could not be sent back"):
+        dict(workers.run(_unpicklable, (1,), [1]))
+    # a caller that stops after the first result leaves no stale result behind
+    first = workers.run(_scaled_unless_two, (2,), [1, 3, 4, 5])
+    k, value = next(first)
+    assert value == 2 * [1, 3, 4, 5][k]
+    first.close()
+    assert dict(workers.run(_scaled_unless_two, (7,), [1, 3])) == {0: 7, 1: 21}
+
+
 def test_in_process_batches_side_by_side_equal_one_after_the_other(quintic_pair, monkeypatch):
     # In process, a sweep's batches run on a thread per core (`run_tasks`): the same
     # results as one by one in one thread, to the last bit (the same compiled solve of
