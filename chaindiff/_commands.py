@@ -75,33 +75,39 @@ def _simulate(args, scene, initial) -> int:
 
 
 def _critical(args, scene, initial) -> int:
+    from ._alone import snaps_alone
     from ._critical import critical_rates
 
     rates = _rates(args) or scene.rates
     t0 = time.perf_counter()
     _say(f"critical rates of {scene.name}: {args.direction} over |v| in [{rates[0]:g}, {rates[1]:g}] mm/s ...")
     result = critical_rates(scene.chain, args.direction, initial, rates, scene.solver)
+    _say(f"done in {time.perf_counter() - t0:.1f} s; where each winner snaps alone ...")
+    t0 = time.perf_counter()
+    alone = snaps_alone(scene.chain, result, initial, scene.solver)
     _say(f"done in {time.perf_counter() - t0:.1f} s")
-    doc = result.to_dict()
+    doc = result.to_dict(alone)
     if not args.no_figure and result.critical_rates:
         path = _critical_figure(args, scene, initial, result)
         doc["files"] = {"figure": str(path)}
     if args.json:
         _print_json(args, doc)
     else:
-        print(_critical_text(result))
+        print(_critical_text(result, alone))
         if "files" in doc:
             print(f"wrote {doc['files']['figure']}")
     return 0
 
 
-def _critical_text(result) -> str:
+def _critical_text(result, alone) -> str:
     lines = [f"{result.direction} from {result.initial_state}:"]
-    for iv in result.intervals:
+    for iv, a in zip(result.intervals, alone):
         lo, hi = iv.rates
         lines.append(
             f"  |v| in [{abs(lo):9.4f}, {abs(hi):9.4f}] mm/s: element {iv.element} snaps first -> {iv.next_state}"
         )
+        where = ", ".join(f"[{abs(x):.4f}, {abs(y):.4f}]" for x, y in a.rates) or "nowhere"
+        lines.append(f"      alone for |v| in {where}" + (f"; {a.note}" if a.note else ""))
     if result.critical_rates:
         lines.append("  critical rates (mm/s): " + ", ".join(f"{r:.4f}" for r in result.critical_rates))
     else:

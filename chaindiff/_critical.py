@@ -253,14 +253,20 @@ class CriticalRates:
     unreachable: list[int] = field(default_factory=list)
     swept: int = field(default=0)
 
-    def to_dict(self) -> dict:
+    def to_dict(self, alone=None) -> dict:
+        """The result as JSON data; with `alone` (`snaps_alone`'s list, one `Alone` an
+        interval), each interval also says where its winner snaps alone."""
+        intervals = [
+            {"rates": list(iv.rates), "element": iv.element, "next_state": iv.next_state} for iv in self.intervals
+        ]
+        for out, a in zip(intervals, alone or ()):
+            out["alone"] = [list(r) for r in a.rates]
+            out["alone_note"] = a.note
         return {
             "direction": self.direction,
             "initial_state": self.initial_state,
             "critical_rates": self.critical_rates,
-            "intervals": [
-                {"rates": list(iv.rates), "element": iv.element, "next_state": iv.next_state} for iv in self.intervals
-            ],
+            "intervals": intervals,
             "analytic": self.analytic,
             "unreachable": self.unreachable,
         }

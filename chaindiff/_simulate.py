@@ -380,7 +380,7 @@ def stage_run(chain: Chain, rate: float, initial: ArrayLike | None = None, solve
     long enough to see which element snaps first (the critical-rate figure runs it
     just below and above a critical rate)."""
     duration = STAGE_FRACTION * default_duration(chain, rate, initial)
-    return simulate(chain, Schedule.constant(rate, 1.0), initial, duration, solver)
+    return simulate(chain, Schedule.constant(rate, duration), initial, duration, solver)
 
 
 @eqx.filter_jit

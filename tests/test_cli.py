@@ -33,10 +33,15 @@ def test_critical_json_reproduces_table1_extension(capsys, tmp_path):
     assert doc["direction"] == "extend" and doc["initial_state"] == "00"
     assert doc["critical_rates"][0] == pytest.approx(26.44, abs=0.01)
     assert doc["analytic"]["asymptotic"] == pytest.approx(26.17, abs=0.01)
-    assert doc["intervals"] == [
+    basic = [{k: iv[k] for k in ("rates", "element", "next_state")} for iv in doc["intervals"]]
+    assert basic == [
         {"rates": [0.0, doc["critical_rates"][0]], "element": 1, "next_state": "10"},
         {"rates": [doc["critical_rates"][0], 1000.0], "element": 2, "next_state": "01"},
     ]
+    # each winner snaps alone over part of its interval (tests/test_alone.py checks where)
+    first, second = doc["intervals"]
+    assert first["alone"][0][0] == 0.0 and first["alone"][0][1] < doc["critical_rates"][0]
+    assert second["alone"][-1][1] == 1000.0 and "element 1" in second["alone_note"]
     assert Path(doc["files"]["figure"]).stat().st_size > 10_000
     assert "critical rates of" in err  # progress goes to stderr
 

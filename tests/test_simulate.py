@@ -21,6 +21,20 @@ def closed_form_first_crossing(f1, f2, c, v, eps_max=2.0):
     return brentq(e1, 1e-6, 10.0, xtol=1e-15, rtol=1e-15)
 
 
+def test_a_stage_run_drives_at_its_rate_until_it_ends(trilinear_pair):
+    """`stage_run` (the critical-rate figure's runs) holds its rate for its whole
+    duration, so a slow stage still reaches the first crossing (at 2 mm/s about 1.6 s
+    in: it once stopped the motor after 1 s), at the closed-form time."""
+    from chaindiff._simulate import stage_run
+
+    v = 2.0
+    run = stage_run(trilinear_pair, v)
+    assert np.all(run.rates[:-1] == v)  # (the rate at the end itself is the motor stopped)
+    first = run.transitions[0]
+    assert (first.element, first.after) == (1, "s")
+    assert abs(first.time - closed_form_first_crossing(*PAPER_F_MAX, PAPER_C, v)) < 1e-8
+
+
 def test_first_crossing_is_located_by_the_event_at_the_closed_form_time(trilinear_pair):
     v = 20.0
     sim = cd.simulate(trilinear_pair, cd.Schedule.constant(v, 0.3))

@@ -43,9 +43,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from .._alone import FAILED_MARGIN, alone_margin  # a failed solve's margin: a constant, no gradient
 from .._chain import Chain
-from .._plan import complete_stage
-from .._simulate import region_distances
 from .._stage import stage_margin
 from ._goals import CLEAN_AT, Members
 from ._problem import DesignProblem
@@ -58,7 +57,6 @@ CYCLE_SAFETY = 1.5  # whole-cycle goals ask rest-start intervals for 1.5 min_int
 CLEAN_MARGIN = 0.02  # whole-cycle stages: once the winner has entered its new phase,
 # every other element must still be 2 % of its spinodal width inside its own phase
 CLEAN_CAP = 0.1  # cascade shortfalls count up to this
-FAILED_MARGIN = -1.0  # a failed solve counts as this margin, a constant: no gradient through it (by hand)
 MIDDLE_HALF = 0.25  # a critical rate is pulled into the middle half of its gap: a quarter of its width each side
 INTERVAL_FLOOR = 1e-3  # mm/s: the cycles term's scale where min_interval is 0, not to divide by 0 (by hand)
 INTERVAL_GOAL = 1.1  # whole-cycle intervals count as met (stop rule; cascade term on) at 1.1 min_interval (by hand)
@@ -136,17 +134,14 @@ def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None, ro
     """At each cascade sample (or at the samples `rows`, `speeds` being theirs): the
     stage from rest, at |v| = `speeds[i]`, run until its winner has entered its new
     phase; the smallest normalised distance of any other element to the edge of its
-    own phase then (-1 where the solve failed)."""
+    own phase then (`alone_margin`; -1 where the solve failed)."""
     extrema = chain.extrema()
     c = problem.cascades if rows is None else jax.tree.map(lambda x: x[rows], problem.cascades)
 
     def one(direction, initial, element, phases, speed):
         y0 = chain.state_from_elongations(initial)
-        _, y_end, ok, _ = complete_stage(
-            chain, y0, direction * speed, element, direction, problem.solver, None, adjoint
-        )
-        d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
-        return jnp.where(ok, jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d)), FAILED_MARGIN)
+        margin, _, _ = alone_margin(chain, y0, phases, speed, element, direction, problem.solver, extrema, adjoint)
+        return margin
 
     return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
 

@@ -1,0 +1,210 @@
+"""Where a stage's winner snaps alone (docs/model.md, "Stages").
+
+The winner of a stage is the first candidate to reach its threshold. That does not
+make it the only element that snaps: near a critical rate two candidates are in their
+spinodal regions at once, and the one that crossed second can overtake the first,
+which then turns back (the stage ends in the other element's state), or a neighbour
+snaps too before the winner has entered its new phase (a cascade). A plan only uses
+rates at which the winner snaps alone (`_plan.RATE_POINTS`); `snaps_alone` says where
+those rates are within each winning interval of a `CriticalRates` result.
+
+The test is the plan's own: run the stage at the rate until its winner has entered its
+new phase (`complete_stage`); the winner snapped alone where every other element is
+still in the phase it started in. `alone_margin` is that test as a number, the
+smallest normalised distance of any other element to the edge of its phase region
+then (positive: alone), which the design loss also follows (`cycle_cascades`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._chain import Chain
+from ._critical import CriticalRates, sweep_speeds
+from ._direction import Direction
+from ._laws import PHASE_LABELS, Extrema
+from ._plan import complete_stage
+from ._programs import program
+from ._results import code as result_code
+from ._results import codes, message
+from ._simulate import region_distances
+from ._solver import Solver
+from ._start import Handoff, start_phases, start_state
+from ._stiffness import failed_as_stiff, fallback, first_choice
+
+FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new phase
+
+# Rates tried in each winning interval, log-spaced strictly inside it. Each change
+# between a rate where the winner snaps alone and one where it does not is then
+# narrowed ROUNDS times to one of SECTIONS equal parts (in log |v|): to 8^-8 = 2^-24
+# of the spacing, about 1e-8 of |v|. Stages are solved BATCH at a time, and the few
+# slow ones solved again implicitly IMPLICIT_BATCH at a time (each batch runs as long
+# as its slowest member: 1.8 s for 64 members of which 2 were slow, 0.3 s for 8).
+SAMPLES = 17
+SECTIONS, ROUNDS = 8, 8
+BATCH, IMPLICIT_BATCH = 64, 8
+
+
+def alone_margin(chain: Chain, y0, phases, speed, element, direction, solver: Solver, extrema: Extrema, adjoint=None):
+    """The stage from `y0` (phases `phases` `(n,)`) at |v| = `speed` (mm/s) in
+    `direction` (+1 / -1), run until `element` (0-based, traced) has entered its new
+    phase: `(margin, result, phases_end)`. `margin` is the smallest normalised distance
+    of any other element to the edge of its phase region then (positive where
+    `element` snapped alone; `FAILED_MARGIN` where it never entered its new phase),
+    `result` the stage's result code, `phases_end` `(n,)` the phases at the end."""
+    _, y_end, ok, result = complete_stage(chain, y0, direction * speed, element, direction, solver, None, adjoint)
+    d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
+    margin = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
+    return jnp.where(ok, margin, FAILED_MARGIN), result, chain.phases(y_end)
+
+
+@program
+def _margins_batch(chain: Chain, y0, phases, speeds, element, direction, solver: Solver):
+    extrema = chain.extrema()
+
+    def one(speed, element):
+        return alone_margin(chain, y0, phases, speed, element, direction, solver, extrema)
+
+    return jax.vmap(one)(speeds, element)
+
+
+def _margins(chain, y0, phases, speeds, element, direction, solver):
+    """`alone_margin` of the stages from `y0` at `speeds` (numpy `(m,)`) of `element`
+    `(m,)` (numpy): margins, result codes and end phases, in batches of `BATCH` (one
+    compiled shape for every call, both directions); members that failed as stiff
+    stages do with "auto"'s explicit method are solved again implicitly (`_stiffness`)."""
+
+    def solve(chosen, speeds, element, size):
+        out = []
+        for k in range(0, len(speeds), size):
+            v, e = (jnp.asarray(np.resize(x[k : k + size], size)) for x in (speeds, element))
+            res = _margins_batch(chain, y0, phases, v, e, jnp.asarray(direction), chosen)
+            out.append([np.array(x)[: len(speeds[k : k + size])] for x in (res[0], codes(res[1]), res[2])])
+        return [np.concatenate(x) for x in zip(*out)]
+
+    margin, result, end = solve(first_choice(solver), speeds, element, BATCH)
+    again = failed_as_stiff(result) & (fallback(solver) is not None)
+    if again.any():
+        redo = solve(fallback(solver), speeds[again], element[again], IMPLICIT_BATCH)
+        for whole, part in zip((margin, result, end), redo):
+            whole[again] = part
+    return margin, result, end
+
+
+@dataclass(frozen=True)
+class Alone:
+    """Where the winner `element` (1-based) of a winning interval snaps alone: the
+    signed sub-ranges `rates` (mm/s, by increasing |v|; empty: nowhere) and, where it
+    does not everywhere, `note`: what happens instead, at the first rate tried."""
+
+    element: int
+    rates: list[tuple[float, float]]
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        return {"element": self.element, "rates": [list(r) for r in self.rates], "note": self.note}
+
+
+def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solver = Solver()) -> list[Alone]:
+    """For each winning interval of `result` (the stage from `initial`, as
+    `critical_rates` was given it): the rates where its winner snaps alone.
+
+    `SAMPLES` rates strictly inside each interval are tried, and each change between a
+    rate where the winner snaps alone and one where it does not is bisected. A critical
+    rate is never one (two candidates cross at once there); an end of the searched range
+    is tried as it is (below the lowest swept rate, where `critical_rates` takes the
+    winner as the one found there, the lowest swept rate stands for it)."""
+    d = Direction.of(result.direction)
+    y0 = start_state(chain, d, initial)
+    phases = np.asarray(initial.phases if isinstance(initial, Handoff) else start_phases(chain, d, initial, y0))
+    lo, hi = result.rate_range
+    floor = sweep_speeds(chain, lo, hi, max(result.swept, 2))[0]
+    critical = {abs(r) for r in result.critical_rates}
+    # the rates tried: each interval's ends, and SAMPLES inside it, by increasing |v|
+    grids, elements = [], []
+    for iv in result.intervals:
+        a, b = max(abs(iv.rates[0]), floor), abs(iv.rates[1])
+        inside = np.exp(np.log(a) + (np.arange(SAMPLES) + 0.5) / SAMPLES * np.log(b / a))
+        grids.append(np.concatenate([[a], inside, [b]]))
+        elements.append(iv.element - 1)
+    speeds = np.concatenate(grids)
+    element = np.repeat(elements, SAMPLES + 2)
+    margin, code, end = _margins(chain, y0, jnp.asarray(phases), speeds, element, d, solver)
+    ok = margin > 0
+    ok[np.isin(speeds, list(critical))] = False  # a critical rate: two candidates cross at once
+    # bisect every change along each interval's grid, all at once
+    ok, margin = ok.reshape(len(grids), -1), margin.reshape(len(grids), -1)
+    rows, cols = np.nonzero(ok[:, 1:] != ok[:, :-1])
+    a, b = np.stack(grids)[rows, cols], np.stack(grids)[rows, cols + 1]
+    a_ok = ok[rows, cols]
+    frac = np.arange(1, SECTIONS) / SECTIONS
+    for _ in range(ROUNDS if rows.size else 0):
+        inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, SECTIONS - 1)
+        m_in, _, _ = _margins(
+            chain, y0, jnp.asarray(phases), inner.ravel(), np.repeat(np.asarray(elements)[rows], frac.size), d, solver
+        )
+        points = np.concatenate([a[:, None], inner, b[:, None]], axis=1)
+        same = np.concatenate(
+            [np.ones((a.size, 1), bool), (m_in.reshape(inner.shape) > 0) == a_ok[:, None], np.zeros((a.size, 1), bool)],
+            axis=1,
+        )
+        first = np.argmin(same, axis=1)  # the first point whose status differs from a's
+        a, b = points[np.arange(a.size), first - 1], points[np.arange(a.size), first]
+    edges = {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
+    ranges = [_runs(grids[k], ok[k], {j: e for (r, j), e in edges.items() if r == k}) for k in range(len(grids))]
+    # what happens where a winner does not snap alone: at the middle of its widest gap
+    gaps = [_widest_gap(grids[k][0], grids[k][-1], ranges[k]) for k in range(len(grids))]
+    shown = [k for k, g in enumerate(gaps) if g is not None]
+    at = np.array([gaps[k] for k in shown])
+    m_at, code_at, end_at = _margins(chain, y0, jnp.asarray(phases), at, np.asarray(elements)[shown], d, solver)
+    notes = dict(
+        zip(shown, (_note(elements[k] + 1, phases, *x) for k, x in zip(shown, zip(at, m_at, code_at, end_at))))
+    )
+    out = []
+    for k, iv in enumerate(result.intervals):
+        signed = [(d * x, d * y) for x, y in ranges[k]]
+        if signed and abs(iv.rates[0]) < floor and ranges[k][0][0] == floor:
+            signed[0] = (iv.rates[0], signed[0][1])  # alone from the lowest swept rate down
+        out.append(Alone(iv.element, signed, notes.get(k, "")))
+    return out
+
+
+def _runs(grid, ok, edges) -> list[tuple[float, float]]:
+    """The ranges of |v| over which `ok` holds along `grid`, each ending at the grid's
+    end or at the narrowed edge `edges[j]` of the change between `grid[j]` and
+    `grid[j + 1]`."""
+    out, start = [], None
+    for j in range(len(grid)):
+        if ok[j] and start is None:
+            start = grid[j] if j == 0 else edges[j - 1]
+        if start is not None and (j == len(grid) - 1 or not ok[j + 1]):
+            out.append((float(start), float(grid[j] if j == len(grid) - 1 else edges[j])))
+            start = None
+    return out
+
+
+def _widest_gap(a: float, b: float, ranges) -> float | None:
+    """The middle (in log |v|) of the widest part of [a, b] outside `ranges`, or None
+    where they cover it (up to the narrowing's precision, 1e-6 relative)."""
+    bounds = [a] + [x for r in ranges for x in r] + [b]
+    gaps = [(np.log(bounds[i + 1] / bounds[i]), i) for i in range(0, len(bounds), 2)]
+    width, i = max(gaps)
+    return float(np.sqrt(bounds[i] * bounds[i + 1])) if width > 1e-6 else None
+
+
+def _note(element: int, phases, speed: float, margin: float, code, end) -> str:
+    """What happened at `speed` where `element` (1-based) did not snap alone."""
+    if margin == FAILED_MARGIN:
+        turned = int(code) == result_code("no_crossing")
+        why = "another element snapped instead, and it turned back" if turned else message(int(code))
+        return f"at |v| = {speed:.6g} mm/s element {element} never entered its new phase: {why}"
+    moved = [
+        f"element {j + 1} ({PHASE_LABELS[int(phases[j])]} -> {PHASE_LABELS[int(end[j])]})"
+        for j in range(len(phases))
+        if j != element - 1 and int(end[j]) != int(phases[j])
+    ]
+    return f"at |v| = {speed:.6g} mm/s, while element {element} snapped, {', '.join(moved)} changed phase too"

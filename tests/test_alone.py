@@ -1,0 +1,86 @@
+"""Where a stage's winner snaps alone (`snaps_alone`), against simulations.
+
+The reference is `simulate`: an independent integration that stops at every phase
+change of every element (its own events, not `complete_stage`'s single one). A winner
+snapped alone where, at the transition that takes it into its new phase, every other
+element is still in the phase it started in."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chaindiff as cd
+from chaindiff._simulate import default_duration
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def alone_in_simulation(chain, rate: float, element: int) -> bool:
+    """Whether `element` (1-based) enters its new phase from the default start at
+    `rate` with every other element still in its starting phase (simulate)."""
+    duration = default_duration(chain, rate)
+    sim = cd.simulate(chain, cd.Schedule.constant(rate, duration), None, duration)
+    start = sim.states[0]
+    target = "1" if rate > 0 else "0"
+    for tr in sim.transitions:
+        if tr.element == element and tr.after == target:
+            return all(tr.state[j] == start[j] for j in range(chain.n) if j != element - 1)
+    return False
+
+
+def probes(result, alone):
+    """(rate, element, expected) at the middle (in log |v|) of every range where a
+    winner snaps alone, of every gap between them inside its interval, and just (0.2 %)
+    either side of every edge of a range that is not a critical rate or the range's end."""
+    out = []
+    ends = {abs(r) for r in result.critical_rates} | {float(x) for x in result.rate_range}
+    for iv, a in zip(result.intervals, alone):
+        lo = max(abs(iv.rates[0]), 1.0)
+        bounds = [lo] + [abs(x) for r in a.rates for x in r] + [abs(iv.rates[1])]
+        bounds[1] = max(bounds[1], lo)
+        for i in range(len(bounds) - 1):
+            if bounds[i + 1] / bounds[i] > 1.01:
+                out.append((np.sqrt(bounds[i] * bounds[i + 1]), iv.element, i % 2 == 1))
+        for x, y in a.rates:
+            for edge, inside in ((abs(x), 1.002), (abs(y), 0.998)):
+                if min(abs(edge - e) for e in ends) > 1e-6 * edge:
+                    out += [(edge * inside, iv.element, True), (edge / inside, iv.element, False)]
+    sign = 1 if result.direction == "extend" else -1
+    return [(sign * v, e, want) for v, e, want in out]
+
+
+def check(chain, direction, rates):
+    result = cd.critical_rates(chain, direction, rates=rates)
+    alone = cd.snaps_alone(chain, result)
+    assert [a.element for a in alone] == [iv.element for iv in result.intervals]
+    # snapping first is not snapping alone: near each critical rate both elements snap
+    assert all(a.note for a in alone)
+    got = [(v, e, want, alone_in_simulation(chain, v, e)) for v, e, want in probes(result, alone)]
+    wrong = [(v, e, want) for v, e, want, seen in got if seen != want]
+    assert not wrong, f"snaps_alone disagrees with simulate at (rate, element, alone): {wrong}"
+    return result, alone
+
+
+def test_three_link_pair_alone_ranges_match_simulations():
+    """The paper's three-link pair, extending (its experiments ran at 20 and 28 mm/s):
+    below the critical rate 26.44 mm/s element 1 wins, but from about 26.0 mm/s element
+    2 snaps too before element 1 has finished."""
+    chain = cd.load_scene(ROOT / "configs" / "three_link.yaml").chain
+    result, alone = check(chain, "extend", (0.0, 200.0))
+    (a1, a2) = alone
+    assert a1.rates[0][0] == 0.0 and 0.95 * 26.44 < a1.rates[0][1] < 26.44
+    assert a2.rates[-1][1] == 200.0 and 26.44 < a2.rates[0][0] < 1.05 * 26.44
+
+
+@pytest.mark.slow
+def test_five_element_contraction_alone_ranges_match_simulations():
+    """The designed five-element chain, contracting: at -8 mm/s element 1 crosses its
+    threshold first, but element 2 snaps and element 1 turns back (simulate:
+    s1111, ss111, 1s111, 10111), which `critical` used to report as element 1 snapping."""
+    chain = cd.load_scene(ROOT / "tests" / "data" / "five_element_designed.yaml").chain
+    result, alone = check(chain, "contract", (0.0, 200.0))
+    first = result.intervals[0]
+    assert first.element == 1 and abs(first.rates[1]) > 8.0
+    assert all(not (abs(x) <= 8.0 <= abs(y)) for x, y in alone[0].rates)
+    assert not alone_in_simulation(chain, -8.0, 1)
