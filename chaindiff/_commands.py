@@ -88,7 +88,7 @@ def _critical(args, scene, initial) -> int:
     _say(f"done in {time.perf_counter() - t0:.1f} s")
     doc = result.to_dict(alone)
     if not args.no_figure and result.critical_rates:
-        path = _critical_figure(args, scene, initial, result)
+        path = _critical_figure(args, scene, initial, result, alone)
         doc["files"] = {"figure": str(path)}
     if args.json:
         _print_json(args, doc)
@@ -121,12 +121,12 @@ def _critical_text(result, alone) -> str:
     return "\n".join(lines)
 
 
-def _critical_figure(args, scene, initial, result) -> Path:
+def _critical_figure(args, scene, initial, result, alone) -> Path:
     from ._critical import straddle
     from ._plots import plot_critical, save
 
     runs = straddle(scene.chain, result, initial, scene.solver)
-    fig = plot_critical(scene.chain, result, *runs, title=scene.name)
+    fig = plot_critical(scene.chain, result, *runs, title=scene.name, alone=alone)
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
     return save(fig, out / f"critical_{result.direction}.png")

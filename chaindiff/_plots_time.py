@@ -4,6 +4,8 @@ several scenes under one input (Fig. 3d-h)."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from ._chain import Chain
 from ._plot_style import _color, plt
 from ._plots_plane import plot_plane
@@ -41,17 +43,22 @@ def plot_response(sim: Simulation, title: str = "", ax=None, linestyle="-", labe
     return fig
 
 
-def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, title: str = ""):
+def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, title: str = "", alone=None):
     """Critical-rate figure: the two stage trajectories just below and above the
-    first critical rate, in the plane (N = 2) and as time responses."""
+    first critical rate, in the plane (N = 2) and as time responses; with `alone`
+    (`snaps_alone`'s list), a strip of the winner by |v| underneath."""
     v_lo, v_hi = float(below.rates[0]), float(above.rates[0])
+    rows = {"height_ratios": [4, 1], "hspace": 0.35} if alone is not None else {}
     if chain.n == 2:
-        fig = plt.figure(figsize=(13, 5.6))
-        ax_plane = fig.add_subplot(1, 2, 1)
-        ax_time = fig.add_subplot(1, 2, 2)
+        fig = plt.figure(figsize=(13, 5.6 + (1.4 if alone is not None else 0)))
+        grid = fig.add_gridspec(2 if alone is not None else 1, 2, **rows)
+        ax_plane = fig.add_subplot(grid[0, 0])
+        ax_time = fig.add_subplot(grid[0, 1])
         plot_plane(chain, [(f"$v$ = {v_lo:.2f} mm/s", below), (f"$v$ = {v_hi:.2f} mm/s", above)], ax=ax_plane)
     else:
-        fig, ax_time = plt.subplots(figsize=(7.5, 5))
+        fig = plt.figure(figsize=(7.5, 5 + (1.4 if alone is not None else 0)))
+        grid = fig.add_gridspec(2 if alone is not None else 1, 1, **rows)
+        ax_time = fig.add_subplot(grid[0, 0])
     plot_response(below, ax=ax_time, linestyle="-", label_suffix=f", {v_lo:.2f} mm/s")
     for i in range(chain.n):
         ax_time.plot(
@@ -60,9 +67,33 @@ def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, ti
     ax_time.legend(loc="upper left", fontsize=8)
     rates = ", ".join(f"{r:.3f}" for r in result.critical_rates) or "none"
     ax_time.set_title(f"{result.direction} from {result.initial_state}: critical rates {rates} mm/s")
+    if alone is not None:
+        plot_winners(result, alone, fig.add_subplot(grid[1, :]))
     if title:
         fig.suptitle(title)
     return fig
+
+
+def plot_winners(result, alone, ax):
+    """The winner of a stage by |v| (log axis) on `ax`: each winning interval in its
+    element's colour, solid where the element snaps alone, hatched where another
+    element snaps too (`snaps_alone`); critical rates as vertical lines."""
+    lo, hi = result.rate_range
+    left = lo if lo > 0 else min(abs(r) for r in result.critical_rates) / 30
+    for iv, a in zip(result.intervals, alone):
+        x0, x1 = max(abs(iv.rates[0]), left), abs(iv.rates[1])
+        color = _color(iv.element - 1)
+        ax.broken_barh([(x0, x1 - x0)], (0, 1), facecolor="none", edgecolor=color, hatch="///", lw=0)
+        spans = [(max(abs(x), left), abs(y) - max(abs(x), left)) for x, y in a.rates if abs(y) > left]
+        ax.broken_barh(spans, (0, 1), facecolor=color, lw=0, zorder=2)
+        ax.text(np.sqrt(x0 * x1), 0.5, str(iv.element), ha="center", va="center", fontsize=9, color="k", zorder=3)
+    for r in result.critical_rates:
+        ax.axvline(abs(r), color="k", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlim(left, hi)
+    ax.set_yticks([])
+    ax.set_xlabel("$|v|$ (mm/s)")
+    ax.set_title("element snapping first: solid where it snaps alone, hatched where another snaps too", fontsize=9)
 
 
 def plot_joint_angles(runs, title: str = ""):
