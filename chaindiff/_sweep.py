@@ -43,7 +43,8 @@ class Sweep:
 
     - `rates`: signed rates (mm/s).
     - `element`: winning element, 1-based; 0 where the solve failed (see `ok`).
-    - `next_state`: state after the winner snaps ("" where failed).
+    - `next_state`: state after the winner snaps, where it snaps alone ("" where failed;
+      near a critical rate another element may snap too: `snaps_alone`).
     - `time`: crossing time (s).
     - `ok`: whether a crossing was found; `result`: the result's name per rate (`RESULTS`:
       "event_occurred", "no_crossing", "max_steps_reached", ...).
