@@ -33,7 +33,7 @@ from ._results import code as result_code
 from ._results import codes, message
 from ._simulate import region_distances
 from ._solver import Solver
-from ._start import Handoff, start_phases, start_state
+from ._start import Handoff, stage_candidates, start_phases, start_state, state_string
 from ._stiffness import failed_as_stiff, fallback, first_choice
 
 FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new phase
@@ -52,14 +52,15 @@ BATCH, IMPLICIT_BATCH = 64, 8
 def alone_margin(chain: Chain, y0, phases, speed, element, direction, solver: Solver, extrema: Extrema, adjoint=None):
     """The stage from `y0` (phases `phases` `(n,)`) at |v| = `speed` (mm/s) in
     `direction` (+1 / -1), run until `element` (0-based, traced) has entered its new
-    phase: `(margin, result, phases_end)`. `margin` is the smallest normalised distance
-    of any other element to the edge of its phase region then (positive where
+    phase: `(margin, result, phases_end, time)`. `margin` is the smallest normalised
+    distance of any other element to the edge of its phase region then (positive where
     `element` snapped alone; `FAILED_MARGIN` where it never entered its new phase),
-    `result` the stage's result code, `phases_end` `(n,)` the phases at the end."""
-    _, y_end, ok, result = complete_stage(chain, y0, direction * speed, element, direction, solver, None, adjoint)
+    `result` the stage's result code, `phases_end` `(n,)` the phases at the end and
+    `time` (s) when it ended."""
+    t, y_end, ok, result = complete_stage(chain, y0, direction * speed, element, direction, solver, None, adjoint)
     d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
     margin = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
-    return jnp.where(ok, margin, FAILED_MARGIN), result, chain.phases(y_end)
+    return jnp.where(ok, margin, FAILED_MARGIN), result, chain.phases(y_end), t
 
 
 @program
@@ -74,7 +75,7 @@ def _margins_batch(chain: Chain, y0, phases, speeds, element, direction, solver:
 
 def _margins(chain, y0, phases, speeds, element, direction, solver):
     """`alone_margin` of the stages from `y0` at `speeds` (numpy `(m,)`) of `element`
-    `(m,)` (numpy): margins, result codes and end phases, in batches of `BATCH` (one
+    `(m,)` (numpy): margins, result codes, end phases and times, in batches of `BATCH` (one
     compiled shape for every call, both directions); members that failed as stiff
     stages do with "auto"'s explicit method are solved again implicitly (`_stiffness`)."""
 
@@ -83,30 +84,38 @@ def _margins(chain, y0, phases, speeds, element, direction, solver):
         for k in range(0, len(speeds), size):
             v, e = (jnp.asarray(np.resize(x[k : k + size], size)) for x in (speeds, element))
             res = _margins_batch(chain, y0, phases, v, e, jnp.asarray(direction), chosen)
-            out.append([np.array(x)[: len(speeds[k : k + size])] for x in (res[0], codes(res[1]), res[2])])
+            out.append([np.array(x)[: len(speeds[k : k + size])] for x in (res[0], codes(res[1]), res[2], res[3])])
         return [np.concatenate(x) for x in zip(*out)]
 
-    margin, result, end = solve(first_choice(solver), speeds, element, BATCH)
-    again = failed_as_stiff(result) & (fallback(solver) is not None)
+    if len(speeds) == 0:
+        return np.zeros(0), np.zeros(0, int), np.zeros((0, chain.n), int), np.zeros(0)
+    out = solve(first_choice(solver), speeds, element, BATCH)
+    again = failed_as_stiff(out[1]) & (fallback(solver) is not None)
     if again.any():
-        redo = solve(fallback(solver), speeds[again], element[again], IMPLICIT_BATCH)
-        for whole, part in zip((margin, result, end), redo):
+        for whole, part in zip(out, solve(fallback(solver), speeds[again], element[again], IMPLICIT_BATCH)):
             whole[again] = part
-    return margin, result, end
+    return tuple(out)
 
 
 @dataclass(frozen=True)
 class Alone:
     """Where the winner `element` (1-based) of a winning interval snaps alone: the
     signed sub-ranges `rates` (mm/s, by increasing |v|; empty: nowhere) and, where it
-    does not everywhere, `note`: what happens instead, at the first rate tried."""
+    does not everywhere, `note`: what happens at the signed rate `note_at` (mm/s), the
+    middle (in log |v|) of the widest part of the interval where it does not."""
 
     element: int
     rates: list[tuple[float, float]]
     note: str = ""
+    note_at: float | None = None
 
     def to_dict(self) -> dict:
-        return {"element": self.element, "rates": [list(r) for r in self.rates], "note": self.note}
+        return {
+            "element": self.element,
+            "rates": [list(r) for r in self.rates],
+            "note": self.note,
+            "note_at": self.note_at,
+        }
 
 
 def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solver = Solver()) -> list[Alone]:
@@ -133,7 +142,7 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         elements.append(iv.element - 1)
     speeds = np.concatenate(grids)
     element = np.repeat(elements, SAMPLES + 2)
-    margin, code, end = _margins(chain, y0, jnp.asarray(phases), speeds, element, d, solver)
+    margin, *_ = _margins(chain, y0, jnp.asarray(phases), speeds, element, d, solver)
     ok = margin > 0
     ok[np.isin(speeds, list(critical))] = False  # a critical rate: two candidates cross at once
     # bisect every change along each interval's grid, all at once
@@ -144,7 +153,7 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     frac = np.arange(1, SECTIONS) / SECTIONS
     for _ in range(ROUNDS if rows.size else 0):
         inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, SECTIONS - 1)
-        m_in, _, _ = _margins(
+        m_in, *_ = _margins(
             chain, y0, jnp.asarray(phases), inner.ravel(), np.repeat(np.asarray(elements)[rows], frac.size), d, solver
         )
         points = np.concatenate([a[:, None], inner, b[:, None]], axis=1)
@@ -159,17 +168,15 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     # what happens where a winner does not snap alone: at the middle of its widest gap
     gaps = [_widest_gap(grids[k][0], grids[k][-1], ranges[k]) for k in range(len(grids))]
     shown = [k for k, g in enumerate(gaps) if g is not None]
-    at = np.array([gaps[k] for k in shown])
-    m_at, code_at, end_at = _margins(chain, y0, jnp.asarray(phases), at, np.asarray(elements)[shown], d, solver)
-    notes = dict(
-        zip(shown, (_note(elements[k] + 1, phases, *x) for k, x in zip(shown, zip(at, m_at, code_at, end_at))))
-    )
+    notes = _notes(chain, y0, phases, d, solver, [gaps[k] for k in shown], [elements[k] for k in shown])
+    notes = dict(zip(shown, notes))
     out = []
     for k, iv in enumerate(result.intervals):
         signed = [(d * x, d * y) for x, y in ranges[k]]
         if signed and abs(iv.rates[0]) < floor and ranges[k][0][0] == floor:
             signed[0] = (iv.rates[0], signed[0][1])  # alone from the lowest swept rate down
-        out.append(Alone(iv.element, signed, notes.get(k, "")))
+        at = None if gaps[k] is None else d * gaps[k]
+        out.append(Alone(iv.element, signed, notes.get(k, ""), at))
     return out
 
 
@@ -196,15 +203,51 @@ def _widest_gap(a: float, b: float, ranges) -> float | None:
     return float(np.sqrt(bounds[i] * bounds[i + 1])) if width > 1e-6 else None
 
 
-def _note(element: int, phases, speed: float, margin: float, code, end) -> str:
-    """What happened at `speed` where `element` (1-based) did not snap alone."""
-    if margin == FAILED_MARGIN:
-        turned = int(code) == result_code("no_crossing")
-        why = "another element snapped instead, and it turned back" if turned else message(int(code))
-        return f"at |v| = {speed:.6g} mm/s element {element} never entered its new phase: {why}"
-    moved = [
-        f"element {j + 1} ({PHASE_LABELS[int(phases[j])]} -> {PHASE_LABELS[int(end[j])]})"
-        for j in range(len(phases))
-        if j != element - 1 and int(end[j]) != int(phases[j])
-    ]
-    return f"at |v| = {speed:.6g} mm/s, while element {element} snapped, {', '.join(moved)} changed phase too"
+def _notes(chain, y0, phases, direction, solver, speeds, winners) -> list[str]:
+    """What happens at each of `speeds` (|v|, mm/s) where the winner `winners[k]`
+    (0-based) of the stage from `y0` does not snap alone: every candidate's stage is
+    run until that candidate has entered its new phase, and the first to get there
+    tells overtaking (another element gets there first; the winner turns back or is
+    still snapping) from a cascade (the winner first, another element snapped too or
+    still in its spinodal region)."""
+    cands = np.flatnonzero(stage_candidates(phases, direction))
+    if not speeds:
+        return []
+    v = np.repeat(np.asarray(speeds, float), cands.size)
+    e = np.tile(cands, len(speeds))
+    _, code, end, t = _margins(chain, y0, jnp.asarray(phases), v, e, direction, solver)
+    done = code == result_code("event_occurred")
+    t = np.where(done, t, np.inf).reshape(len(speeds), cands.size)
+    end = end.reshape(len(speeds), cands.size, -1)
+    out = []
+    for k, (speed, w) in enumerate(zip(speeds, winners)):
+        at = f"at |v| = {speed:.6g} mm/s"
+        if not np.isfinite(t[k]).any():
+            why = message(int(code.reshape(len(speeds), -1)[k, 0]))
+            out.append(f"{at} no candidate entered its new phase: {why}")
+            continue
+        first = int(np.argmin(t[k]))
+        j, final = int(cands[first]), end[k, first]
+        state = state_string(final)
+        if j != w:
+            winner = "turns back" if final[w] == phases[w] else f"is in phase {PHASE_LABELS[int(final[w])]}"
+            out.append(
+                f"{at} element {j + 1} overtakes element {w + 1}, which {winner}, and snaps instead (-> {state})"
+            )
+            continue
+        moved = [i for i in range(len(phases)) if i != w and final[i] != phases[i]]
+        snapping = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] == "s"]
+        snapped = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] != "s"]
+        said = ([f"{', '.join(snapped)} snapped too"] if snapped else []) + (
+            [_still_snapping(snapping)] if snapping else []
+        )
+        out.append(
+            f"{at} when element {w + 1} has snapped, " + "; ".join(said or ["another element moved"]) + f" ({state})"
+        )
+    return out
+
+
+def _still_snapping(elements: list[str]) -> str:
+    if len(elements) == 1:
+        return f"{elements[0]} is still in its spinodal region (it may yet turn back)"
+    return f"{', '.join(elements)} are still in their spinodal regions (they may yet turn back)"

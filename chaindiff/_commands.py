@@ -25,6 +25,7 @@ from ._cli_io import (
     _workers,
     _write_text,
 )
+from ._errors import SolverError
 from ._provenance import comment
 
 # -- simulate --------------------------------------------------------------------------
@@ -88,8 +89,10 @@ def _critical(args, scene, initial) -> int:
     _say(f"done in {time.perf_counter() - t0:.1f} s")
     doc = result.to_dict(alone)
     if not args.no_figure and result.critical_rates:
-        path = _critical_figure(args, scene, initial, result, alone)
-        doc["files"] = {"figure": str(path)}
+        try:
+            doc["files"] = {"figure": str(_critical_figure(args, scene, initial, result, alone))}
+        except SolverError as err:  # the figure's runs go on past the stage: the rates stand
+            _say(f"no figure: its run 5 % off the critical rate stopped: {err}")
     if args.json:
         _print_json(args, doc)
     else:
@@ -106,8 +109,11 @@ def _critical_text(result, alone) -> str:
         lines.append(
             f"  |v| in [{abs(lo):9.4f}, {abs(hi):9.4f}] mm/s: element {iv.element} snaps first -> {iv.next_state}"
         )
-        where = ", ".join(f"[{abs(x):.4f}, {abs(y):.4f}]" for x, y in a.rates) or "nowhere"
-        lines.append(f"      alone for |v| in {where}" + (f"; {a.note}" if a.note else ""))
+        where = ", ".join(f"[{abs(x):.4f}, {abs(y):.4f}]" for x, y in a.rates)
+        lines.append(
+            (f"      alone for |v| in {where}" if where else "      alone nowhere in this interval")
+            + (f"; {a.note}" if a.note else "")
+        )
     if result.critical_rates:
         lines.append("  critical rates (mm/s): " + ", ".join(f"{r:.4f}" for r in result.critical_rates))
     else:

@@ -77,7 +77,7 @@ def plot_critical(chain: Chain, result, below: Simulation, above: Simulation, ti
 def plot_winners(result, alone, ax):
     """The winner of a stage by |v| (log axis) on `ax`: each winning interval in its
     element's colour, solid where the element snaps alone, hatched where another
-    element snaps too (`snaps_alone`); critical rates as vertical lines."""
+    element snaps too or instead (`snaps_alone`); critical rates as vertical lines."""
     lo, hi = result.rate_range
     left = lo if lo > 0 else min(abs(r) for r in result.critical_rates) / 30
     for iv, a in zip(result.intervals, alone):
@@ -93,7 +93,9 @@ def plot_winners(result, alone, ax):
     ax.set_xlim(left, hi)
     ax.set_yticks([])
     ax.set_xlabel("$|v|$ (mm/s)")
-    ax.set_title("element snapping first: solid where it snaps alone, hatched where another snaps too", fontsize=9)
+    ax.set_title(
+        "element snapping first: solid where it snaps alone, hatched where another snaps too or instead", fontsize=9
+    )
 
 
 def plot_joint_angles(runs, title: str = ""):

@@ -371,7 +371,7 @@ def input_schedule(
 
 
 STAGE_FRACTION = 0.75  # a stage run lasts this fraction of `default_duration`: enough
-# for the first snap of the stage, without the rest of the sequence
+# for the first snap of the stage (later snaps of the sequence may show too)
 
 
 def stage_run(chain: Chain, rate: float, initial: ArrayLike | None = None, solver: Solver = Solver()) -> Simulation:

@@ -16,16 +16,22 @@ from chaindiff._simulate import default_duration
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def entries(chain, rate: float):
+    """The start state, and (element, state after) of every transition of the stage
+    from the default start at `rate` into an element's new phase (simulate)."""
+    duration = default_duration(chain, rate)
+    sim = cd.simulate(chain, cd.Schedule.constant(rate, duration), None, duration)
+    target = "1" if rate > 0 else "0"
+    return sim.states[0], [(tr.element, tr.state) for tr in sim.transitions if tr.after == target]
+
+
 def alone_in_simulation(chain, rate: float, element: int) -> bool:
     """Whether `element` (1-based) enters its new phase from the default start at
     `rate` with every other element still in its starting phase (simulate)."""
-    duration = default_duration(chain, rate)
-    sim = cd.simulate(chain, cd.Schedule.constant(rate, duration), None, duration)
-    start = sim.states[0]
-    target = "1" if rate > 0 else "0"
-    for tr in sim.transitions:
-        if tr.element == element and tr.after == target:
-            return all(tr.state[j] == start[j] for j in range(chain.n) if j != element - 1)
+    start, entered = entries(chain, rate)
+    for j, state in entered:
+        if j == element:
+            return all(state[i] == start[i] for i in range(chain.n) if i != element - 1)
     return False
 
 
@@ -54,8 +60,8 @@ def check(chain, direction, rates):
     result = cd.critical_rates(chain, direction, rates=rates)
     alone = cd.snaps_alone(chain, result)
     assert [a.element for a in alone] == [iv.element for iv in result.intervals]
-    # snapping first is not snapping alone: near each critical rate both elements snap
-    assert all(a.note for a in alone)
+    # on the chains tested, every winner has a band where it does not snap alone
+    assert all(a.note and a.note_at for a in alone)
     got = [(v, e, want, alone_in_simulation(chain, v, e)) for v, e, want in probes(result, alone)]
     wrong = [(v, e, want) for v, e, want, seen in got if seen != want]
     assert not wrong, f"snaps_alone disagrees with simulate at (rate, element, alone): {wrong}"
@@ -65,12 +71,19 @@ def check(chain, direction, rates):
 def test_three_link_pair_alone_ranges_match_simulations():
     """The paper's three-link pair, extending (its experiments ran at 20 and 28 mm/s):
     below the critical rate 26.44 mm/s element 1 wins, but from about 26.0 mm/s element
-    2 snaps too before element 1 has finished."""
+    2 is inside its spinodal region too when element 1 has snapped. Above 40 mm/s
+    element 2 snaps alone throughout: no gap, no note."""
     chain = cd.load_scene(ROOT / "configs" / "three_link.yaml").chain
     result, alone = check(chain, "extend", (0.0, 200.0))
     (a1, a2) = alone
     assert a1.rates[0][0] == 0.0 and 0.95 * 26.44 < a1.rates[0][1] < 26.44
     assert a2.rates[-1][1] == 200.0 and 26.44 < a2.rates[0][0] < 1.05 * 26.44
+    # the note's story, against the simulation at its rate: element 2 still in "s"
+    assert "element 2 is still in its spinodal region" in a1.note
+    start, entered = entries(chain, a1.note_at)
+    assert entered[0] == (1, "1s")
+    fast = cd.critical_rates(chain, "extend", rates=(40.0, 200.0))
+    assert cd.snaps_alone(chain, fast) == [cd.Alone(2, [(40.0, 200.0)], "", None)]
 
 
 @pytest.mark.slow
@@ -84,3 +97,7 @@ def test_five_element_contraction_alone_ranges_match_simulations():
     assert first.element == 1 and abs(first.rates[1]) > 8.0
     assert all(not (abs(x) <= 8.0 <= abs(y)) for x, y in alone[0].rates)
     assert not alone_in_simulation(chain, -8.0, 1)
+    # the note's story, against the simulation at its rate: element 2 gets there first
+    assert "element 2 overtakes element 1, which turns back" in alone[0].note
+    start, entered = entries(chain, alone[0].note_at)
+    assert entered[0] == (2, "10111")

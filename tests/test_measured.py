@@ -252,3 +252,17 @@ def test_the_fit_command_refuses_a_scene_without_a_fitted_law(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no element's law is fitted to measured data" in err
     assert not (tmp_path / "out").exists()  # nothing written
+
+
+@pytest.mark.slow  # 20-30 s of compilation for one rare path
+def test_critical_answers_where_its_figure_run_leaves_the_measured_range(tmp_path, capsys):
+    """Contracting the fitted pair, the figure's run 5 % above the critical rate drives
+    element 1 past the range its data cover: the rates stand, the figure is skipped
+    with the reason, and the command succeeds."""
+    scene = DATA / "cyclic_pair.yaml"
+    assert main(["critical", str(scene), "--direction", "contract", "--json", "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert len(doc["critical_rates"]) == 1 and "files" not in doc
+    assert "no figure" in captured.err and "left the range its measured data cover" in captured.err
+    assert not list(tmp_path.iterdir())

@@ -140,7 +140,7 @@ def clean_margins(problem: DesignProblem, chain: Chain, speeds, adjoint=None, ro
 
     def one(direction, initial, element, phases, speed):
         y0 = chain.state_from_elongations(initial)
-        margin, _, _ = alone_margin(chain, y0, phases, speed, element, direction, problem.solver, extrema, adjoint)
+        margin, *_ = alone_margin(chain, y0, phases, speed, element, direction, problem.solver, extrema, adjoint)
         return margin
 
     return jax.vmap(one)(c.direction, c.initial, c.element, c.phases, speeds)
