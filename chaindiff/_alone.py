@@ -45,6 +45,7 @@ FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new
 # slow ones solved again implicitly IMPLICIT_BATCH at a time (each batch runs as long
 # as its slowest member: 1.8 s for 64 members of which 2 were slow, 0.3 s for 8).
 SAMPLES = 17
+SIDE = 8  # rates tried between a plan stage's rate and each end of its interval (`alone_around`)
 SECTIONS, ROUNDS = 8, 8
 BATCH, IMPLICIT_BATCH = 64, 8
 
@@ -67,32 +68,39 @@ def alone_margin(chain: Chain, y0, phases, speed, element, direction, solver: So
 def _margins_batch(chain: Chain, y0, phases, speeds, element, direction, solver: Solver):
     extrema = chain.extrema()
 
-    def one(speed, element):
+    def one(y0, phases, speed, element, direction):
         return alone_margin(chain, y0, phases, speed, element, direction, solver, extrema)
 
-    return jax.vmap(one)(speeds, element)
+    return jax.vmap(one)(y0, phases, speeds, element, direction)
 
 
 def _margins(chain, y0, phases, speeds, element, direction, solver):
-    """`alone_margin` of the stages from `y0` at `speeds` (numpy `(m,)`) of `element`
-    `(m,)` (numpy): margins, result codes, end phases and times, in batches of `BATCH` (one
-    compiled shape for every call, both directions); members that failed as stiff
-    stages do with "auto"'s explicit method are solved again implicitly (`_stiffness`)."""
+    """`alone_margin` of the stages from `y0` (`(state,)`, or `(m, state)` one a
+    member) in phases `phases` (`(n,)` or `(m, n)`) in `direction` (one, or `(m,)`) at
+    `speeds` (numpy `(m,)`) of `element` `(m,)` (numpy): margins, result codes, end
+    phases and times, in batches of `BATCH` (one compiled shape for every call, both
+    directions); members that failed as stiff stages do with "auto"'s explicit method
+    are solved again implicitly (`_stiffness`)."""
+    m = len(speeds)
+    if m == 0:
+        return np.zeros(0), np.zeros(0, int), np.zeros((0, chain.n), int), np.zeros(0)
+    y0 = np.broadcast_to(np.asarray(y0, float), (m, np.shape(y0)[-1]))
+    phases = np.broadcast_to(np.asarray(phases, int), (m, chain.n))
+    direction = np.broadcast_to(np.asarray(direction, int), (m,))
+    rows = (y0, phases, np.asarray(speeds, float), np.asarray(element, int), direction)
 
-    def solve(chosen, speeds, element, size):
+    def solve(chosen, which, size):
         out = []
-        for k in range(0, len(speeds), size):
-            v, e = (jnp.asarray(np.resize(x[k : k + size], size)) for x in (speeds, element))
-            res = _margins_batch(chain, y0, phases, v, e, jnp.asarray(direction), chosen)
-            out.append([np.array(x)[: len(speeds[k : k + size])] for x in (res[0], codes(res[1]), res[2], res[3])])
+        for k in range(0, which.size, size):
+            idx = np.resize(which[k : k + size], size)  # the last batch padded with its own members
+            res = _margins_batch(chain, *(jnp.asarray(x[idx]) for x in rows), chosen)
+            out.append([np.array(x)[: len(which[k : k + size])] for x in (res[0], codes(res[1]), res[2], res[3])])
         return [np.concatenate(x) for x in zip(*out)]
 
-    if len(speeds) == 0:
-        return np.zeros(0), np.zeros(0, int), np.zeros((0, chain.n), int), np.zeros(0)
-    out = solve(first_choice(solver), speeds, element, BATCH)
+    out = solve(first_choice(solver), np.arange(m), BATCH)
     again = failed_as_stiff(out[1]) & (fallback(solver) is not None)
     if again.any():
-        for whole, part in zip(out, solve(fallback(solver), speeds[again], element[again], IMPLICIT_BATCH)):
+        for whole, part in zip(out, solve(fallback(solver), np.flatnonzero(again), IMPLICIT_BATCH)):
             whole[again] = part
     return tuple(out)
 
@@ -150,19 +158,8 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     rows, cols = np.nonzero(ok[:, 1:] != ok[:, :-1])
     a, b = np.stack(grids)[rows, cols], np.stack(grids)[rows, cols + 1]
     a_ok = ok[rows, cols]
-    frac = np.arange(1, SECTIONS) / SECTIONS
-    for _ in range(ROUNDS if rows.size else 0):
-        inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, SECTIONS - 1)
-        m_in, *_ = _margins(
-            chain, y0, jnp.asarray(phases), inner.ravel(), np.repeat(np.asarray(elements)[rows], frac.size), d, solver
-        )
-        points = np.concatenate([a[:, None], inner, b[:, None]], axis=1)
-        same = np.concatenate(
-            [np.ones((a.size, 1), bool), (m_in.reshape(inner.shape) > 0) == a_ok[:, None], np.zeros((a.size, 1), bool)],
-            axis=1,
-        )
-        first = np.argmin(same, axis=1)  # the first point whose status differs from a's
-        a, b = points[np.arange(a.size), first - 1], points[np.arange(a.size), first]
+    el = np.asarray(elements)
+    a, b = _narrow(a, b, a_ok, lambda k, v: _margins(chain, y0, phases, v, el[rows][k], d, solver)[0] > 0)
     edges = {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
     ranges = [_runs(grids[k], ok[k], {j: e for (r, j), e in edges.items() if r == k}) for k in range(len(grids))]
     # what happens where a winner does not snap alone: at the middle of its widest gap
@@ -178,6 +175,23 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         at = None if gaps[k] is None else d * gaps[k]
         out.append(Alone(iv.element, signed, notes.get(k, ""), at))
     return out
+
+
+def _narrow(a, b, a_ok, alone):
+    """Brackets [`a`, `b`] (numpy `(k,)`, |v|) of a change between snapping alone and
+    not (`a_ok`: alone at `a`), each narrowed `ROUNDS` times to one of its `SECTIONS`
+    parts in log |v|. `alone(rows, speeds)`: whether the stage of bracket `rows[i]`
+    snaps alone at `speeds[i]` (numpy). The narrowed `(a, b)`."""
+    frac = np.arange(1, SECTIONS) / SECTIONS
+    rows = np.repeat(np.arange(a.size), frac.size)
+    for _ in range(ROUNDS if a.size else 0):
+        inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, SECTIONS - 1)
+        ok = alone(rows, inner.ravel()).reshape(inner.shape)
+        points = np.concatenate([a[:, None], inner, b[:, None]], axis=1)
+        same = np.concatenate([np.ones((a.size, 1), bool), ok == a_ok[:, None], np.zeros((a.size, 1), bool)], axis=1)
+        first = np.argmin(same, axis=1)  # the first point whose status differs from a's
+        a, b = points[np.arange(a.size), first - 1], points[np.arange(a.size), first]
+    return a, b
 
 
 def _runs(grid, ok, edges) -> list[tuple[float, float]]:
@@ -201,6 +215,45 @@ def _widest_gap(a: float, b: float, ranges) -> float | None:
     gaps = [(np.log(bounds[i + 1] / bounds[i]), i) for i in range(0, len(bounds), 2)]
     width, i = max(gaps)
     return float(np.sqrt(bounds[i] * bounds[i + 1])) if width > 1e-6 else None
+
+
+def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solver: Solver = Solver()) -> list:
+    """For each plan stage `stages[k]` (`_plan.Stage`), run from the handoff
+    `starts[k]`: the range of |v| (mm/s) around its rate, within its winning interval,
+    over which its element still snaps alone from that handoff, signed like the stage:
+    how far the motor may be off that rate at that stage. An interval's end that is
+    not an end of the `motor` range is a critical rate, never included.
+
+    `SIDE` rates are tried between the stage's rate and each end of its interval, and
+    the first at which the element does not snap alone is narrowed as `snaps_alone`
+    narrows. Rates are held constant (a ramped motor's stage is not modelled here)."""
+    lo_m, hi_m = float(motor[0]), float(motor[1])
+    y0, phases = np.stack([np.asarray(s.y) for s in starts]), np.stack([np.asarray(s.phases) for s in starts])
+    k = len(stages)
+    d = np.array([st.direction for st in stages])
+    element = np.array([st.element - 1 for st in stages])
+    rate = np.array([abs(st.rate) for st in stages])
+    ends = np.array([sorted(abs(r) for r in st.rates) for st in stages])  # (k, 2)
+    # each side of each stage: SIDE rates from its rate out to the interval's end
+    side = np.concatenate([np.arange(k), np.arange(k)])  # the stage of each side
+    end = np.concatenate([ends[:, 0], ends[:, 1]])
+    at_motor = np.isclose(end, lo_m, rtol=1e-12) | np.isclose(end, hi_m, rtol=1e-12)
+    grid = rate[side][:, None] * (end / rate[side])[:, None] ** (np.arange(1, SIDE + 1) / SIDE)
+
+    def alone(rows, speeds):
+        st = side[rows]
+        return _margins(chain, y0[st], phases[st], speeds, element[st], d[st], solver)[0] > 0
+
+    ok = alone(np.repeat(np.arange(side.size), SIDE), grid.ravel()).reshape(grid.shape)
+    ok[:, -1] &= at_motor  # a critical rate: two candidates cross at once
+    bad = ~ok.all(axis=1)
+    first = np.argmin(ok, axis=1)  # the first rate, outward, at which it does not
+    inner = np.where(first > 0, grid[np.arange(side.size), np.maximum(first - 1, 0)], rate[side])
+    a, b = inner[bad], grid[np.flatnonzero(bad), first[bad]]
+    a, _ = _narrow(a, b, np.ones(a.size, bool), lambda r, v: alone(np.flatnonzero(bad)[r], v))
+    edge = end.copy()
+    edge[bad] = a
+    return [tuple(sorted((st.direction * edge[j], st.direction * edge[j + k]), key=abs)) for j, st in enumerate(stages)]
 
 
 def _notes(chain, y0, phases, direction, solver, speeds, winners) -> list[str]:

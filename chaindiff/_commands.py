@@ -234,7 +234,7 @@ def _plan(args, scene, initial) -> int:
         + (f" / {','.join(map(str, con))}" if con else "")
         + f" for {scene.name} ..."
     )
-    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp)
+    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp, alone=True)
     _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
@@ -273,7 +273,8 @@ def _plan(args, scene, initial) -> int:
             lo, hi = sorted(abs(r) for r in st.rates)
             print(
                 f"  stage {k}: element {st.element} {st.state} -> {st.next_state}: v = {st.rate:+8.3f} mm/s "
-                f"(wins for |v| in [{lo:.3f}, {hi:.3f}]), t = {st.t_start:.4f} .. {st.t_end:.4f} s"
+                f"(wins for |v| in [{lo:.3f}, {hi:.3f}], alone in [{abs(st.alone[0]):.3f}, {abs(st.alone[1]):.3f}]), "
+                f"t = {st.t_start:.4f} .. {st.t_end:.4f} s"
             )
         for name, path in files.items():
             print(f"wrote {path}  ({name})")

@@ -12,6 +12,7 @@ returned.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -49,7 +50,9 @@ class CascadeError(PlanError):
 class Stage:
     """One stage of a plan: `element` (1-based) snaps in `direction` (+1/-1) from
     `state` to `next_state`; `rates` is its winning interval (signed, by increasing
-    |v|, clipped to the motor range), `rate` the rate held, `t_start`/`t_end` in s."""
+    |v|, clipped to the motor range), `rate` the rate held, `t_start`/`t_end` in s;
+    `alone`, where asked for (`plan_cycle(..., alone=True)`), the rates around `rate`
+    at which the element still snaps alone from the same handoff (signed)."""
 
     element: int
     direction: int
@@ -59,6 +62,7 @@ class Stage:
     rate: float
     t_start: float
     t_end: float
+    alone: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ class Plan:
                     "direction": Direction(s.direction).word,
                     "rates": list(s.rates),
                     "rate": s.rate,
+                    **({"alone": list(s.alone)} if s.alone is not None else {}),
                 }
                 for s in self.stages
             ],
@@ -309,6 +314,7 @@ def plan_cycle(
     motor: tuple[float, float] = DEFAULT_MOTOR,
     solver: Solver = Solver(),
     ramp: float = 0.0,
+    alone: bool = False,
 ) -> Plan:
     """A verified schedule that snaps the elements in `extend_order` (1-based, e.g.
     (3, 2, 4, 1): element 3 first) from rest at e = 0, then in `contract_order`.
@@ -322,6 +328,10 @@ def plan_cycle(
     element snaps alone and from whose handoff every element left in the order can win
     the next stage (`StageRunner.run_ahead`), as the atlas chooses it.
 
+    With `alone`, each stage also says over which rates around its own its element
+    still snaps alone from the same handoff (`Stage.alone`, `_alone.alone_around`):
+    how far the motor may be off.
+
     Raises `PlanError` naming the first stage that cannot be selected and why, or
     if the schedule does not replay.
     """
@@ -332,17 +342,24 @@ def plan_cycle(
             raise ChainDiffError(f"{Direction(d)} order must be a permutation of 1..{n}, got {order}")
     runner = StageRunner(chain, motor, solver, ramp)
     start = Handoff(chain.rest_state(), (0,) * n)
-    t, stages, v = 0.0, [], 0.0
+    t, stages, v, starts = 0.0, [], 0.0, []
     for order, d in orders:
         options = runner.options(start, d)
         for k, element in enumerate(order):
             interval, reason = options[element]
             if interval is None:
                 raise PlanError(f"stage {len(stages) + 1} ({Direction(d)}, element {element}): {reason}")
+            starts.append(start)
             start, stage, options = runner.run_ahead(start, t, element, d, interval, order[k + 1 :], v)
             stages.append(stage)
             t, v = stage.t_end, _rate_reached(v, stage, ramp)
-    return verify(chain, stages, solver, ramp)
+    plan = verify(chain, stages, solver, ramp)
+    if not alone:
+        return plan
+    from ._alone import alone_around
+
+    around = alone_around(chain, starts, stages, runner.motor, solver)
+    return dataclasses.replace(plan, stages=[dataclasses.replace(s, alone=a) for s, a in zip(stages, around)])
 
 
 def _rate_reached(v_from: float, stage: Stage, ramp: float) -> float:

@@ -101,3 +101,25 @@ def test_five_element_contraction_alone_ranges_match_simulations():
     assert "element 2 overtakes element 1, which turns back" in alone[0].note
     start, entered = entries(chain, alone[0].note_at)
     assert entered[0] == (2, "10111")
+
+
+def test_a_plans_stage_ranges_match_the_critical_search_and_simulations():
+    """`plan_cycle(..., alone=True)` on the three-link pair: the first stage starts
+    from rest, so its range around the plan's rate is the `snaps_alone` range that
+    holds that rate (another grid, the same edge to the narrowing's precision, 1e-8),
+    and simulate agrees 0.2 % inside and outside each edge that is not a motor end."""
+    chain = cd.load_scene(ROOT / "configs" / "three_link.yaml").chain
+    motor = (1.0, 100.0)
+    plan = cd.plan_cycle(chain, (1, 2), (1, 2), motor=motor, alone=True)
+    first = plan.stages[0]
+    lo, hi = first.alone
+    assert lo <= first.rate <= hi and first.rates[0] <= lo < hi <= first.rates[1]
+    result = cd.critical_rates(chain, "extend", rates=motor)
+    (held,) = [r for a in cd.snaps_alone(chain, result) for r in a.rates if r[0] <= first.rate <= r[1]]
+    np.testing.assert_allclose(first.alone, held, rtol=1e-6)
+    for edge in (lo, hi):
+        if min(abs(edge - m) for m in motor) > 1e-9:
+            inside = edge * (1.002 if edge == lo else 0.998)
+            assert alone_in_simulation(chain, inside, 1) and not alone_in_simulation(chain, edge**2 / inside, 1)
+    assert all(s.alone[0] <= s.rate <= s.alone[1] or s.alone[1] <= s.rate <= s.alone[0] for s in plan.stages)
+    assert plan.to_dict()["stages"][0]["alone"] == [lo, hi]
