@@ -103,6 +103,7 @@ def test_five_element_contraction_alone_ranges_match_simulations():
     assert entered[0] == (2, "10111")
 
 
+@pytest.mark.slow  # 17 s: the plan's stage solves compile beside the search's
 def test_a_plans_stage_ranges_match_the_critical_search_and_simulations():
     """`plan_cycle(..., alone=True)` on the three-link pair: the first stage starts
     from rest, so its range around the plan's rate is the `snaps_alone` range that
