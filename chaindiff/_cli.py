@@ -80,6 +80,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     _rates_option(crit, "range")
     crit.add_argument("--no-figure", action="store_true", help="do not write the figure")
+    crit.add_argument(
+        "--no-alone", action="store_true", help="the critical rates only: not where each winner snaps alone (faster)"
+    )
 
     swp = command("sweep", "classify a batch of rates: which element snaps first at each", direction=True, initial=True)
     _rates_option(swp, "sweep", required=True)

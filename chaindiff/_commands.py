@@ -83,10 +83,13 @@ def _critical(args, scene, initial) -> int:
     t0 = time.perf_counter()
     _say(f"critical rates of {scene.name}: {args.direction} over |v| in [{rates[0]:g}, {rates[1]:g}] mm/s ...")
     result = critical_rates(scene.chain, args.direction, initial, rates, scene.solver)
-    _say(f"done in {time.perf_counter() - t0:.1f} s; where each winner snaps alone ...")
-    t0 = time.perf_counter()
-    alone = snaps_alone(scene.chain, result, initial, scene.solver)
     _say(f"done in {time.perf_counter() - t0:.1f} s")
+    alone = None
+    if not args.no_alone:
+        _say("where each winner snaps alone ...")
+        t0 = time.perf_counter()
+        alone = snaps_alone(scene.chain, result, initial, scene.solver)
+        _say(f"done in {time.perf_counter() - t0:.1f} s")
     doc = result.to_dict(alone)
     if not args.no_figure and result.critical_rates:
         try:
@@ -104,11 +107,14 @@ def _critical(args, scene, initial) -> int:
 
 def _critical_text(result, alone) -> str:
     lines = [f"{result.direction} from {result.initial_state}:"]
-    for iv, a in zip(result.intervals, alone):
+    for k, iv in enumerate(result.intervals):
         lo, hi = iv.rates
         lines.append(
             f"  |v| in [{abs(lo):9.4f}, {abs(hi):9.4f}] mm/s: element {iv.element} snaps first -> {iv.next_state}"
         )
+        if alone is None:
+            continue
+        a = alone[k]
         where = ", ".join(f"[{abs(x):.4f}, {abs(y):.4f}]" for x, y in a.rates)
         lines.append(
             (f"      alone for |v| in {where}" if where else "      alone nowhere in this interval")

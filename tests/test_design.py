@@ -277,7 +277,7 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     digest = hashlib.sha256(scene.read_bytes()).hexdigest()
     assert f"# chaindiff {cd.__version__}, from {scene} (sha256 {digest})" in out.read_text().splitlines()[:3]
     assert json.loads(Path(doc["files"]["report"]).read_text())["provenance"]["scene_sha256"] == digest
-    assert main(["critical", str(out), "--json", "--no-figure"]) == 0
+    assert main(["critical", str(out), "--json", "--no-figure", "--no-alone"]) == 0
     crit = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
 

@@ -59,10 +59,11 @@ def test_critical_on_the_designed_scene_from_the_command_line(capsys, critical):
     """The command answers what the API does (to 1e-8: the same solve, printed), which
     is Table 1 row 3 (the demo's goal, +-0.02 mm/s)."""
     for (direction, result), want in zip(critical.items(), TABLE1_ROW3):
-        assert main(["critical", str(DESIGNED), "--direction", direction, "--json", "--no-figure"]) == 0
+        assert main(["critical", str(DESIGNED), "--direction", direction, "--json", "--no-figure", "--no-alone"]) == 0
         doc = json.loads(capsys.readouterr().out)
         np.testing.assert_allclose(doc["critical_rates"], result.critical_rates, rtol=1e-8)
         np.testing.assert_allclose(doc["critical_rates"], [want], atol=0.02)
+        assert all("alone" not in iv for iv in doc["intervals"])  # --no-alone: rates only
 
 
 FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  # demo 2's output
