@@ -131,7 +131,8 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     `critical_rates` was given it): the rates where its winner snaps alone.
 
     `SAMPLES` rates strictly inside each interval are tried, and each change between a
-    rate where the winner snaps alone and one where it does not is bisected. A critical
+    rate where the winner snaps alone and one where it does not is narrowed (`_narrow`,
+    to about 1e-8 of |v|). A critical
     rate is never one (two candidates cross at once there); an end of the searched range
     is tried as it is (below the lowest swept rate, where `critical_rates` takes the
     winner as the one found there, the lowest swept rate stands for it)."""
@@ -153,7 +154,7 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     margin, *_ = _margins(chain, y0, jnp.asarray(phases), speeds, element, d, solver)
     ok = margin > 0
     ok[np.isin(speeds, list(critical))] = False  # a critical rate: two candidates cross at once
-    # bisect every change along each interval's grid, all at once
+    # narrow every change along each interval's grid, all at once
     ok, margin = ok.reshape(len(grids), -1), margin.reshape(len(grids), -1)
     rows, cols = np.nonzero(ok[:, 1:] != ok[:, :-1])
     a, b = np.stack(grids)[rows, cols], np.stack(grids)[rows, cols + 1]
