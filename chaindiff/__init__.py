@@ -5,7 +5,7 @@ float64 is not switched on here; entry points (the CLI, the tests) do it with
 `jax.config.update("jax_enable_x64", True)`.
 """
 
-from ._alone import Alone, snaps_alone
+from ._alone import Alone, alone_at, snaps_alone
 from ._analytic import two_element_closed_form, two_element_linear
 from ._atlas import Atlas, Cycle, atlas, distributed_atlas
 from ._cache import enable_compilation_cache
@@ -57,6 +57,7 @@ from ._workers import Workers
 
 __all__ = [
     "Alone",
+    "alone_at",
     "snaps_alone",
     "Constraints",
     "DesignError",

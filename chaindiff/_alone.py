@@ -26,6 +26,7 @@ import numpy as np
 from ._chain import Chain
 from ._critical import CriticalRates, sweep_speeds
 from ._direction import Direction
+from ._errors import ChainDiffError
 from ._laws import PHASE_LABELS, Extrema
 from ._plan import complete_stage
 from ._programs import program
@@ -175,6 +176,26 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
             signed[0] = (iv.rates[0], signed[0][1])  # alone from the lowest swept rate down
         at = None if gaps[k] is None else d * gaps[k]
         out.append(Alone(iv.element, signed, notes.get(k, ""), at))
+    return out
+
+
+def alone_at(chain: Chain, rates, elements, initial=None, solver: Solver = Solver()) -> np.ndarray:
+    """Whether the element `elements[k]` (1-based; 0: a failed solve, never alone) snaps
+    alone in the stage from `initial` (elongations `(N,)` in mm, a `Handoff`, or `None`:
+    the default start) at the signed rate `rates[k]` (mm/s, all of one direction): a
+    `Sweep`'s winners checked, numpy bool `(m,)`."""
+    rates, elements = np.asarray(rates, float), np.asarray(elements, int)
+    if rates.size == 0:
+        return np.zeros(0, bool)
+    d = Direction.of(int(np.sign(rates[0])) or 1)
+    if not np.all(np.sign(rates) == d):
+        raise ChainDiffError("alone_at: the rates must all extend or all contract")
+    y0 = start_state(chain, d, initial)
+    phases = np.asarray(initial.phases if isinstance(initial, Handoff) else start_phases(chain, d, initial, y0))
+    out = np.zeros(rates.size, bool)
+    won = elements > 0
+    margin, *_ = _margins(chain, y0, phases, np.abs(rates[won]), elements[won] - 1, d, solver)
+    out[won] = margin > 0
     return out
 
 

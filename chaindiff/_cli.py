@@ -86,6 +86,9 @@ def _parser() -> argparse.ArgumentParser:
 
     swp = command("sweep", "classify a batch of rates: which element snaps first at each", direction=True, initial=True)
     _rates_option(swp, "sweep", required=True)
+    swp.add_argument(
+        "--alone", action="store_true", help="also check whether each rate's winner snaps alone (a solve more a rate)"
+    )
     swp.add_argument("--log", action="store_true", help="log-spaced rates (default linear)")
     _workers_option(swp, "the chunks", "long sweeps")
 

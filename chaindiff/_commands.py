@@ -159,27 +159,37 @@ def _sweep(args, scene, initial) -> int:
     with _workers(args) as workers:
         result = sweep(scene.chain, speeds, args.direction, initial, scene.solver, progress=None, workers=workers)
     _say(f"done in {time.perf_counter() - t0:.1f} s ({count / (time.perf_counter() - t0):.0f} rates/s)")
+    alone = None
+    if args.alone:
+        from ._alone import alone_at
+
+        _say("whether each winner snaps alone ...")
+        t0 = time.perf_counter()
+        alone = alone_at(scene.chain, result.rates, result.element, initial, scene.solver)
+        _say(f"done in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"sweep_{args.direction}.csv"
-    _write_text(path, _stamp_csv(args, result.to_csv()))
-    doc = {**result.to_dict(), "files": {"csv": str(path)}}
+    _write_text(path, _stamp_csv(args, result.to_csv(alone)))
+    doc = {**result.to_dict(), **({"alone": alone.tolist()} if alone is not None else {}), "files": {"csv": str(path)}}
     if args.json:
         _print_json(args, doc)
     else:
         runs = []
-        for r, e in zip(result.rates, result.element):
-            if runs and runs[-1][2] == e:
+        flags = alone if alone is not None else [None] * len(result.rates)
+        for r, e, a in zip(result.rates, result.element, flags):
+            if runs and runs[-1][2:] == [e, a]:
                 runs[-1][1] = r
             else:
-                runs.append([r, r, e])
+                runs.append([r, r, e, a])
         amb = int(result.ambiguous.sum())
         print(
             f"{args.direction} from {result.initial_state}: {count} rates, {doc['failed']} failed"
             + (f", {amb} ambiguous (within solver error of a critical rate)" if amb else "")
         )
-        for a, b, e in runs:
-            print(f"  |v| in [{abs(a):9.4f}, {abs(b):9.4f}] mm/s: " + (f"element {e}" if e else "solve failed"))
+        for a, b, e, lone in runs:
+            said = {None: "", True: " (alone)", False: " (not alone: another element snaps too or instead)"}[lone]
+            print(f"  |v| in [{abs(a):9.4f}, {abs(b):9.4f}] mm/s: " + (f"element {e}{said}" if e else "solve failed"))
         print(f"wrote {doc['files']['csv']}")
     return 0
 

@@ -91,12 +91,15 @@ class Sweep:
             "ambiguous": [bool(a) for a in self.ambiguous],
         }
 
-    def to_csv(self) -> str:
+    def to_csv(self, alone=None) -> str:
         """CSV text, one row a rate: `rate_mm_per_s`, `element`, `next_state`, `time_s`,
-        `ok` and `result` (the result's name)."""
+        `ok` and `result` (the result's name); with `alone` (`alone_at`'s verdicts, one a
+        rate), an `alone` column too."""
         buf = io.StringIO()
         w = csv.writer(buf)
-        w.writerow(["rate_mm_per_s", "element", "next_state", "time_s", "ok", "result"])
+        w.writerow(
+            ["rate_mm_per_s", "element", "next_state", "time_s", "ok", "result"] + ["alone"] * (alone is not None)
+        )
         for k in range(self.rates.size):
             w.writerow(
                 [
@@ -107,6 +110,7 @@ class Sweep:
                     bool(self.ok[k]),
                     self.result[k],
                 ]
+                + ([bool(alone[k])] if alone is not None else [])
             )
         return buf.getvalue()
 

@@ -124,3 +124,21 @@ def test_a_plans_stage_ranges_match_the_critical_search_and_simulations():
             assert alone_in_simulation(chain, inside, 1) and not alone_in_simulation(chain, edge**2 / inside, 1)
     assert all(s.alone[0] <= s.rate <= s.alone[1] or s.alone[1] <= s.rate <= s.alone[0] for s in plan.stages)
     assert plan.to_dict()["stages"][0]["alone"] == [lo, hi]
+
+
+def test_a_sweep_checks_each_winner_against_simulations(capsys, tmp_path):
+    """`chaindiff sweep --alone` on the paper's pair across its critical rate 26.44
+    mm/s: each rate's verdict is the simulation's (alone below 26.0 and above 26.9)."""
+    import json
+
+    from chaindiff._cli import main
+
+    scene = ROOT / "configs" / "paper_two_element.yaml"
+    args = ["sweep", str(scene), "--rates", "25.9:27.1:5", "--alone", "--json", "--out", str(tmp_path)]
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out)
+    chain = cd.load_scene(scene).chain
+    want = [alone_in_simulation(chain, v, e) for v, e in zip(doc["rates"], doc["element"])]
+    assert doc["alone"] == want == [True, False, False, False, True]
+    header = (tmp_path / "sweep_extend.csv").read_text().splitlines()[1]
+    assert header.endswith(",alone")
