@@ -137,7 +137,7 @@ def _critical_figure(args, scene, initial, result, alone) -> Path:
     from ._critical import straddle
     from ._plots import plot_critical, save
 
-    runs = straddle(scene.chain, result, initial, scene.solver)
+    runs = straddle(scene.chain, result, initial, scene.solver, alone)
     fig = plot_critical(scene.chain, result, *runs, title=scene.name, alone=alone)
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)

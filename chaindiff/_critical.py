@@ -278,17 +278,30 @@ CHECKED = 1e-6
 STRADDLE = 0.05  # the runs either side of a critical rate are this fraction off it
 
 
-def straddle(chain: Chain, result: CriticalRates, initial: ArrayLike | None = None, solver: Solver = Solver()):
+def straddle(
+    chain: Chain, result: CriticalRates, initial: ArrayLike | None = None, solver: Solver = Solver(), alone=None
+):
     """Two stage runs (`stage_run`, `Simulation`s) at `1 -+ STRADDLE` times the first
     critical rate of `result`, from `initial` (elongations `(N,)` in mm, `None`: the
     default start): one element snaps first below it, another above (what the
-    critical-rate figure shows). `result` must have a critical rate."""
+    critical-rate figure shows). With `alone` (`snaps_alone`'s list), a run that would
+    fall where its winner does not snap alone moves to the nearest rate (1 % inside the
+    edge) at which it does, so that each run shows its winner snapping. `result` must
+    have a critical rate."""
     from ._simulate import stage_run
 
     if not result.critical_rates:
         raise ChainDiffError("straddle: the result has no critical rate")
-    v_c = result.critical_rates[0]
-    return tuple(stage_run(chain, v_c * factor, initial, solver) for factor in (1 - STRADDLE, 1 + STRADDLE))
+    v_c = abs(result.critical_rates[0])
+    d = 1 if result.critical_rates[0] > 0 else -1
+    speeds = [v_c * (1 - STRADDLE), v_c * (1 + STRADDLE)]
+    if alone is not None:
+        for k, side in enumerate((alone[0].rates, alone[1].rates)):
+            ranges = [sorted(abs(x) for x in r) for r in side]
+            if ranges and not any(lo <= speeds[k] <= hi for lo, hi in ranges):
+                lo, hi = min(ranges, key=lambda r: max(r[0] / v_c, v_c / r[1]))  # the nearest to v_c
+                speeds[k] = float(np.clip(speeds[k], lo * 1.01, hi / 1.01)) if hi > lo * 1.0201 else np.sqrt(lo * hi)
+    return tuple(stage_run(chain, d * s, initial, solver) for s in speeds)
 
 
 def sweep_speeds(chain: Chain, lo: float, hi: float, count: int) -> np.ndarray:

@@ -101,6 +101,14 @@ def test_five_element_contraction_alone_ranges_match_simulations():
     assert "element 2 overtakes element 1, which turns back" in alone[0].note
     start, entered = entries(chain, alone[0].note_at)
     assert entered[0] == (2, "10111")
+    # the critical figure's run below 9.06 mm/s moves from 8.61 (5 % off, not alone)
+    # to 1 % inside element 1's range, where it snaps alone; the run above stays
+    from chaindiff._critical import straddle
+
+    below, above = straddle(chain, result, alone=alone)
+    assert below.rates[0] == pytest.approx(alone[0].rates[0][1] / 1.01, rel=1e-12)
+    assert above.rates[0] == pytest.approx(1.05 * result.critical_rates[0], rel=1e-12)
+    assert alone_in_simulation(chain, float(below.rates[0]), 1)
 
 
 @pytest.mark.slow  # 17 s: the plan's stage solves compile beside the search's
