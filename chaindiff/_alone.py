@@ -118,14 +118,6 @@ class Alone:
     note: str = ""
     note_at: float | None = None
 
-    def to_dict(self) -> dict:
-        return {
-            "element": self.element,
-            "rates": [list(r) for r in self.rates],
-            "note": self.note,
-            "note_at": self.note_at,
-        }
-
 
 def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solver = Solver()) -> list[Alone]:
     """For each winning interval of `result` (the stage from `initial`, as
@@ -139,7 +131,7 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     winner as the one found there, the lowest swept rate stands for it)."""
     d = Direction.of(result.direction)
     y0 = start_state(chain, d, initial)
-    phases = np.asarray(initial.phases if isinstance(initial, Handoff) else start_phases(chain, d, initial, y0))
+    phases = start_phases(chain, d, initial, y0)
     lo, hi = result.rate_range
     floor = sweep_speeds(chain, lo, hi, max(result.swept, 2))[0]
     critical = {abs(r) for r in result.critical_rates}
@@ -152,13 +144,13 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         elements.append(iv.element - 1)
     speeds = np.concatenate(grids)
     element = np.repeat(elements, SAMPLES + 2)
-    margin, *_ = _margins(chain, y0, jnp.asarray(phases), speeds, element, d, solver)
+    margin, *_ = _margins(chain, y0, phases, speeds, element, d, solver)
     ok = margin > 0
     ok[np.isin(speeds, list(critical))] = False  # a critical rate: two candidates cross at once
     # narrow every change along each interval's grid, all at once
-    ok, margin = ok.reshape(len(grids), -1), margin.reshape(len(grids), -1)
+    ok, grid = ok.reshape(len(grids), -1), np.stack(grids)
     rows, cols = np.nonzero(ok[:, 1:] != ok[:, :-1])
-    a, b = np.stack(grids)[rows, cols], np.stack(grids)[rows, cols + 1]
+    a, b = grid[rows, cols], grid[rows, cols + 1]
     a_ok = ok[rows, cols]
     el = np.asarray(elements)
     a, b = _narrow(a, b, a_ok, lambda k, v: _margins(chain, y0, phases, v, el[rows][k], d, solver)[0] > 0)
@@ -191,7 +183,7 @@ def alone_at(chain: Chain, rates, elements, initial=None, solver: Solver = Solve
     if not np.all(np.sign(rates) == d):
         raise ChainDiffError("alone_at: the rates must all extend or all contract")
     y0 = start_state(chain, d, initial)
-    phases = np.asarray(initial.phases if isinstance(initial, Handoff) else start_phases(chain, d, initial, y0))
+    phases = start_phases(chain, d, initial, y0)
     out = np.zeros(rates.size, bool)
     won = elements > 0
     margin, *_ = _margins(chain, y0, phases, np.abs(rates[won]), elements[won] - 1, d, solver)
@@ -290,7 +282,7 @@ def _notes(chain, y0, phases, direction, solver, speeds, winners) -> list[str]:
         return []
     v = np.repeat(np.asarray(speeds, float), cands.size)
     e = np.tile(cands, len(speeds))
-    _, code, end, t = _margins(chain, y0, jnp.asarray(phases), v, e, direction, solver)
+    _, code, end, t = _margins(chain, y0, phases, v, e, direction, solver)
     done = code == result_code("event_occurred")
     t = np.where(done, t, np.inf).reshape(len(speeds), cands.size)
     end = end.reshape(len(speeds), cands.size, -1)
