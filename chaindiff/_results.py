@@ -5,8 +5,9 @@ program a result is an enumeration item (`RESULTS.where`, `RESULTS.promote`, `==
 Out of a batch, results travel as numpy integer codes (a sweep's batches come back from
 worker processes as arrays): `codes` reads them, `name` and `message` turn a code into
 the result's name ("event_occurred", "law_range_left", ...) and into a sentence for a
-user. equinox's enumerations have no public integer view, so `codes` and `_items` are
-the one place that reads the enumeration's storage.
+user. Only public interfaces are used: an item is a pytree whose one leaf is its code
+(`jax.tree.leaves`), an item is made from a code by `jax.tree.unflatten`, and
+`RESULTS[item]` is its message.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import functools
 
 import diffrax as dfx
+import jax
 import numpy as np
 
 
@@ -30,36 +32,65 @@ class RESULTS(dfx.RESULTS):
 
 def codes(result) -> np.ndarray:
     """The integer codes of `result` (a `RESULTS` item holding a code or an array of
-    them, or codes already), as numpy."""
+    them, or codes already), as numpy. An item is a pytree whose one leaf is its code."""
     if isinstance(result, dfx.RESULTS) and not isinstance(result, RESULTS):
         result = RESULTS.promote(result)
     if isinstance(result, RESULTS):
-        return np.asarray(result._value)
+        (value,) = jax.tree.leaves(result)
+        return np.asarray(value)
     return np.asarray(result, dtype=int)
 
 
 def code(name: str) -> int:
     """The integer code of the result called `name`."""
-    return int(_items()[name]._value)
+    return int(codes(getattr(RESULTS, name)))
 
 
 def name(result) -> str:
     """The name of one result (an item or its integer code), e.g. "event_occurred"."""
-    return _names()[int(codes(result))]
+    k = int(codes(result))
+    return _names().get(k, f"result_{k}")
 
 
 def message(result) -> str:
     """A readable sentence for one result (a diffrax or chaindiff item, or its integer code)."""
-    return _messages()[name(result)]
+    key = name(result)
+    return _ADVICE.get(key) or RESULTS[_item(int(codes(result)))]
 
 
-def _items() -> dict:
-    return RESULTS._name_to_item
+# The results diffrax 0.7 documents (with optimistix's, which it includes) and
+# chaindiff's own. equinox's enumerations list their names only privately, so they are
+# named here; tests/test_sweep.py checks that every code of `RESULTS` has one.
+NAMES = (
+    "successful",
+    "max_steps_reached",
+    "singular",
+    "breakdown",
+    "stagnation",
+    "conlim",
+    "nonfinite_input",
+    "nonlinear_max_steps_reached",
+    "nonlinear_divergence",
+    "nonfinite",
+    "dt_min_reached",
+    "event_occurred",
+    "max_steps_rejected",
+    "internal_error",
+    "law_range_left",
+    "no_crossing",
+)
+
+
+def _item(k: int) -> RESULTS:
+    """The `RESULTS` item of integer code `k` (its pytree, with `k` for its leaf)."""
+    return jax.tree.unflatten(jax.tree.structure(RESULTS.successful), [np.asarray(k, np.int32)])
 
 
 @functools.cache
 def _names() -> dict[int, str]:
-    return {int(item._value): key for key, item in _items().items()}
+    """Each code's name (built on first use, in numpy: nothing runs a JAX computation
+    at import, before `jax.distributed.initialize` may be called)."""
+    return {code(key): key for key in NAMES if hasattr(RESULTS, key)}
 
 
 _NONFINITE = "the solve met non-finite values: the chain may have left the laws' working range"
@@ -75,11 +106,3 @@ _ADVICE = {
     "breakdown": _NONFINITE,
     "nonfinite": _NONFINITE,
 }
-
-
-@functools.cache
-def _messages() -> dict[str, str]:
-    """Each result's sentence, by name (built on first use, in numpy: comparing items
-    runs a JAX computation, which must not happen at import, before
-    `jax.distributed.initialize` may be called)."""
-    return {key: _ADVICE.get(key, RESULTS[item]) for key, item in _items().items()}

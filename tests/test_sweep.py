@@ -96,6 +96,19 @@ def test_a_stage_that_reaches_its_horizon_is_a_failure_that_says_so(trilinear_pa
     assert "the chain never snaps" in reason and "20 mm/s" in reason
 
 
+def test_every_result_code_has_its_name_and_message():
+    """chaindiff names the results itself (equinox lists them only privately): a result
+    diffrax adds in a new release must be named here, not reported as a bare code."""
+    names = [_results.name(k) for k in range(len(cd.RESULTS))]
+    assert len(set(names)) == len(names) and not any(n.startswith("result_") for n in names)
+    for n in names:
+        item = getattr(cd.RESULTS, n)  # the name is the enumeration's own
+        assert _results.code(n) == int(_results.codes(item)) and _results.name(item) == n
+        assert bool(cd.RESULTS.where(True, item, cd.RESULTS.successful) == item)
+    assert _results.message(cd.RESULTS.law_range_left) == cd.RESULTS[cd.RESULTS.law_range_left]
+    assert "raise solver.max_steps" in _results.message(cd.RESULTS.max_steps_reached)  # chaindiff's advice
+
+
 def test_directions_are_read_from_words_or_signs_and_nothing_else():
     assert cd.Direction.of("extend") is cd.Direction.EXTEND and cd.Direction.of(-1) is cd.Direction.CONTRACT
     assert str(cd.Direction.CONTRACT) == "contract" and 2.0 * cd.Direction.CONTRACT == -2.0
