@@ -36,17 +36,14 @@ def field(chain: Chain, y, rate, branch):
         idx = np.asarray(chain.fold_index)
         z = y[n : chain._nf]
         f = f.at[idx].set(chain.fold_stiffness * (q[idx] - z))
+    v = jnp.reshape(rate, (1,)).astype(f.dtype)
     if chain.masses is not None:
         w = y[chain._nf :]
-        node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), w, jnp.reshape(rate, (1,)).astype(f.dtype)])
+        de = element_rates(w, v)
     elif chain.material_index and n > 1:
-        v = jnp.reshape(rate, (1,)).astype(f.dtype)
-        node_rate = jnp.concatenate([jnp.zeros(1, f.dtype), node_velocities(chain, f, v), v])
+        de = element_rates(node_velocities(chain, f, v), v)
     else:  # the bare model, exactly
-        node_rate = jnp.concatenate(
-            [jnp.zeros(1, f.dtype), (f[1:] - f[:-1]) / chain.damping, jnp.reshape(rate, (1,)).astype(f.dtype)]
-        )
-    de = jnp.diff(node_rate)
+        de = element_rates((f[1:] - f[:-1]) / chain.damping, v)
     if chain.masses is not None:
         g = f + material_forces(chain, de) if chain.material_index else f
         dw = (g[1:] - g[:-1] - chain.damping * w) / (chain.masses * MASS_UNIT)
@@ -62,6 +59,20 @@ def field(chain: Chain, y, rate, branch):
     if chain.masses is not None:
         parts.append(dw)
     return jnp.concatenate(parts) if len(parts) > 1 else de
+
+
+def element_rates(inner, rate):
+    """de_i/dt = dx_{i+1}/dt - dx_i/dt (mm/s, `(N,)`) from the inner node velocities
+    `inner` (`(N-1,)`), node 0 fixed and node N moving at `rate` (`(1,)`).
+
+    Written as the differences themselves, not as `diff` of the node velocities padded
+    with 0 and `rate` (the same numbers): XLA then fuses each element's rate into the
+    Runge-Kutta stage that reads it, and a vmapped stage step of 16 elements takes
+    about two thirds of the time (docs/development.md, "Element rates without a
+    padded diff")."""
+    if inner.shape[0] == 0:
+        return rate
+    return jnp.concatenate([inner[:1], inner[1:] - inner[:-1], rate - inner[-1:]])
 
 
 def material_forces(chain: Chain, de):

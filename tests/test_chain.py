@@ -77,8 +77,9 @@ def _minimal_field(chain):
 
     def field(t, e, v):
         f = chain.bistable_force(e)
-        node = jnp.concatenate([jnp.zeros(1), (f[1:] - f[:-1]) / chain.damping, jnp.reshape(v, (1,))])
-        return jnp.diff(node)
+        v = jnp.reshape(v, (1,)).astype(f.dtype)
+        g = (f[1:] - f[:-1]) / chain.damping  # the inner nodes' velocities
+        return jnp.concatenate([g[:1], g[1:] - g[:-1], v - g[-1:]])
 
     return field
 
@@ -91,6 +92,12 @@ def test_a_bare_chain_compiles_to_exactly_the_minimal_model():
     minimal = str(jax.make_jaxpr(_minimal_field(chain))(*args))
     assert bare == minimal
     assert chain.state_size == 3
+    # and it is the node balance: numpy's differences of the node velocities (0, the
+    # inner nodes' (F_{i+1} - F_i)/c, v)
+    e = np.array([0.5, 3.0, 7.0])
+    f = np.asarray(chain.bistable_force(jnp.asarray(e)))
+    nodes = np.concatenate([[0.0], (f[1:] - f[:-1]) / 0.015, [10.0]])
+    np.testing.assert_allclose(np.asarray(chain.vector_field(0.0, jnp.asarray(e), 10.0)), np.diff(nodes), rtol=1e-14)
     sprung = cd.Chain([cd.Element(laws[0], series_spring=2.0)] + laws[1:], 0.015)
     assert sprung.state_size == 3 and sprung.spring_index == (0,)
     assert len(str(jax.make_jaxpr(sprung.vector_field)(*args))) > len(bare)  # the spring costs work
