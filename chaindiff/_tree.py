@@ -240,11 +240,14 @@ def _runs_at(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]
 
 def _runs_part(chain, direction: int, solver, part):
     y0, rate, element = part
-    t, y, ok, result = _complete_stages(chain, y0, rate, element, direction, solver)
+    # (the direction traced: one program serves the extension and the contraction
+    # trees; a static one compiled each batch shape twice, 1-2 s each)
+    t, y, ok, result = _complete_stages(chain, y0, rate, element, np.asarray(int(direction)), solver)
     return np.asarray(t), np.asarray(y), np.asarray(ok), codes(result)
 
 
 @program
-def _complete_stages(chain, y0, rate, element, direction: int, solver):
-    """`complete_stage` of every member `(y0[k], rate[k], element[k])` on one chain."""
+def _complete_stages(chain, y0, rate, element, direction, solver):
+    """`complete_stage` of every member `(y0[k], rate[k], element[k])` on one chain, in
+    `direction` (traced +1 / -1)."""
     return jax.vmap(lambda y, r, e: complete_stage(chain, y, r, e, direction, solver))(y0, rate, element)
