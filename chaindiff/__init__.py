@@ -41,9 +41,10 @@ from ._equilibria import (
 )
 from ._errors import ChainDiffError, LawError, SceneError, SolverError
 from ._fit import FitReport, fit_force_curve, fit_polynomial, polynomial_with_extrema, trilinear_approximation
-from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Polynomial, Trilinear, phase_of
+from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Trilinear, phase_of
 from ._measured import MeasuredDataError, loading_cycles, read_force_curve
 from ._plan import Plan, PlanError, Stage, plan_cycle
+from ._polynomial import Polynomial
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment

@@ -5,8 +5,8 @@ make it the only element that snaps: near a critical rate two candidates are in 
 spinodal regions at once, and the one that crossed second can overtake the first,
 which then turns back (the stage ends in the other element's state), or a neighbour
 snaps too before the winner has entered its new phase (a cascade). A plan only uses
-rates at which the winner snaps alone (`_plan.RATE_POINTS`); `snaps_alone` says where
-those rates are within each winning interval of a `CriticalRates` result.
+rates at which the winner snaps alone (`_complete.RATE_POINTS`); `snaps_alone` says
+where those rates are within each winning interval of a `CriticalRates` result.
 
 The test is the plan's own: run the stage at the rate until its winner has entered its
 new phase (`complete_stage`); the winner snapped alone where every other element is
@@ -24,11 +24,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._chain import Chain
+from ._complete import complete_stage
 from ._critical import CriticalRates, sweep_speeds
 from ._direction import Direction
 from ._errors import ChainDiffError
 from ._laws import PHASE_LABELS, Extrema
-from ._plan import complete_stage
 from ._programs import program
 from ._results import code as result_code
 from ._results import codes, message

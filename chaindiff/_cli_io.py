@@ -1,6 +1,7 @@
 """What every `chaindiff` command shares: argument checks (`--rates` is parsed here
 and nowhere else), the output folder, and the JSON and CSV outputs with their
-provenance. The commands themselves are in `_commands` (and `_cli`)."""
+provenance. The commands themselves are in `_commands` (and `_commands_cycles`,
+`_cli`)."""
 
 from __future__ import annotations
 

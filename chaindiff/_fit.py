@@ -14,8 +14,9 @@ import numpy as np
 from jaxtyping import ArrayLike
 
 from ._errors import LawError
-from ._laws import AbstractLaw, Polynomial, Trilinear
+from ._laws import AbstractLaw, Trilinear
 from ._measured import loading_cycles
+from ._polynomial import Polynomial
 
 _P = np.polynomial.polynomial
 

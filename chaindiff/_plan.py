@@ -5,9 +5,9 @@ A plan starts at rest at e = 0 at t = 0. Stage k starts from the state stage k-1
 actually left (the dynamic handoff, still moving) and holds one rate, chosen at the
 geometric middle of the interval in which the requested element wins from that
 state (within the motor's range). The stage ends, and the rate switches, when that
-element has entered its new phase. The proof: `simulate` under the schedule alone
-must visit the requested binary states in order; a plan that does not replay is not
-returned.
+element has entered its new phase (`_complete`). The proof: `simulate` under the
+schedule alone must visit the requested binary states in order; a plan that does not
+replay is not returned.
 """
 
 from __future__ import annotations
@@ -16,23 +16,21 @@ import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import diffrax as dfx
 import jax.numpy as jnp
 import numpy as np
 
 from ._chain import Chain
+from ._complete import RATE_POINTS, choose_rate, complete_stage
 from ._critical import critical_rates
 from ._direction import Direction
 from ._errors import ChainDiffError
-from ._programs import program
 from ._replay import replay_states
 from ._results import message
 from ._results import name as result_name
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
-from ._simulate import Simulation, binary_states, ramp_term, simulate
-from ._solve import solve_until
+from ._simulate import Simulation, binary_states, simulate
 from ._solver import Solver
-from ._stage import CONTRACT, EXTEND, guarded, horizon, law_range_message, outcome, range_guard, stage_result
+from ._stage import CONTRACT, EXTEND, law_range_message
 from ._start import Handoff, next_state, stage_candidates, state_string
 from ._stiffness import solve_stiff_again
 
@@ -100,60 +98,8 @@ class Plan:
         }
 
 
-# The rate switches once the winner is this far (a fraction of its spinodal width)
-# inside its new phase, not exactly on the threshold: a switch on the threshold itself
-# leaves a motor reversal there to rounding (the replay may or may not see the element
-# arrive), while 1e-3 of the width (a few micrometres) is beyond any solver error and
-# far below what a motor could resolve.
-ENTERED = 1e-3
-
 # Rates swept to bracket a stage's changes of winner over the motor range (`options`).
 SWEPT = 24
-
-
-@program
-def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, ramp=None, adjoint=None):
-    """Integrate at `rate` from `y0` until `element` (traced index) has entered its new
-    phase: crossed eps_min going up, or eps_max going down, by `ENTERED`. With `ramp` = (v_from,
-    ramp time) the motor ramps from v_from to `rate` first. `direction` (+1 / -1) may be
-    traced; `adjoint` is diffrax's (`ForwardMode` for jvp). Where a law can turn over,
-    an element leaving the range where it is valid stops the solve too: the result is
-    then `RESULTS.law_range_left` and the event flag False."""
-    ext = chain.extrema()
-    width = ext.eps_min[element] - ext.eps_max[element]
-    guard = range_guard(chain, y0, ext)
-
-    def entered(y):
-        p = chain.phase_coordinates(y)[element]
-        up = (ext.eps_min[element] - p) / width + ENTERED
-        down = (p - ext.eps_max[element]) / width + ENTERED
-        return jnp.where(direction > 0, up, down)
-
-    stop = guarded(guard, entered)
-    if ramp is None:
-        term, args, t1 = dfx.ODETerm(chain.vector_field), rate, horizon(chain, y0, jnp.abs(rate), ext)
-    else:
-        v_from, tau = ramp
-        term, args = ramp_term(chain), (v_from, rate, 0.0, tau)
-        t1 = tau + horizon(chain, y0, jnp.abs(rate), ext)
-    t, y, solved, _ = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
-    event, result = outcome(solved, y, t, guard, entered(y))
-    return t, y, event, stage_result(event, result)
-
-
-# The points of a winning interval [a, b] at which a stage is tried, as fractions of its
-# width in log |v|: the middle first (equal relative margin to both critical rates),
-# then, where a neighbour snaps too there (a cascade), nearer and nearer the edges. The
-# element wins at every rate of the interval, so any of them at which it snaps alone
-# drives the stage; the critical rates are at least 8 % of the log width away.
-RATE_POINTS = (0.5, 0.35, 0.65, 0.2, 0.8, 0.08, 0.92)
-
-
-def choose_rate(interval: tuple[float, float], point: float = 0.5) -> float:
-    """The speed at `point` (0 to 1) of [a, b] in log |v|: a (b / a)^point; the
-    geometric mean by default."""
-    a, b = interval
-    return float(a * (b / a) ** point)
 
 
 def _widest(intervals, element: int, motor) -> tuple[float, float] | None:

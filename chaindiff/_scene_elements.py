@@ -11,8 +11,9 @@ import numpy as np
 from ._chain import Element
 from ._errors import LawError, SceneError
 from ._fit import FitReport, fit_force_curve
-from ._laws import Polynomial, Trilinear
+from ._laws import Trilinear
 from ._measured import MeasuredDataError, read_force_curve
+from ._polynomial import Polynomial
 from ._scene_values import _keys, _mapping, _number, _positive, _range
 
 _CHAIN = {"damping", "elements", "masses"}

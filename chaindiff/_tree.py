@@ -7,10 +7,10 @@ solve per child (`StageRunner.run`). Node by node that is some ten compiled call
 node: 25 000 nodes for the contraction trees of a five-element chain. `explore` takes
 every node of one depth together: one sweep of all their bracketing rates, one Newton
 batch of all their changes of winner, one check of all the roots, one batch of all
-their children's stage solves (`_batch.solve_members`, `_critical.refine_brackets`,
-a vmapped `_plan.complete_stage`). A node whose search needs more than that (a bracket
-hiding a third winner, a failed solve) is searched on its own by `options` or `run`,
-which say why where it fails.
+their children's stage solves (`_batch.solve_members`, `_brackets.refine_brackets`,
+a vmapped `_complete.complete_stage`). A node whose search needs more than that (a
+bracket hiding a third winner, a failed solve) is searched on its own by `options` or
+`run`, which say why where it fails.
 
 Units: mm, s, mm/s.
 """
@@ -23,18 +23,11 @@ import jax
 import numpy as np
 
 from ._batch import Members, bucket, in_batches, solve_members
-from ._critical import checked_roots, intervals_from, sweep_speeds
+from ._brackets import checked_roots
+from ._complete import RATE_POINTS, choose_rate, complete_stage
+from ._critical import intervals_from, sweep_speeds
 from ._direction import Direction
-from ._plan import (
-    RATE_POINTS,
-    SWEPT,
-    CascadeError,
-    PlanError,
-    StageRunner,
-    cascades_throughout,
-    choose_rate,
-    complete_stage,
-)
+from ._plan import SWEPT, CascadeError, PlanError, StageRunner, cascades_throughout
 from ._programs import program
 from ._results import codes
 from ._stage import EXTEND

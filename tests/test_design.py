@@ -115,7 +115,7 @@ def test_a_step_compiles_once():
     its searches' grid) compile nothing new for it, nor for `critical_rates` of the
     designed chain afterwards."""
     from chaindiff._batch import stage_batch as _sweep_batch
-    from chaindiff._critical import _roots_batch
+    from chaindiff._brackets import _roots_batch
 
     problem = problem_of(DESIGN)  # the module's problem, rebuilt: the same program
     state = DesignState.init(problem)

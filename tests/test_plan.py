@@ -103,7 +103,8 @@ def test_atlas_with_a_narrow_motor_counts_fewer_cycles(three):
     replay (`simulate` under the schedule alone). Walked stage by stage (`StageRunner`,
     unbatched), the middle rate of such a stage cascades and `run` picks the rate the
     batched atlas holds. Measured: 9 of 36 cycles, 4 with the middle rates only."""
-    from chaindiff._plan import CascadeError, StageRunner, choose_rate, verify
+    from chaindiff._complete import choose_rate
+    from chaindiff._plan import CascadeError, StageRunner, verify
     from chaindiff._start import Handoff
 
     motor = (1.0, 8.0)
@@ -238,7 +239,8 @@ def test_a_plan_looks_one_stage_ahead_for_a_rate_from_which_the_next_element_can
     snaps first from 00111 (element 1 wins over all of 5-120 mm/s: measured). The plan
     runs stage 3 at the next rate of the interval from whose handoff both remaining
     elements can win (`run_ahead`), and the schedule replays."""
-    from chaindiff._plan import StageRunner, choose_rate
+    from chaindiff._complete import choose_rate
+    from chaindiff._plan import StageRunner
     from chaindiff._start import Handoff
 
     chain, motor = cd.load_scene(FIVE).chain, (5.0, 120.0)

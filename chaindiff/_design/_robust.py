@@ -30,7 +30,8 @@ from jaxtyping import Array, Float
 from .._batch import crossings_by_speed
 from .._chain import Chain
 from .._errors import ChainDiffError
-from .._laws import Extrema, Polynomial, Trilinear
+from .._laws import Extrema, Trilinear
+from .._polynomial import Polynomial
 from .._programs import program
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state

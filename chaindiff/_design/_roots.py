@@ -24,8 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._batch import bucket, crossings_by_speed
+from .._brackets import critical_speeds
 from .._chain import Chain
-from .._critical import critical_speeds
 from .._programs import program
 from .._root import MAX_STEPS
 from .._stage import winning_margin

@@ -1,0 +1,163 @@
+"""The bodies of the `chaindiff` commands about cycles: `plan` (one verified cycle
+plan), `atlas` (every cycle of a chain) and `mechanism` (cycles driving the three-link
+mechanism). The other commands are in `_commands` (whose `COMMANDS` names them all).
+
+Each takes the parsed arguments, the loaded scene and the start, calls the Python
+API, writes its files and prints either text or one JSON document (the result's
+`to_dict()`, with the files written). Units: rates in mm/s, times in s.
+"""
+
+from __future__ import annotations
+
+import time
+
+from ._cli_io import _order, _out_dir, _print_json, _rates, _say, _UsageError, _workers
+from ._provenance import comment
+
+# -- plan and atlas ------------------------------------------------------------------
+
+
+def _plan(args, scene, initial) -> int:
+    from ._plan import plan_cycle
+    from ._plots import plot_response, plot_transitions, save
+    from ._scene import scene_dict, write_scene
+
+    n = scene.chain.n
+    ext = _order(args.extend_order, "--extend-order", n)
+    con = _order(args.contract_order, "--contract-order", n) if args.contract_order else None
+    motor = _rates(args) or scene.motor
+    t0 = time.perf_counter()
+    _say(
+        f"planning {','.join(map(str, ext))}"
+        + (f" / {','.join(map(str, con))}" if con else "")
+        + f" for {scene.name} ..."
+    )
+    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp, alone=True)
+    _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    tag = "plan_" + "".join(map(str, ext)) + ("_" + "".join(map(str, con)) if con else "")
+    files = {
+        "response": str(
+            save(
+                plot_response(plan.replay, title=f"{scene.name}: plan {' -> '.join(plan.states)}"),
+                out / f"{tag}_response.png",
+            )
+        ),
+        "diagram": str(
+            save(
+                plot_transitions(
+                    n,
+                    {(s.state, s.next_state): tuple(sorted(map(abs, s.rates))) for s in plan.stages},
+                    [(s.state, s.next_state) for s in plan.stages],
+                ),
+                out / f"{tag}_diagram.png",
+            )
+        ),
+        "scene": str(
+            write_scene(
+                scene_dict(scene, schedule=plan.schedule, duration=float(plan.replay.times[-1])),
+                out / f"{tag}.yaml",
+                header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}\n{comment(args.provenance)}",
+            )
+        ),
+    }
+    doc = {**plan.to_dict(), "files": files}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(f"verified plan: {' -> '.join(plan.states)}")
+        for k, st in enumerate(plan.stages, 1):
+            lo, hi = sorted(abs(r) for r in st.rates)
+            print(
+                f"  stage {k}: element {st.element} {st.state} -> {st.next_state}: v = {st.rate:+8.3f} mm/s "
+                f"(wins for |v| in [{lo:.3f}, {hi:.3f}], alone in [{abs(st.alone[0]):.3f}, {abs(st.alone[1]):.3f}]), "
+                f"t = {st.t_start:.4f} .. {st.t_end:.4f} s"
+            )
+        for name, path in files.items():
+            print(f"wrote {path}  ({name})")
+    return 0
+
+
+def _atlas(args, scene, initial) -> int:
+    from ._atlas import atlas
+    from ._plots import plot_transitions, save
+
+    motor = _rates(args) or scene.motor
+    wanted = None
+    if args.highlight:
+        parts = args.highlight.split(":")
+        if len(parts) != 2:
+            raise _UsageError("--highlight must be EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
+        n = scene.chain.n
+        wanted = tuple(tuple(_order(part, "--highlight", n)) for part in parts)
+    t0 = time.perf_counter()
+    _say(
+        f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
+    )
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / "cycles.csv.gz"
+    if table.exists():
+        _say(
+            f"{table} exists: the orders it holds for this atlas are read back, not computed (delete it to start anew)"
+        )
+    with _workers(args) as workers:
+        result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers, table=table)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
+    chosen = result.achievable_cycle(*(wanted or ()))
+    if wanted is not None and chosen is None:
+        _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable")
+    highlight = [(s.state, s.next_state) for s in chosen.plan.stages] if chosen is not None else []
+    fig = save(plot_transitions(scene.chain.n, result.edge_labels(), highlight), out / "atlas_diagram.png")
+    doc = {**result.to_dict(), "files": {"diagram": str(fig), "table": str(table)}}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(
+            f"{len(result.achievable)} of {result.cycles_total} cycles achievable within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s"
+        )
+        narrow = doc["narrowest_interval"]
+        if narrow:
+            print(
+                f"narrowest stage interval: {narrow['width']:.3f} mm/s (element {narrow['element']} from {narrow['state']}, "
+                f"cycle {narrow['extend']} / {narrow['contract']})"
+            )
+        bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
+        print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
+        print(f"wrote {fig}")
+        print(f"wrote {table}  (every cycle, its stages and rates)")
+    return 0
+
+
+# -- mechanism -------------------------------------------------------------------------
+
+
+def _mechanism(args, scene, initial) -> int:
+    from ._mechanism import ThreeLink, mechanism_cycle
+    from ._plots import plot_joint_angles, save
+
+    del initial
+    speeds = _rates(args)
+    mechanism = scene.mechanism or ThreeLink()
+    cycles = []
+    for v in speeds:
+        _say(f"cycle at |v| = {v:g} mm/s ...")
+        cycles.append(mechanism_cycle(scene.chain, v, mechanism, scene.solver))
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = [(f"|v| = {c.rate:g} mm/s", c.simulation, c.angles) for c in cycles]
+    figure = save(plot_joint_angles(runs, title=f"{scene.name}: three-link mechanism"), out / "joint_angles.png")
+    doc = {
+        "scene": scene.name,
+        "mechanism": mechanism.to_dict(),
+        "cycles": [c.to_dict() for c in cycles],
+        "files": {"joint_angles": str(figure)},
+    }
+    if args.json:
+        _print_json(args, doc)
+    else:
+        for c in cycles:
+            print(f"|v| = {c.rate:g} mm/s: {' -> '.join(c.simulation.binary_states)}")
+        print(f"wrote {figure}  (joint_angles)")
+    return 0
