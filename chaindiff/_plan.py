@@ -220,9 +220,12 @@ class StageRunner:
             raise cascades_throughout(cascade)
         return first
 
-    def handoff(self, start: Handoff, t0: float, element: int, direction: int, interval, rate: float, solved):
+    def handoff(
+        self, start: Handoff, t0: float, element: int, direction: int, interval, rate: float, solved, actual=None
+    ):
         """`run`'s outcome from its stage solve `solved` = `complete_stage`'s `(t, y, ok,
-        result)` at `rate`: the handoff and the stage, or the `PlanError`."""
+        result)` at `rate`: the handoff and the stage, or the `PlanError`. `actual`: the
+        phases of the end state `y` where already computed (`Chain.phases`)."""
         t, y, ok, result = solved
         state = state_string(start.phases)
         if not bool(ok):
@@ -234,7 +237,7 @@ class StageRunner:
             raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")
         phases = [int(x) for x in np.asarray(start.phases)]
         phases[element - 1] = 2 if direction == EXTEND else 0
-        actual = np.asarray(self.chain.phases(y))
+        actual = np.asarray(self.chain.phases(y) if actual is None else actual)
         others = [j for j in range(len(phases)) if j != element - 1 and actual[j] != phases[j]]
         if others:
             moved = ", ".join(f"element {j + 1} ({state[j]} -> {state_string([actual[j]])})" for j in others)

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
@@ -39,8 +40,14 @@ class Handoff(eqx.Module):
     phases: Int[Array, " n"]  # an array, not static: a new handoff must not recompile
 
     def __init__(self, y, phases):
-        self.y = jnp.asarray(y)
-        self.phases = jnp.asarray(phases, dtype=int)
+        # numpy where both are concrete: an atlas makes one handoff a stage (tens of
+        # thousands), and two JAX conversions cost about 0.2 ms each time
+        if any(isinstance(x, jax.core.Tracer) for x in (y, phases)):
+            self.y, self.phases = jnp.asarray(y), jnp.asarray(phases, dtype=int)
+            return
+        y = np.asarray(y)
+        self.y = y.astype(jax.dtypes.canonicalize_dtype(y.dtype), copy=False)  # as jnp.asarray would
+        self.phases = np.asarray(phases, dtype=jax.dtypes.canonicalize_dtype(int))
 
 
 def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | None = None) -> Float[Array, " state"]:

@@ -215,17 +215,18 @@ def _runs_at(runner: StageRunner, wanted: list[tuple[Handoff, float, int, tuple]
     rate = np.array([direction * choose_rate(w[3], point) for w in wanted])
     element = np.array([w[2] - 1 for w in wanted])
     shared = (chain, direction, first_choice(solver))
-    t, y, ok, result = in_batches(_runs_part, shared, (y0, rate, element), size)
+    t, y, ok, result, phases = in_batches(_runs_part, shared, (y0, rate, element), size)
+    # (in numpy for the whole round: per stage, these checks and the end phases' own
+    # compiled call took about a fifth of a five-element atlas, in Python)
+    again = failed_as_stiff(result) if fallback(solver) is not None else np.zeros(len(wanted), bool)
     out = []
     for k, (start, t0, el, interval) in enumerate(wanted):
-        if fallback(solver) is not None and failed_as_stiff(result[k]):
-            try:
-                out.append(runner.run_at(start, t0, el, direction, interval, point))
-            except PlanError as err:
-                out.append(err)
-            continue
         try:
-            out.append(runner.handoff(start, t0, el, direction, interval, rate[k], (t[k], y[k], ok[k], result[k])))
+            if again[k]:
+                out.append(runner.run_at(start, t0, el, direction, interval, point))
+            else:
+                solved = (t[k], y[k], ok[k], result[k])
+                out.append(runner.handoff(start, t0, el, direction, interval, rate[k], solved, phases[k]))
         except PlanError as err:
             out.append(err)
     return out
@@ -235,12 +236,17 @@ def _runs_part(chain, direction: int, solver, part):
     y0, rate, element = part
     # (the direction traced: one program serves the extension and the contraction
     # trees; a static one compiled each batch shape twice, 1-2 s each)
-    t, y, ok, result = _complete_stages(chain, y0, rate, element, np.asarray(int(direction)), solver)
-    return np.asarray(t), np.asarray(y), np.asarray(ok), codes(result)
+    t, y, ok, result, phases = _complete_stages(chain, y0, rate, element, np.asarray(int(direction)), solver)
+    return np.asarray(t), np.asarray(y), np.asarray(ok), codes(result), np.asarray(phases)
 
 
 @program
 def _complete_stages(chain, y0, rate, element, direction, solver):
     """`complete_stage` of every member `(y0[k], rate[k], element[k])` on one chain, in
-    `direction` (traced +1 / -1)."""
-    return jax.vmap(lambda y, r, e: complete_stage(chain, y, r, e, direction, solver))(y0, rate, element)
+    `direction` (traced +1 / -1), and the phases of its end state (`Chain.phases`)."""
+
+    def one(y, r, e):
+        t, y_end, ok, result = complete_stage(chain, y, r, e, direction, solver)
+        return t, y_end, ok, result, chain.phases(y_end)
+
+    return jax.vmap(one)(y0, rate, element)
