@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 
+from ._alone import alone_around
 from ._chain import Chain
 from ._complete import RATE_POINTS, choose_rate, complete_stage
 from ._critical import critical_rates
@@ -305,8 +306,6 @@ def plan_cycle(
     plan = verify(chain, stages, solver, ramp)
     if not alone:
         return plan
-    from ._alone import alone_around
-
     around = alone_around(chain, starts, stages, runner.motor, solver)
     return dataclasses.replace(plan, stages=[dataclasses.replace(s, alone=a) for s, a in zip(stages, around)])
 

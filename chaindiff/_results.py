@@ -54,8 +54,8 @@ def name(result) -> str:
 
 def message(result) -> str:
     """A readable sentence for one result (a diffrax or chaindiff item, or its integer code)."""
-    key = name(result)
-    return _ADVICE.get(key) or RESULTS[_item(int(codes(result)))]
+    k = int(codes(result))
+    return _ADVICE.get(name(k)) or RESULTS[_item(k)]
 
 
 # The results diffrax 0.7 documents (with optimistix's, which it includes) and

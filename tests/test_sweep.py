@@ -1,5 +1,6 @@
 """Batched sweeps equal a Python loop of single solves; failures are masked."""
 
+import diffrax as dfx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -103,8 +104,13 @@ def test_every_result_code_has_its_name_and_message():
     assert len(set(names)) == len(names) and not any(n.startswith("result_") for n in names)
     for n in names:
         item = getattr(cd.RESULTS, n)  # the name is the enumeration's own
-        assert _results.code(n) == int(_results.codes(item)) and _results.name(item) == n
-        assert bool(cd.RESULTS.where(True, item, cd.RESULTS.successful) == item)
+        assert _results.name(item) == n
+        if hasattr(dfx.RESULTS, n):  # diffrax's results keep diffrax's codes
+            assert bool(item == cd.RESULTS.promote(getattr(dfx.RESULTS, n)))
+        else:
+            assert n in ("law_range_left", "no_crossing")  # chaindiff's own
+    # messages: diffrax's own where chaindiff gives no advice, chaindiff's for its own results
+    assert _results.message(cd.RESULTS.event_occurred) == dfx.RESULTS[dfx.RESULTS.event_occurred]
     assert _results.message(cd.RESULTS.law_range_left) == cd.RESULTS[cd.RESULTS.law_range_left]
     assert "raise solver.max_steps" in _results.message(cd.RESULTS.max_steps_reached)  # chaindiff's advice
 
