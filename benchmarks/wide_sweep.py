@@ -1,6 +1,6 @@
 """The wide sweep a researcher runs first: `chaindiff sweep configs/four_element.yaml
 --rates 1:500:20000 --log` as a whole process (import, compilation, the sweep, the
-files), with an empty compilation cache and again with it filled, in this process's
+files), with an empty compilation cache and again with it filled (the median of five runs), in this process's
 devices and in `--workers 0`, against a Python loop of scipy's LSODA (rtol 1e-8, atol
 1e-10, a terminal event) on the same chain, in the same run.
 
@@ -39,6 +39,7 @@ import chaindiff as cd  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "configs" / "four_element.yaml"
 LO, HI, COUNT, EVERY = 1.0, 500.0, 20_000, 100
+WARM_RUNS = 5  # the warm whole process is a few seconds: its median of five
 
 
 def whole_process(cache: Path, out: Path, workers: bool) -> tuple[float, np.ndarray]:
@@ -73,14 +74,19 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (False, True):
             cache = Path(tmp) / f"cache_{workers}"
-            for run in ("cold", "warm"):
-                wall, times = whole_process(cache, Path(tmp) / f"out_{workers}_{run}", workers)
+            for run, repeat in (("cold", 1), ("warm", WARM_RUNS)):
+                walls = []
+                for k in range(repeat):
+                    wall, times = whole_process(cache, Path(tmp) / f"out_{workers}_{run}_{k}", workers)
+                    walls.append(wall)
+                wall = float(np.median(walls))
                 err = float(np.max(np.abs(times[pick] / tight - 1)))
                 rows.append(
                     dict(
                         path="2 workers" if workers else "in process",
                         cache=run,
                         wall_s=wall,
+                        wall_range=f"{min(walls):.2f}-{max(walls):.2f}",
                         rates_per_s=COUNT / wall,
                         x_lsoda=lsoda_s / wall,
                         max_rel_err=err,
@@ -94,7 +100,8 @@ def main():
     columns = [
         ("chaindiff", "{path}"),
         ("cache", "{cache}"),
-        ("wall (s)", "{wall_s:.1f}"),
+        ("wall (s), median", "{wall_s:.2f}"),
+        ("range (s)", "{wall_range}"),
         ("rates/s", "{rates_per_s:.0f}"),
         ("x LSODA loop", "{x_lsoda:.1f}"),
         ("max rel. error", "{max_rel_err:.1e}"),

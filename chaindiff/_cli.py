@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from typing import NoReturn
 
 from ._cli_io import (
     NOT_ACHIEVABLE,
@@ -124,6 +126,21 @@ def _parser() -> argparse.ArgumentParser:
         "whole-cycle goals, where it is the default: one per core on a machine with several",
     )
     return p
+
+
+def run() -> NoReturn:
+    """The `chaindiff` command: `main` on `sys.argv`, then exit with its status
+    without the interpreter's teardown, which frees JAX's objects one by one for
+    0.3-0.5 s after every file is written (the files are closed by then)."""
+    from ._workers import exit_without_teardown
+
+    try:
+        code = main()
+    except SystemExit as stop:  # argparse's usage errors and --help
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 2)
+        if not isinstance(stop.code, int | None):
+            print(stop.code, file=sys.stderr)
+    exit_without_teardown(code)
 
 
 def main(argv: list[str] | None = None) -> int:

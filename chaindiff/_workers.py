@@ -41,6 +41,7 @@ import sys
 import threading
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from multiprocessing.connection import wait as wait_for_pipes
+from typing import NoReturn
 
 from ._errors import ChainDiffError
 
@@ -286,7 +287,10 @@ def _in_pool() -> None:
 def _serve(pipe, core: int | None, x64: bool, cache: bool, started) -> None:
     """A worker: pin this process to `core`, configure JAX, then run the tasks that
     arrive on `pipe` until an empty message, sending back `(True, result)` or
-    `(False, the exception)`."""
+    `(False, the exception)`. It then ends without the interpreter's teardown
+    (`os._exit`): everything it owes has been sent, and tearing down JAX costs about
+    0.4 s that the parent's `close` would wait for (docs/development.md, "Exit
+    without teardown")."""
     started.set()
     _start_worker(core, x64, cache)
     shared: dict[str, tuple] = {}
@@ -294,9 +298,10 @@ def _serve(pipe, core: int | None, x64: bool, cache: bool, started) -> None:
         try:
             message = pipe.recv_bytes()
         except (EOFError, OSError):  # the parent is gone
-            return
+            exit_without_teardown(0)
         if not message:
-            return
+            pipe.close()
+            exit_without_teardown(0)
         fn, key, blob, batch = pickle.loads(message)
         try:
             if key not in shared:
@@ -310,6 +315,19 @@ def _serve(pipe, core: int | None, x64: bool, cache: bool, started) -> None:
         except Exception as err:  # noqa: BLE001 (an answer that cannot be pickled)
             reply = pickle.dumps((False, ChainDiffError(f"a worker's result could not be sent back: {err!r}")))
         pipe.send_bytes(reply)
+
+
+def exit_without_teardown(code: int) -> NoReturn:
+    """End this process with exit status `code` once stdout and stderr are flushed,
+    skipping the interpreter's teardown and the `atexit` hooks (JAX's among them):
+    for a process whose files are closed and whose results are out, that teardown is
+    0.3-0.5 s of freeing what the operating system frees at once."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def _start_worker(core: int | None, x64: bool, cache: bool = False) -> None:

@@ -5,6 +5,7 @@ import csv
 import gzip
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -131,6 +132,22 @@ def test_no_traceback_from_the_installed_command(tmp_path):
     assert proc.returncode == 2
     assert proc.stdout == ""
     assert proc.stderr.strip() == "chaindiff: error: chain.damping: must be a finite number (not NaN or inf)"
+
+
+def test_the_installed_command_exits_with_everything_written(tmp_path):
+    # `python -m chaindiff` ends without the interpreter's teardown (`_cli.run`): its
+    # stdout, a pipe here and so block-buffered, must still come out whole, the files
+    # closed, and the exit status be main's
+    cmd = [sys.executable, "-m", "chaindiff", "sweep", PAPER, "--rates", "20:30:11", "--json", "--out", str(tmp_path)]
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["element"] == [1] * 7 + [2] * 4  # as in test_sweep_json, in process
+    with open(doc["files"]["csv"]) as f:
+        assert len([line for line in f if not line.startswith("#")]) == 1 + 11  # header and every rate
+    usage = subprocess.run([sys.executable, "-m", "chaindiff", "sweep", PAPER], capture_output=True, text=True)
+    assert usage.returncode == 2 and "--rates" in usage.stderr
 
 
 THREE = str(CONFIGS / "three_element.yaml")
