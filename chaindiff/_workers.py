@@ -163,7 +163,7 @@ class Workers:
         """The error for a pool whose process died: one that never started (it failed
         while re-importing the main script), or one that died at work."""
         self._closed = True
-        if not self._started.is_set():
+        if self._started is not None and not self._started.is_set():
             script = _main_script()
             if script is not None:
                 return ChainDiffError(_no_main_guard(script))
@@ -190,6 +190,10 @@ class Workers:
         for pipe in self._pipes:
             pipe.close()
         self._pipes, self._processes = [], []
+        # the start event's semaphores are released with it: a process that then ends
+        # without teardown (`exit_without_teardown`) leaves the resource tracker none to
+        # warn about
+        self._started = None
 
     def __enter__(self) -> Workers:
         return self

@@ -137,11 +137,14 @@ def test_no_traceback_from_the_installed_command(tmp_path):
 def test_the_installed_command_exits_with_everything_written(tmp_path):
     # `python -m chaindiff` ends without the interpreter's teardown (`_cli.run`): its
     # stdout, a pipe here and so block-buffered, must still come out whole, the files
-    # closed, and the exit status be main's
+    # closed, the exit status be main's, and its worker pool leave nothing behind for
+    # multiprocessing's resource tracker to warn about (it prints to this stderr)
     cmd = [sys.executable, "-m", "chaindiff", "sweep", PAPER, "--rates", "20:30:11", "--json", "--out", str(tmp_path)]
+    cmd += ["--workers", "1"]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr
+    assert "leaked" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["element"] == [1] * 7 + [2] * 4  # as in test_sweep_json, in process
     with open(doc["files"]["csv"]) as f:

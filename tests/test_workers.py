@@ -143,3 +143,23 @@ def test_a_script_without_a_main_guard_is_told_what_is_missing(tmp_path):
     assert last.startswith("chaindiff._errors.ChainDiffError") or "ChainDiffError" in last
     assert "unguarded.py" in last and 'if __name__ == "__main__":' in last
     assert "out of memory" not in run.stderr
+
+
+def test_a_closed_pool_leaves_nothing_for_an_exit_without_teardown(tmp_path):
+    # The command ends with `exit_without_teardown` (os._exit), which runs no
+    # finalizers: a pool still referenced then must have released its semaphores at
+    # `close`, or multiprocessing's resource tracker warns of leaked ones.
+    import subprocess
+    import sys
+
+    script = tmp_path / "held.py"
+    script.write_text(
+        "from chaindiff._workers import Workers, exit_without_teardown\n"
+        "if __name__ == '__main__':\n"
+        "    with Workers(1) as pool:\n"
+        "        pass\n"
+        "    exit_without_teardown(0)  # `pool` still referenced here\n"
+    )
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "leaked" not in run.stderr, run.stderr
