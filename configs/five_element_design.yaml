@@ -3,7 +3,9 @@
 # achievable within a motor range of 5-120 mm/s with every stage interval at least
 # 2 mm/s wide, verified at the end by an atlas (every cycle replayed). The loss is
 # demo 2's (docs/design.md): from rest in every binary state the candidates win in
-# order of their index along |v|, and each winner snaps alone.
+# order of their index along |v|, and each winner snaps alone; then, in up to two
+# rounds, the atlas's stages that fail or are narrowest from moving handoffs join it
+# (docs/design.md, "Stages from moving handoffs").
 # Units: mm, N, s.
 name: five_element_design
 chain:
@@ -25,3 +27,4 @@ design:
   optimizer: lbfgs
   learning_rate: 0.3
   constraints: {ordered: true, bistable: true}
+  handoffs: {rounds: 2, stages: 16, steps: 100}

@@ -184,6 +184,9 @@ def test_resume_refuses_a_checkpoint_of_another_design(problem, tmp_path):
         ({"basis": "chebyshev"}, "design.basis", "monomial"),
         ({"degree": 2}, "design.degree", "integer from 3"),
         ({"rtol": 0.0}, "design.rtol", "positive"),
+        ({"handoffs": {"rounds": 1}}, "design.handoffs", "cycles: all"),
+        ({"cycles": "all", "min_interval": 2.0, "handoffs": {"rounds": 0}}, "design.handoffs.rounds", "positive"),
+        ({"cycles": "all", "min_interval": 2.0, "handoffs": {"every": 3}}, "design.handoffs.every", "unknown key"),
     ],
 )
 def test_bad_design_sections_name_the_key_path(change, path, fragment):

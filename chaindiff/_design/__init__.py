@@ -39,12 +39,13 @@ import numpy as np
 from .._chain import Chain
 from .._solver import Solver
 from . import _loop, _verify
+from ._handoffs import handoff_stages
 from ._loop import run, step
 from ._problem import DesignError, DesignProblem
 from ._report import Report, progress, target_minima
 from ._robust import MonteCarlo, monte_carlo, perturbed
-from ._spec import Constraints, DesignSpec, Robust, Target
-from ._state import DesignState, load, save
+from ._spec import Constraints, DesignSpec, Handoffs, Robust, Target
+from ._state import DesignState, load, save, saved_handoffs
 from ._verify import evaluate
 
 
@@ -89,7 +90,8 @@ class DesignResult:
         `targets` (the verification's targets, each with its `margin` from
         `target_margins`), `before` and `after` (the verification of the starting and
         the designed chain, as `evaluate` returns it) and `final_loss` (the last
-        step's loss, None before any step)."""
+        step's loss, None before any step), `handoffs` (the rounds of stages from moving
+        handoffs and those stages: binary state, direction, elongations in mm)."""
         last = self.history[-1] if self.history else {}
         targets = self.verification["targets"]
         margins = self.target_margins()
@@ -104,6 +106,13 @@ class DesignResult:
             "before": self.before,
             "after": self.verification,
             "final_loss": last.get("loss"),
+            "handoffs": {
+                "rounds": self.problem.rounds,
+                "stages": [
+                    {"state": st.state, "direction": st.direction, "elongations": list(st.initial)}
+                    for st in self.problem.handoffs
+                ],
+            },
         }
 
 
@@ -134,8 +143,9 @@ def design(
     """
     log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     t_start = time.perf_counter()
+    handoffs, rounds = saved_handoffs(checkpoint) if resume and checkpoint is not None else ((), 0)
     try:
-        problem = DesignProblem(chain, spec, solver)
+        problem = DesignProblem(chain, spec, solver, handoffs, rounds)
     except ValueError as err:
         raise DesignError(str(err)) from None
     state = load(checkpoint, problem) if resume else DesignState.init(problem)
@@ -158,12 +168,32 @@ def design(
         log(progress(problem, state, report, stamps[-1] - t1))
         return callback(state, report) if callback is not None else None
 
-    state, reason, met = run(problem, state, callback=each, checkpoint=checkpoint)
+    state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
     ahead.join()
+    designed, atlas = _loop.chain_at(problem, state.u), None
+    while spec.handoffs is not None:
+        log("atlas of the designed chain (stages from moving handoffs) ...")
+        atlas = _atlas(designed, spec.motor, solver, workers=workers)
+        if _verify.atlas_report(atlas, spec)["met"] or problem.rounds >= spec.handoffs.rounds:
+            break
+        found = handoff_stages(designed, atlas, spec.handoffs.stages, problem.handoffs, solver)
+        if not found:
+            break
+        added = len(found) - len(problem.handoffs)
+        problem = DesignProblem(chain, spec, solver, tuple(found), problem.rounds + 1)
+        state = state.for_problem(problem)
+        narrow = _verify.atlas_report(atlas, spec)["narrowest_interval"]
+        log(
+            f"round {problem.rounds} of {spec.handoffs.rounds}: {added} stages from moving handoffs join the loss, "
+            f"{len(found)} in all (the atlas: {len(atlas.achievable)} of {atlas.cycles_total} cycles, narrowest "
+            f"interval {narrow['width'] if narrow else 0:.2f} mm/s), up to step {step_limit(problem)} ..."
+        )
+        state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
+        log(f"stopped: {reason}")
+        designed, atlas = _loop.chain_at(problem, state.u), None
     t3 = time.perf_counter()
-    designed = _loop.chain_at(problem, state.u)
-    verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers)
+    verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers, atlas=atlas)
     t4 = time.perf_counter()
     gaps = np.diff(stamps) if len(stamps) > 1 else np.asarray([np.nan])
     timings = {
@@ -190,6 +220,19 @@ def design(
     )
 
 
+def step_limit(problem: DesignProblem) -> int:
+    """The step limit of a run of `problem`: `design.steps`, and `design.handoffs.steps`
+    more for each round of stages from moving handoffs in it."""
+    spec = problem.spec
+    return spec.steps + (problem.rounds * spec.handoffs.steps if spec.handoffs is not None else 0)
+
+
+def _atlas(chain: Chain, motor, solver: Solver, workers=None):
+    from .._atlas import atlas
+
+    return atlas(chain, motor, solver, workers=workers)
+
+
 def _background(fn, *args) -> threading.Thread:
     """`fn(*args)` in a daemon thread (an interrupt of the main thread is not held up
     by it); its exceptions are dropped (it only prepares what the main thread will
@@ -213,6 +256,7 @@ __all__ = [
     "DesignResult",
     "DesignSpec",
     "DesignState",
+    "Handoffs",
     "MonteCarlo",
     "Report",
     "Robust",

@@ -68,12 +68,16 @@ def concat(a: Members, b: Members) -> Members:
 
 class CycleStage(NamedTuple):
     """A whole-cycle goal's stage: from rest in binary `state` ("0101", element 1
-    first), in `direction`, with its `candidates` (0-based, in index order)."""
+    first), in `direction`, with its `candidates` (0-based, in index order). A stage
+    from a moving handoff (`_handoffs`) starts at the elongations `initial` that the
+    stages of `path` (the 1-based elements that snapped before, extension then
+    contraction) leave; from rest its path is empty."""
 
     direction: int
     initial: tuple[float, ...]
     candidates: tuple[int, ...]
     state: str
+    path: tuple[int, ...] = ()
 
 
 class Pairs(eqx.Module):

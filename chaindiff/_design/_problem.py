@@ -115,6 +115,10 @@ class DesignProblem(eqx.Module):
 
     Arrays are the problem's data; the structure (which elements, how many solves of
     each kind, the spec) is static, so problems of one shape share one compiled update.
+
+    `handoffs` are whole-cycle stages from moving handoffs (`_handoffs.handoff_stages`),
+    asked as the stages from rest are, after them; `rounds` counts the rounds of
+    `design.handoffs` that found them (it sets the run's step limit).
     """
 
     chain0: Chain
@@ -135,9 +139,18 @@ class DesignProblem(eqx.Module):
     tuned: tuple[int, ...] = eqx.field(static=True)
     sample_target: tuple[int, ...] = eqx.field(static=True)  # the target of each sample
     stages: tuple[CycleStage, ...] = eqx.field(static=True)
+    handoffs: tuple[CycleStage, ...] = eqx.field(static=True)  # the stages from moving handoffs (the last stages)
+    rounds: int = eqx.field(static=True)  # the rounds of `design.handoffs` that added them
     contraction_rest: bool = eqx.field(static=True)  # some member starts at the default contraction start
 
-    def __init__(self, chain: Chain, spec: DesignSpec, solver: Solver = Solver()):
+    def __init__(
+        self,
+        chain: Chain,
+        spec: DesignSpec,
+        solver: Solver = Solver(),
+        handoffs: tuple[CycleStage, ...] = (),
+        rounds: int = 0,
+    ):
         poly = [k for k, laws in enumerate(chain.laws) if isinstance(laws, Polynomial)]
         if len(poly) != 1:
             raise DesignError("design tunes polynomial elements: the chain has none")
@@ -168,8 +181,10 @@ class DesignProblem(eqx.Module):
             basis = np.stack([np.diag(s) for s in np.maximum(scale, SCALE_FLOOR)])
         self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
         self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
-        stages = cycle_stages(chain, spec) if spec.cycles else []
-        self.stages = tuple(stages)
+        if handoffs and not spec.cycles:
+            raise DesignError("stages from moving handoffs belong to a whole-cycle goal (cycles: all)")
+        stages = cycle_stages(chain, spec) + list(handoffs) if spec.cycles else []
+        self.stages, self.handoffs, self.rounds = tuple(stages), tuple(handoffs), int(rounds)
         self.pairs, self.slots = self._pairs(chain, spec, stages)
         self.cascades = cascades(stages, n)
         defaults = np.concatenate([np.asarray(self.samples.default), np.asarray(self.pairs.members.default)])
@@ -242,7 +257,8 @@ class DesignProblem(eqx.Module):
                 search.append((SEARCH_BELOW * lo, SEARCH_ABOVE * hi))
                 stage.append(s)
                 stage_mask.append(mask)
-                labels.append(f"cycle_{st.state}_{Direction(st.direction).short}_{a + 1}_{bb + 1}")
+                kind = "cycle" if s < len(stages) - len(self.handoffs) else "handoff"  # from rest / a moving handoff
+                labels.append(f"{kind}_{st.state}_{Direction(st.direction).short}_{a + 1}_{bb + 1}")
         # one label per pair: a label shared by two pairs gets the pair's number
         count: dict[str, int] = {}
         for x in labels:

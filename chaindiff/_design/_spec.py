@@ -87,6 +87,18 @@ class Robust:
     seed: int = 0
 
 
+@dataclass(frozen=True)
+class Handoffs:
+    """Rounds of stages from moving handoffs, for a whole-cycle goal (docs/design.md,
+    "Stages from moving handoffs"): after the loop, an atlas of the designed chain; if
+    it falls short, its `stages` narrowest stages from moving handoffs join the loss
+    and the loop goes on for up to `steps` more steps; at most `rounds` times."""
+
+    rounds: int = 2
+    stages: int = 16
+    steps: int = 100
+
+
 # How the design moves each tuned law (see `_problem.DesignProblem`): "monomial", relative
 # changes of the coefficients a_1 .. a_d; "bernstein", changes of the law's Bernstein
 # coefficients on [0, working_range x eps_min] in units of its f_max: well conditioned
@@ -120,6 +132,7 @@ class DesignSpec:
     checkpoint_every: int = 10
     constraints: Constraints = field(default_factory=Constraints)
     robust: Robust | None = None
+    handoffs: Handoffs | None = None
     basis: str = "monomial"
     degree: int | None = None
     rtol: float = 1e-8
@@ -130,6 +143,7 @@ class DesignSpec:
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
     "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree", "rtol",
+    "handoffs",
 }  # fmt: skip
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
@@ -137,6 +151,7 @@ _CONSTRAINT_KEYS = {
     "compression", "reach",
 }  # fmt: skip
 _ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
+_HANDOFF_KEYS = {"rounds", "stages", "steps"}
 
 
 def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float], number, keys, mapping) -> DesignSpec:
@@ -222,7 +237,24 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         kw["degree"] = x
     constraints = _constraints(d.get("constraints"), d.get("intermediates"), number, keys, mapping)
     robust = _robust(d["robust"], number, keys, mapping) if "robust" in d else None
+    if "handoffs" in d:
+        if cycles != "all":
+            raise SceneError("design.handoffs", "needs cycles: all (stages from an atlas's moving handoffs)")
+        kw["handoffs"] = _handoffs(d["handoffs"], keys, mapping)
     return DesignSpec(tuple(tune), tuple(targets), cycles == "all", motor, constraints=constraints, robust=robust, **kw)
+
+
+def _handoffs(value, keys, mapping) -> Handoffs:
+    h = mapping(value, "design.handoffs")
+    keys(h, "design.handoffs", required=set(), allowed=_HANDOFF_KEYS)
+    kw = {}
+    for name in ("rounds", "stages", "steps"):
+        if name in h:
+            x = h[name]
+            if not isinstance(x, int) or isinstance(x, bool) or x < 1:
+                raise SceneError(f"design.handoffs.{name}", "must be a positive integer")
+            kw[name] = x
+    return Handoffs(**kw)
 
 
 def _constraints(value, intermediates, number, keys, mapping) -> Constraints:

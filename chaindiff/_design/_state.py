@@ -19,9 +19,10 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .._files import write_atomically, write_text_atomically
+from ._goals import CycleStage
 from ._problem import DesignError, DesignProblem
 
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3  # 3: the stages from moving handoffs
 
 # What a pair's critical rate is, as far as the last step found.
 NONE, ROOT, SQUEEZED, ANCHORED = 0, 1, 2, 3
@@ -77,6 +78,25 @@ class DesignState(eqx.Module):
         """The state without its history: what the compiled step takes."""
         return self.with_history(())
 
+    def for_problem(self, problem: DesignProblem) -> DesignState:
+        """This state for `problem`, which asks for the pairs of this state's problem
+        and more after them (stages from moving handoffs added): the new pairs start
+        as not found, everything else goes on (the cascade term stays as it is)."""
+        k = len(problem.pairs) - int(self.roots.shape[0])
+        if k < 0:
+            raise DesignError("a state can only go on in a problem with more pairs than its own")
+        arrays = self.arrays()
+        grown = eqx.tree_at(
+            lambda s: (s.roots, s.status, s.anchor),
+            arrays,
+            (
+                jnp.concatenate([arrays.roots, jnp.full(k, jnp.nan, arrays.roots.dtype)]),
+                jnp.concatenate([arrays.status, jnp.full(k, NONE, arrays.status.dtype)]),
+                jnp.concatenate([arrays.anchor, jnp.zeros((k, 2), bool)]),
+            ),
+        )
+        return grown.with_history(self.history)
+
     def with_history(self, history: tuple) -> DesignState:
         """This state with another history. Not `dataclasses.replace`: equinox's
         `__init__` walks every static field (checking for arrays), which for a history
@@ -108,6 +128,7 @@ def save(path: str | Path, problem: DesignProblem, state: DesignState) -> None:
         "version": CHECKPOINT_VERSION,
         "identity": identity(problem),
         "step": state.steps_taken,
+        "handoffs": {"rounds": problem.rounds, "stages": [list(st) for st in problem.handoffs]},
         "history": list(state.history),
     }
     write_text_atomically(path, json.dumps(meta))
@@ -124,8 +145,21 @@ def load(path: str | Path, problem: DesignProblem) -> DesignState:
         raise DesignError(f"{path}: checkpoint version {meta.get('version')} is not {CHECKPOINT_VERSION}")
     if meta.get("identity") != identity(problem):
         raise DesignError(f"{path}: the checkpoint belongs to another scene or design section")
+    if saved_handoffs(path) != (problem.handoffs, problem.rounds):
+        raise DesignError(f"{path}: the checkpoint asks for other stages from moving handoffs than this problem")
     like = DesignState.init(problem)
     state = eqx.tree_deserialise_leaves(path.with_suffix(".eqx"), like)
     if int(state.step) != meta["step"]:
         raise DesignError(f"{path}: its arrays and its record disagree (step {int(state.step)} against {meta['step']})")
     return state.with_history(meta["history"])
+
+
+def saved_handoffs(path: str | Path) -> tuple[tuple[CycleStage, ...], int]:
+    """The stages from moving handoffs of the problem a checkpoint at `path` belongs
+    to, and the rounds that found them (none for a checkpoint without)."""
+    meta = json.loads(Path(path).read_text()).get("handoffs") or {"rounds": 0, "stages": []}
+    stages = tuple(
+        CycleStage(int(d), tuple(float(x) for x in e), tuple(int(c) for c in cands), str(state), tuple(map(int, path)))
+        for d, e, cands, state, path in meta["stages"]
+    )
+    return stages, int(meta["rounds"])

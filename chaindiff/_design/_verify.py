@@ -45,11 +45,14 @@ def evaluate(
     rates: tuple[float, float] = CRITICAL_RATES,
     safety: bool = True,
     workers=None,
+    atlas=None,
 ) -> dict:
     """Check `chain` against `spec` with fresh solves (see the module docstring).
     `rates` is the scene's range of |v| for `critical`; `safety` runs the complete
     cycles and the critical-rate searches over it; `workers` (a `Workers` pool) runs
-    the atlas of a whole-cycle goal in worker processes."""
+    the atlas of a whole-cycle goal in worker processes; `atlas`, an atlas of `chain`
+    within `spec.motor` already computed (by the rounds of `design.handoffs`), is used
+    instead of computing it again."""
     out = {"targets": [], "stages": []}
     seen = set()
     lo_m, hi_m = spec.motor
@@ -82,20 +85,12 @@ def evaluate(
             }
         )
     if spec.cycles:
-        from .._atlas import atlas
+        if atlas is None:
+            from .._atlas import atlas as _atlas
 
-        log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
-        result = atlas(chain, spec.motor, solver, workers=workers).to_dict()
-        narrow = result["narrowest_interval"]
-        width = narrow["width"] if narrow else 0.0
-        out["atlas"] = {
-            "cycles_total": result["cycles_total"],
-            "cycles_achievable": result["cycles_achievable"],
-            "narrowest_interval": narrow,
-            "motor": list(spec.motor),
-            "min_interval": spec.min_interval,
-            "met": result["cycles_achievable"] == result["cycles_total"] and width >= spec.min_interval,
-        }
+            log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
+            atlas = _atlas(chain, spec.motor, solver, workers=workers)
+        out["atlas"] = atlas_report(atlas, spec)
     if spec.robust is not None:
         from ._robust import monte_carlo
 
@@ -114,6 +109,23 @@ def evaluate(
         and out.get("safety", {}).get("met", True)
     )
     return out
+
+
+def atlas_report(atlas, spec: DesignSpec) -> dict:
+    """What the verification says of an atlas (`chaindiff.Atlas`) of a whole-cycle
+    goal: the counts, the narrowest interval, and whether every cycle is achievable with
+    intervals at least `min_interval` wide."""
+    result = atlas.to_dict()
+    narrow = result["narrowest_interval"]
+    width = narrow["width"] if narrow else 0.0
+    return {
+        "cycles_total": result["cycles_total"],
+        "cycles_achievable": result["cycles_achievable"],
+        "narrowest_interval": narrow,
+        "motor": list(spec.motor),
+        "min_interval": spec.min_interval,
+        "met": result["cycles_achievable"] == result["cycles_total"] and width >= spec.min_interval,
+    }
 
 
 def prepare(chain: Chain, motor: tuple[float, float], solver: Solver = Solver()) -> None:
