@@ -171,10 +171,12 @@ def design(
     state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
     ahead.join()
-    designed, atlas = _loop.chain_at(problem, state.u), None
+    designed, atlas, atlas_s = _loop.chain_at(problem, state.u), None, 0.0
     while spec.handoffs is not None:
         log("atlas of the designed chain (stages from moving handoffs) ...")
+        t_atlas = time.perf_counter()
         atlas = _atlas(designed, spec.motor, solver, workers=workers)
+        atlas_s += time.perf_counter() - t_atlas
         if _verify.atlas_report(atlas, spec)["met"] or problem.rounds >= spec.handoffs.rounds:
             break
         found = handoff_stages(designed, atlas, spec.handoffs.stages, problem.handoffs, solver)
@@ -202,6 +204,7 @@ def design(
         "first_step_s": stamps[0] - t1 if stamps else 0.0,  # with its tracing and compilation
         "loop_s": t3 - t1,
         "step_median_s": float(np.median(gaps)),
+        "handoff_atlases_s": atlas_s,  # of loop_s: the atlases of the rounds of stages from moving handoffs
         "verification_after_s": t4 - t3,
         "total_s": t4 - t_start,
     }

@@ -87,6 +87,13 @@ def narrowest_handoffs(atlas: Atlas, count: int | None = None) -> list[tuple[flo
     return sorted(best.values(), key=lambda x: x[0])[:count]
 
 
+def _left(path: tuple[int, ...], n: int) -> tuple[int, ...]:
+    """The candidates (1-based) of the stage after `path`: the elements that have not
+    snapped yet in its direction."""
+    done = path[:n] if len(path) < n else path[n:]
+    return tuple(e for e in range(1, n + 1) if e not in done)
+
+
 def replayed_handoff(chain: Chain, before: list[Stage], solver: Solver = Solver()) -> np.ndarray:
     """The elongations (mm, shape `(n,)`) in which the stages `before` leave `chain`,
     each run from the handoff of the one before it at its plan's rate until its element
@@ -116,7 +123,7 @@ def handoff_stages(
     already taken is not taken again: the contractions after different extension
     orders reach nearly the same states (demo 4's ten narrowest contraction handoffs
     were one state to 0.001 mm); at most `SCANNED` times `count` new handoffs are
-    replayed to find them. Each stage has every candidate of its binary state.
+    replayed to find them. Each stage has every candidate (at least two) of its binary state.
     For a chain whose state is its elongations (no masses, no series springs), else
     none."""
     if chain.state_size != chain.n:
@@ -139,8 +146,8 @@ def handoff_stages(
     for path in new:
         if taken == count or replayed == SCANNED * count:
             break
-        if path in {st.path for st in out} or path not in paths:
-            continue
+        if path in {st.path for st in out} or path not in paths or len(_left(path, n)) < 2:
+            continue  # (a stage with one candidate has no interval to ask; from rest too, `cycle_stages`)
         stage, replayed = stage_at(path, paths[path]), replayed + 1
         if any(
             st.direction == stage.direction and np.max(np.abs(np.subtract(stage.initial, st.initial))) < SAME
