@@ -130,8 +130,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def run() -> NoReturn:
     """The `chaindiff` command: `main` on `sys.argv`, then exit with its status
-    without the interpreter's teardown, which frees JAX's objects one by one for
-    0.3-0.5 s after every file is written (the files are closed by then)."""
+    without the interpreter's teardown (`exit_without_teardown`: the `atexit` hooks
+    run), which frees JAX's objects one by one for 0.3-0.5 s after every file is
+    written (the files are closed by then)."""
     from ._workers import exit_without_teardown
 
     try:

@@ -33,6 +33,7 @@ the worker, and the parent's error says what is missing.
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import multiprocessing
 import os
@@ -322,16 +323,26 @@ def _serve(pipe, core: int | None, x64: bool, cache: bool, started) -> None:
 
 
 def exit_without_teardown(code: int) -> NoReturn:
-    """End this process with exit status `code` once stdout and stderr are flushed,
-    skipping the interpreter's teardown and the `atexit` hooks (JAX's among them):
-    for a process whose files are closed and whose results are out, that teardown is
-    0.3-0.5 s of freeing what the operating system frees at once."""
+    """End this process with exit status `code`: flush stdout and stderr, run the
+    `atexit` hooks (multiprocessing's among them, which releases the semaphores the
+    resource tracker would otherwise warn of; JAX's; 14 ms in all after a sweep), then
+    `os._exit`, skipping the interpreter's teardown: for a process whose files are
+    closed and whose results are out, 0.3-0.5 s of freeing, one object at a time, what
+    the operating system frees at once."""
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):
             pass
-    os._exit(code)
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
 
 
 def _start_worker(core: int | None, x64: bool, cache: bool = False) -> None:
