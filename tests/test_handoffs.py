@@ -170,12 +170,16 @@ def test_a_design_round_adds_the_atlas_stages_from_moving_handoffs_and_resumes(t
     )
     checkpoint = tmp_path / "run.checkpoint.json"
     result = design(scene.chain, scene.design, scene.solver, checkpoint)
-    assert result.problem.rounds == 1 and 1 <= len(result.problem.handoffs) <= 2
-    assert result.steps == 4 and len(result.history) == 4
+    stages, rounds = saved_handoffs(checkpoint)  # the last round's problem
+    assert rounds == 1 and 1 <= len(stages) <= 2
+    last = load(checkpoint, DesignProblem(scene.chain, scene.design, scene.solver, stages, rounds))
+    assert last.steps_taken == 4 and len(last.history) == 4
+    # the result is the round whose atlas was best (the last, unless it made it worse)
+    assert result.problem.rounds in (0, 1) and result.steps == (4 if result.problem.rounds else 2)
     assert result.verification["atlas"]["met"] is False  # 8 mm/s is not reachable here
     doc = result.to_dict()
-    assert doc["handoffs"]["rounds"] == 1 and len(doc["handoffs"]["stages"]) == len(result.problem.handoffs)
+    assert doc["handoffs"]["rounds"] == result.problem.rounds
+    assert len(doc["handoffs"]["stages"]) == len(result.problem.handoffs)
     again = design(scene.chain, scene.design, scene.solver, checkpoint, resume=True)
-    assert again.problem.handoffs == result.problem.handoffs and again.steps == 4
-    np.testing.assert_array_equal(np.asarray(again.state.u), np.asarray(result.state.u))
-    assert again.verification["atlas"] == result.verification["atlas"]
+    assert again.problem.handoffs == stages and again.steps == 4  # the rounds are done: no step, no round
+    np.testing.assert_array_equal(np.asarray(again.state.u), np.asarray(last.u))

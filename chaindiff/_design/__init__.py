@@ -34,6 +34,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import equinox as eqx
 import numpy as np
 
 from .._chain import Chain
@@ -171,20 +172,26 @@ def design(
     state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
     ahead.join()
-    designed, atlas, atlas_s = _loop.chain_at(problem, state.u), None, 0.0
+    designed, atlas, atlas_s, best = _loop.chain_at(problem, state.u), None, 0.0, None
     while spec.handoffs is not None:
         log("atlas of the designed chain (stages from moving handoffs) ...")
         t_atlas = time.perf_counter()
         atlas = _atlas(designed, spec.motor, solver, workers=workers)
         atlas_s += time.perf_counter() - t_atlas
-        if _verify.atlas_report(atlas, spec)["met"] or problem.rounds >= spec.handoffs.rounds:
+        report = _verify.atlas_report(atlas, spec)
+        score = (report["met"], report["cycles_achievable"], (report["narrowest_interval"] or {}).get("width", 0.0))
+        if best is None or score > best[0]:
+            best = (score, problem, state, designed, atlas)
+        if report["met"] or problem.rounds >= spec.handoffs.rounds:
             break
         found = handoff_stages(designed, atlas, spec.handoffs.stages, problem.handoffs, solver)
         if not found:
             break
         added = len(found) - len(problem.handoffs)
         problem = DesignProblem(chain, spec, solver, tuple(found), problem.rounds + 1)
-        state = state.for_problem(problem)
+        # the loss is another function now: the optimizer starts afresh (L-BFGS's memory
+        # of the old one's curvature would mislead it), from the same parameters
+        state = eqx.tree_at(lambda s: s.opt_state, state.for_problem(problem), problem.optimizer.init(state.u))
         narrow = _verify.atlas_report(atlas, spec)["narrowest_interval"]
         log(
             f"round {problem.rounds} of {spec.handoffs.rounds}: {added} stages from moving handoffs join the loss, "
@@ -194,6 +201,9 @@ def design(
         state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
         log(f"stopped: {reason}")
         designed, atlas = _loop.chain_at(problem, state.u), None
+    if best is not None and best[2] is not state:
+        _, problem, state, designed, atlas = best  # a round that left the atlas worse is not kept
+        log(f"the atlas was best after round {problem.rounds}: its design is the result")
     t3 = time.perf_counter()
     verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers, atlas=atlas)
     t4 = time.perf_counter()
