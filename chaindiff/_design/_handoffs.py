@@ -139,16 +139,24 @@ def handoff_stages(
         e = replayed_handoff(chain, prefix[: len(path)], solver)
         return CycleStage(direction, tuple(float(x) for x in e), candidates, state, path)
 
-    out = [stage_at(st.path, paths[st.path]) if st.path in paths else st for st in before]
+    def replayed(path: tuple[int, ...]) -> CycleStage | None:
+        try:
+            return stage_at(path, paths[path])
+        except DesignError:  # the replay differs from the atlas's run (it should not): not this handoff
+            return None
+
+    out = [(replayed(st.path) if st.path in paths else None) or st for st in before]
     new = [p for p in failing_handoffs(atlas) if p not in {st.path for st in out}]
     new += [tuple(s.element for s in prefix) for _, prefix, _ in narrowest_handoffs(atlas)]
-    taken = replayed = 0
+    taken = tries = 0
     for path in new:
-        if taken == count or replayed == SCANNED * count:
+        if taken == count or tries == SCANNED * count:
             break
         if path in {st.path for st in out} or path not in paths or len(_left(path, n)) < 2:
             continue  # (a stage with one candidate has no interval to ask; from rest too, `cycle_stages`)
-        stage, replayed = stage_at(path, paths[path]), replayed + 1
+        stage, tries = replayed(path), tries + 1
+        if stage is None:
+            continue
         if any(
             st.direction == stage.direction and np.max(np.abs(np.subtract(stage.initial, st.initial))) < SAME
             for st in out
