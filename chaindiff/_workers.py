@@ -164,7 +164,7 @@ class Workers:
         """The error for a pool whose process died: one that never started (it failed
         while re-importing the main script), or one that died at work."""
         self._closed = True
-        if self._started is not None and not self._started.is_set():
+        if not self._started.is_set():
             script = _main_script()
             if script is not None:
                 return ChainDiffError(_no_main_guard(script))
@@ -191,10 +191,6 @@ class Workers:
         for pipe in self._pipes:
             pipe.close()
         self._pipes, self._processes = [], []
-        # the start event's semaphores are released with it: a process that then ends
-        # without teardown (`exit_without_teardown`) leaves the resource tracker none to
-        # warn about
-        self._started = None
 
     def __enter__(self) -> Workers:
         return self
@@ -329,20 +325,20 @@ def exit_without_teardown(code: int) -> NoReturn:
     `os._exit`, skipping the interpreter's teardown: for a process whose files are
     closed and whose results are out, 0.3-0.5 s of freeing, one object at a time, what
     the operating system frees at once."""
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
+    _flush()
     try:
         atexit._run_exitfuncs()
     finally:
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
+        _flush()
         os._exit(code)
+
+
+def _flush() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed, or a broken pipe
+            pass
 
 
 def _start_worker(core: int | None, x64: bool, cache: bool = False) -> None:

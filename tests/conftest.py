@@ -47,6 +47,18 @@ def quintic_pair():
     return cd.Chain(laws, PAPER_C)
 
 
+def three_quintic_cycles(**design):
+    """A whole-cycle design scene (`cycles: all`, motor 5-60 mm/s) of three quintics with
+    the extrema of three_element.yaml; `design` adds to or overrides its design section."""
+    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
+    chain = {
+        "damping": 0.015,
+        "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
+    }
+    section = {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2, **design}
+    return cd.parse_scene({"chain": chain, "design": section})
+
+
 def central_difference(f, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
     """Central finite differences of scalar f at x, step rel * max(|x_k|, 1e-3)."""
     x = np.asarray(x, dtype=float)

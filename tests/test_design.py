@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import yaml
+from conftest import three_quintic_cycles
 
 import chaindiff as cd
 from chaindiff._cli import main
@@ -288,22 +289,7 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
 @pytest.fixture(scope="module")
 def cycle_problem():
     """`cycles: all` on three quintics (the extrema of three_element.yaml)."""
-    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
-    scene = cd.parse_scene(
-        {
-            "chain": {
-                "damping": 0.015,
-                "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
-            },
-            "design": {
-                "cycles": "all",
-                "motor": {"rates": [5.0, 60.0]},
-                "min_interval": 2.0,
-                "steps": 2,
-                "rtol": 1.0e-11,
-            },
-        }
-    )
+    scene = three_quintic_cycles(rtol=1.0e-11)
     return DesignProblem(scene.chain, scene.design, scene.solver)
 
 

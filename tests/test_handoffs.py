@@ -8,6 +8,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import three_quintic_cycles
 
 import chaindiff as cd
 from chaindiff._design import DesignProblem, DesignState
@@ -102,16 +103,7 @@ def test_the_handoffs_where_stages_fail_are_found(three):
 
 
 def test_a_problem_takes_handoff_stages_after_the_rest_stages_and_a_state_grows_into_it(tmp_path):
-    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
-    scene = cd.parse_scene(
-        {
-            "chain": {
-                "damping": 0.015,
-                "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
-            },
-            "design": {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2},
-        }
-    )
+    scene = three_quintic_cycles()
     base = DesignProblem(scene.chain, scene.design, scene.solver)
     extra = (CycleStage(+1, (0.8, 7.1, 0.5), (0, 2), "010"), CycleStage(-1, (6.9, 7.2, 0.9), (0, 1), "110"))
     grown = DesignProblem(scene.chain, scene.design, scene.solver, extra, rounds=1)
@@ -150,23 +142,11 @@ def test_a_design_round_adds_the_atlas_stages_from_moving_handoffs_and_resumes(t
     it ended."""
     from chaindiff._design import design
 
-    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
-    scene = cd.parse_scene(
-        {
-            "chain": {
-                "damping": 0.015,
-                "elements": [{"law": "polynomial", "coeffs": np.asarray(law.coeffs).tolist()} for law in laws],
-            },
-            "design": {
-                "cycles": "all",
-                "motor": {"rates": [5.0, 60.0]},
-                "min_interval": 8.0,
-                "steps": 2,
-                "optimizer": "lbfgs",
-                "learning_rate": 0.1,
-                "handoffs": {"rounds": 1, "stages": 2, "steps": 2},
-            },
-        }
+    scene = three_quintic_cycles(
+        min_interval=8.0,
+        optimizer="lbfgs",
+        learning_rate=0.1,
+        handoffs={"rounds": 1, "stages": 2, "steps": 2},
     )
     checkpoint = tmp_path / "run.checkpoint.json"
     result = design(scene.chain, scene.design, scene.solver, checkpoint)

@@ -37,6 +37,7 @@ from pathlib import Path
 import equinox as eqx
 import numpy as np
 
+from .._atlas import atlas as atlas_of
 from .._chain import Chain
 from .._solver import Solver
 from . import _loop, _verify
@@ -176,7 +177,7 @@ def design(
     while spec.handoffs is not None:
         log("atlas of the designed chain (stages from moving handoffs) ...")
         t_atlas = time.perf_counter()
-        atlas = _atlas(designed, spec.motor, solver, workers=workers)
+        atlas = atlas_of(designed, spec.motor, solver, workers=workers)
         atlas_s += time.perf_counter() - t_atlas
         report = _verify.atlas_report(atlas, spec)
         score = (report["met"], report["cycles_achievable"], (report["narrowest_interval"] or {}).get("width", 0.0))
@@ -192,7 +193,7 @@ def design(
         # the loss is another function now: the optimizer starts afresh (L-BFGS's memory
         # of the old one's curvature would mislead it), from the same parameters
         state = eqx.tree_at(lambda s: s.opt_state, state.for_problem(problem), problem.optimizer.init(state.u))
-        narrow = _verify.atlas_report(atlas, spec)["narrowest_interval"]
+        narrow = report["narrowest_interval"]
         log(
             f"round {problem.rounds} of {spec.handoffs.rounds}: {added} stages from moving handoffs join the loss, "
             f"{len(found)} in all (the atlas: {len(atlas.achievable)} of {atlas.cycles_total} cycles, narrowest "
@@ -238,12 +239,6 @@ def step_limit(problem: DesignProblem) -> int:
     more for each round of stages from moving handoffs in it."""
     spec = problem.spec
     return spec.steps + (problem.rounds * spec.handoffs.steps if spec.handoffs is not None else 0)
-
-
-def _atlas(chain: Chain, motor, solver: Solver, workers=None):
-    from .._atlas import atlas
-
-    return atlas(chain, motor, solver, workers=workers)
 
 
 def _background(fn, *args) -> threading.Thread:

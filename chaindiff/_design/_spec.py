@@ -215,12 +215,7 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
             if x < 0 or (name != "min_interval" and x == 0):
                 raise SceneError(f"design.{name}", "must be positive")
             kw[name] = x
-    for name in ("steps", "samples", "checkpoint_every"):
-        if name in d:
-            x = d[name]
-            if not isinstance(x, int) or isinstance(x, bool) or x < 1:
-                raise SceneError(f"design.{name}", "must be a positive integer")
-            kw[name] = x
+    kw.update(_positive_integers(d, "design", ("steps", "samples", "checkpoint_every")))
     if "optimizer" in d:
         opt = d["optimizer"]
         if opt not in ("adam", "sgd", "adabelief", "lbfgs"):
@@ -247,14 +242,19 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
 def _handoffs(value, keys, mapping) -> Handoffs:
     h = mapping(value, "design.handoffs")
     keys(h, "design.handoffs", required=set(), allowed=_HANDOFF_KEYS)
-    kw = {}
-    for name in ("rounds", "stages", "steps"):
-        if name in h:
-            x = h[name]
+    return Handoffs(**_positive_integers(h, "design.handoffs", ("rounds", "stages", "steps")))
+
+
+def _positive_integers(section: dict, path: str, names) -> dict:
+    """The integers `names` of `section` that are given, each checked >= 1."""
+    out = {}
+    for name in names:
+        if name in section:
+            x = section[name]
             if not isinstance(x, int) or isinstance(x, bool) or x < 1:
-                raise SceneError(f"design.handoffs.{name}", "must be a positive integer")
-            kw[name] = x
-    return Handoffs(**kw)
+                raise SceneError(f"{path}.{name}", "must be a positive integer")
+            out[name] = x
+    return out
 
 
 def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
