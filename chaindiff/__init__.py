@@ -1,8 +1,10 @@
 """chaindiff: differentiable design of multistable chains driven by one input rate.
 
 Units throughout: mm, N, s (damping N s/mm, stiffness N/mm, rates mm/s).
-float64 is not switched on here; entry points (the CLI, the tests) do it with
-`jax.config.update("jax_enable_x64", True)`.
+float64 is not switched on here; the caller does it with
+`jax.config.update("jax_enable_x64", True)` before building a chain (chaindiff warns
+once where it is off, `PrecisionWarning`). The compilation cache is on from the first
+chain built (`CHAINDIFF_CACHE_DIR=off` keeps it off; `enable_compilation_cache`).
 """
 
 from ._alone import Alone, alone_at, snaps_alone
@@ -39,7 +41,7 @@ from ._equilibria import (
     plane_curves,
     stable_states,
 )
-from ._errors import ChainDiffError, LawError, SceneError, SolverError
+from ._errors import ChainDiffError, InputError, LawError, SceneError, SolverError
 from ._fit import FitReport, fit_force_curve, fit_polynomial, polynomial_with_extrema, trilinear_approximation
 from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Trilinear, phase_of
 from ._measured import MeasuredDataError, loading_cycles, read_force_curve
@@ -48,6 +50,7 @@ from ._polynomial import Polynomial
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
+from ._session import PrecisionWarning
 from ._sharding import initialize_distributed
 from ._simulate import Simulation, Transition, default_duration, default_schedule, simulate
 from ._solver import ACCURACY, Solver
@@ -105,10 +108,12 @@ __all__ = [
     "CriticalRates",
     "Element",
     "Extrema",
+    "InputError",
     "Interval",
     "LawError",
     "PHASE_LABELS",
     "Polynomial",
+    "PrecisionWarning",
     "Scene",
     "SceneError",
     "Schedule",

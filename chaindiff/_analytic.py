@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import optimistix as optx
 
 from ._chain import Chain
+from ._direction import Direction
 from ._laws import Trilinear
 
 
@@ -58,11 +59,13 @@ def two_element_linear(k1: float, k2: float, a1: float, a2: float, damping: floa
     return {"asymptotic": float(v_asym), "transcendental": float(sol.value * v_asym)}
 
 
-def two_element_closed_form(chain: Chain, direction: int) -> dict[str, float] | None:
+def two_element_closed_form(chain: Chain, direction: str | int) -> dict[str, float] | None:
     """Signed closed-form critical rates of a two-element tri-linear chain from its
     default start (rest at e = 0 extending, rest at zero force in "11" contracting),
     or `None` where the closed form does not apply (other laws, series springs, N != 2).
+    `direction`: "extend" / "contract" (or +1 / -1).
     """
+    direction = Direction.of(direction)
     if chain.n != 2 or len(chain.laws) != 1 or not isinstance(chain.laws[0], Trilinear):
         return None
     if chain.spring_index or chain.fold_index:

@@ -1,9 +1,10 @@
 """A persistent compilation cache, so that a second run of any command pays no XLA
 compilation.
 
-The entry points (the command line, the test suite, the benchmarks and worker
-processes) call `enable_compilation_cache()`; the library itself never does (as with
-float64). Compiled programs are stored in a user cache directory:
+The command line, the test suite, the benchmarks and worker processes call
+`enable_compilation_cache()`, and the Python API does at the first chain a process
+builds (`_session.start`), so that it is on by default everywhere. Compiled programs
+are stored in a user cache directory:
 
 - `$CHAINDIFF_CACHE_DIR` if set (`off`, `0` or an empty value disables the cache);
 - else `$XDG_CACHE_HOME/chaindiff/jax`, or `~/.cache/chaindiff/jax`.

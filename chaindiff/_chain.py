@@ -45,6 +45,7 @@ from . import _law_stacks as stacks
 from ._errors import LawError
 from ._laws import AbstractLaw, Extrema, phase_of
 from ._series_springs import FOLD_DAMPING_FRACTION, bistable_elongations, compliance, series_springs
+from ._session import start
 from ._vector_field import MASS_UNIT, field
 
 __all__ = ["FOLD_DAMPING_FRACTION", "MASS_UNIT", "Chain", "Element"]
@@ -136,6 +137,7 @@ class Chain(eqx.Module):
     n: int = eqx.field(static=True)
 
     def __init__(self, elements: Sequence[Element | AbstractLaw], damping: ArrayLike, masses: ArrayLike | None = None):
+        start()  # the compilation cache and the float64 check, once per process (`_session`)
         elements = [e if isinstance(e, Element) else Element(e) for e in elements]
         if len(elements) == 0:
             raise LawError("a chain needs at least one element")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import enum
 
+from ._errors import InputError
+
 
 class Direction(enum.IntEnum):
     """+1 extends the chain (the motor's rate v > 0), -1 contracts it (v < 0).
@@ -24,7 +26,7 @@ class Direction(enum.IntEnum):
                 pass
         elif value in (1, -1):
             return cls(int(value))
-        raise ValueError(f"direction must be 'extend' or 'contract', got {value!r}")
+        raise InputError(f"direction must be 'extend' or 'contract' (or +1 / -1), got {value!r}")
 
     @property
     def word(self) -> str:

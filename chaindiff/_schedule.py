@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._errors import InputError
+
 # The range of |v| (mm/s) a motor is assumed to drive when a scene does not say.
 DEFAULT_MOTOR = (1.0, 100.0)
 
@@ -37,19 +39,19 @@ class Schedule:
 
     def __post_init__(self):
         if not self.segments:
-            raise ValueError("a schedule needs at least one segment")
+            raise InputError("a schedule needs at least one segment")
         if not (np.isfinite(self.ramp) and self.ramp >= 0):
-            raise ValueError("ramp must be a finite time >= 0 (s)")
+            raise InputError("ramp must be a finite time >= 0 (s)")
         last = -np.inf
         for k, s in enumerate(self.segments):
             if not all(np.isfinite([s.t_start, s.t_end, s.rate])):
-                raise ValueError(f"segment {k}: t_start, t_end and rate must be finite numbers")
+                raise InputError(f"segment {k}: t_start, t_end and rate must be finite numbers")
             if s.t_start < 0:
-                raise ValueError(f"segment {k}: t_start must be >= 0")
+                raise InputError(f"segment {k}: t_start must be >= 0")
             if s.t_end <= s.t_start:
-                raise ValueError(f"segment {k}: t_end must be greater than t_start")
+                raise InputError(f"segment {k}: t_end must be greater than t_start")
             if s.t_start < last:
-                raise ValueError(f"segment {k}: segments must be sorted and must not overlap")
+                raise InputError(f"segment {k}: segments must be sorted and must not overlap")
             last = s.t_end
 
     def with_ramp(self, ramp: float) -> Schedule:
@@ -69,6 +71,10 @@ class Schedule:
 
     @classmethod
     def constant(cls, rate: float, duration: float) -> Schedule:
+        """`rate` (mm/s, non-zero: 0 does not drive the chain; a hold is a segment of a
+        longer schedule, `from_list`) from t = 0 for `duration` (s)."""
+        if not float(rate) != 0:
+            raise InputError(f"a constant rate must be non-zero (mm/s), got {rate}: v > 0 extends, v < 0 contracts")
         return cls((Segment(0.0, float(duration), float(rate)),))
 
     @property

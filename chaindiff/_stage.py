@@ -25,6 +25,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ._chain import Chain
 from ._direction import Direction
+from ._errors import InputError
 from ._laws import Extrema
 from ._results import RESULTS
 from ._solve import solve_until
@@ -277,13 +278,22 @@ def pair_margin(
     solver: Solver,
     adjoint: dfx.AbstractAdjoint | None = None,
 ) -> Float[Array, ""]:
-    """Smooth margin between candidates `a` and `b` (0-based): d_b - d_a at the first
-    time either reaches its threshold. Positive where `a` wins, negative where `b`
-    wins, zero at the critical rate where both arrive at the same instant.
+    """Smooth margin between the candidate elements `a` and `b` (element numbers,
+    counted from 1; traced numbers are taken as they are): d_b - d_a at the first time
+    either reaches its threshold. Positive where `a` wins, negative where `b` wins, zero
+    at the critical rate where both arrive at the same instant. `direction`: "extend" /
+    "contract", or +1 / -1 (may be traced); `rate` signed (mm/s); `y0` the start state
+    (`start_state`).
 
     It is continuous in the rate and smooth on each side of the root; both sides
     define the same root, so the implicit function theorem applied on either side
     gives the critical rate's exact derivative.
     """
+    if isinstance(direction, str):
+        direction = Direction.of(direction)
+    for x in (a, b):
+        if isinstance(x, int) and not 1 <= x <= chain.n:
+            raise InputError(f"pair_margin: {x} is not an element of this chain (elements count from 1 to {chain.n})")
+    a, b = jnp.asarray(a) - 1, jnp.asarray(b) - 1
     mask = jnp.zeros(chain.n, bool).at[a].set(True).at[b].set(True)
     return stage_margin(chain, y0, rate, mask, a, direction, solver, adjoint=adjoint)

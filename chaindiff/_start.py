@@ -16,6 +16,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from ._chain import Chain
+from ._direction import Direction
 from ._errors import ChainDiffError
 from ._laws import PHASE_LABELS
 from ._stage import EXTEND
@@ -54,11 +55,14 @@ def start_state(chain: Chain, direction: int, initial: ArrayLike | Handoff | Non
     """ODE state at the start of a stage.
 
     `initial` is an explicit start configuration at rest (shape `(N,)`, mm), or a
-    `Handoff` state; `None` gives the default start of `direction` (+1 / -1, an int,
-    or a traced array: then both starts are computed and its sign picks one). Traceable
+    `Handoff` state; `None` gives the default start of `direction` ("extend" /
+    "contract", +1 / -1, or a traced array: then both starts are computed and its sign
+    picks one). Traceable
     in the chain's parameters, so the default contraction start moves with the laws
     when they are differentiated.
     """
+    if isinstance(direction, str):
+        direction = Direction.of(direction)
     if isinstance(initial, Handoff):
         if initial.y.shape != (chain.state_size,):
             raise ChainDiffError(f"handoff state needs {chain.state_size} entries, got {initial.y.shape}")

@@ -90,7 +90,7 @@ def test_simulate_constant_rate_override(capsys, tmp_path):
         ),
         (
             "chain:\n  damping: 0.015\n  elements:\n    - {law: trilinear, eps_max: 2, f_max: x, eps_min: 6, f_min: -0.3}\n",
-            "chain.elements[0].f_max: must be a number",
+            "chain.elements[0].f_max (element 1): must be a number",
         ),
         ("chain: [\n", "invalid YAML"),
     ],

@@ -74,7 +74,7 @@ TIGHT = cd.Solver(rtol=1e-13, atol=1e-15)
 def test_polynomial_critical_rate_agrees_with_a_tight_reference(quintic_pair):
     default = cd.critical_rates(quintic_pair, "extend")
     v = default.critical_rates[0]
-    reference = cd.critical_rate(quintic_pair, (0.98 * v, 1.02 * v), 0, 1, +1, solver=TIGHT)
+    reference = cd.critical_rate(quintic_pair, (0.98 * v, 1.02 * v), 1, 2, +1, solver=TIGHT)
     assert default.analytic is None
     np.testing.assert_allclose(v, float(reference), rtol=1e-8)
 
@@ -96,7 +96,7 @@ def _leaves(chain):
 
 
 def _check_gradient(chain, bracket, direction, rtol, solver=cd.Solver(), rel_step=1e-6):
-    f = lambda c: cd.critical_rate(c, bracket, 0, 1, direction, solver=solver)  # noqa: E731
+    f = lambda c: cd.critical_rate(c, bracket, 1, 2, direction, solver=solver)  # noqa: E731
     grad = eqx.filter_grad(f)(chain)
     leaves, treedef, static = _leaves(chain)
     g_leaves = jax.tree.leaves(eqx.filter(grad, eqx.is_inexact_array))
@@ -190,7 +190,7 @@ def test_n_element_critical_rates_agree_with_a_tight_reference(f_max):
     assert result.unreachable == []
     k, a = [f / 2.0 for f in f_max], [2.0] * n  # _chain: eps_max = 2 mm
     for i, v in enumerate(result.critical_rates):
-        ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), i, i + 1, +1, solver=TIGHT)
+        ref = cd.critical_rate(chain, (0.98 * v, 1.02 * v), i + 1, i + 2, +1, solver=TIGHT)
         np.testing.assert_allclose(v, float(ref), rtol=1e-8)
         linear = linear_chain_critical_rate(k, a, PAPER_C, i, (v * (1 - 1e-3), v * (1 + 1e-3)))
         np.testing.assert_allclose(v, linear, rtol=1e-10)
@@ -229,7 +229,7 @@ def test_candidates_that_never_win_are_reported_unreachable():
 def test_critical_rate_gradient_three_elements():
     chain = _chain((0.30, 0.33, 0.42))
     v = cd.critical_rates(chain, "extend", rates=(0.0, 300.0)).critical_rates[1]
-    f = lambda c: cd.critical_rate(c, (0.97 * v, 1.03 * v), 1, 2, +1, solver=TIGHT)  # noqa: E731
+    f = lambda c: cd.critical_rate(c, (0.97 * v, 1.03 * v), 2, 3, +1, solver=TIGHT)  # noqa: E731
     grad = eqx.filter_grad(f)(chain)
     law = grad.laws[0]
     # Between elements 2 and 3 the result depends on their thresholds (and on element 1

@@ -89,7 +89,7 @@ def test_the_overdamped_chain_is_the_massless_limit_of_the_critical_rate(triline
     for m in (0.02, 0.01, 0.005):  # kg: inertial times m/c of 1.3, 0.67, 0.33 ms
         laws = [trilinear_pair.law(i) for i in range(2)]
         heavy = cd.Chain(laws, trilinear_pair.damping, masses=m)
-        v = cd.critical_rate(heavy, (0.8 * exact, 1.2 * exact), 0, 1, +1)
+        v = cd.critical_rate(heavy, (0.8 * exact, 1.2 * exact), 1, 2, +1)
         errors.append(abs(float(v) - exact))
     # first order in m: halving m halves the error (ratios 2 within 15 %), and the
     # smallest mass is within 1 % of the overdamped rate

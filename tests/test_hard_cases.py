@@ -108,7 +108,7 @@ def test_low_damping_critical_rate_scales_with_one_over_damping(direction):
     chain = paper_pair(damping=LOW_C)
     ref = linear_pair_vc(*paper_linear(direction), LOW_C)
     np.testing.assert_allclose(ref * 1e-5, PAPER_VC[direction], rtol=1e-13)
-    v = float(cd.critical_rate(chain, (0.9 * ref, 1.1 * ref), 0, 1, direction))
+    v = float(cd.critical_rate(chain, (0.9 * ref, 1.1 * ref), 1, 2, direction))
     np.testing.assert_allclose(abs(v), ref, rtol=1e-10)
     check = cd.sweep(chain, [ref * (1 - 1e-6), ref * (1 + 1e-6)], direction)
     assert list(check.element) == [1, 2]
@@ -146,7 +146,7 @@ def test_stiff_branches_match_the_closed_form(k1_factor, eps_max, direction, rto
     assert [iv.element for iv in result.intervals] == [1, 2]
     np.testing.assert_allclose(result.critical_rates, [ref], rtol=rtol)
     # Tighter tolerances recover the accuracy (measured 1.2e-12 and 2.5e-10).
-    tight = float(cd.critical_rate(chain, (0.98 * abs(ref), 1.02 * abs(ref)), 0, 1, direction, solver=TIGHT))
+    tight = float(cd.critical_rate(chain, (0.98 * abs(ref), 1.02 * abs(ref)), 1, 2, direction, solver=TIGHT))
     np.testing.assert_allclose(tight, ref, rtol=rtol / 10)
 
 
@@ -167,7 +167,7 @@ def test_rates_a_billionth_from_the_critical_rate_trilinear(direction):
 def test_rates_a_billionth_from_the_critical_rate_quintic(quintic_pair):
     """Smooth laws (slow: the trilinear case above covers the default run).
     Reference: a tight solve (agrees with dopri8 at the same tolerance to 5e-13)."""
-    vc = float(cd.critical_rate(quintic_pair, (20.0, 35.0), 0, 1, +1, solver=TIGHT))
+    vc = float(cd.critical_rate(quintic_pair, (20.0, 35.0), 1, 2, +1, solver=TIGHT))
     result = cd.sweep(quintic_pair, [vc * (1 - 1e-9), vc * (1 + 1e-9)], +1)
     assert result.ok.all()
     assert list(result.element) == [1, 2]
@@ -198,8 +198,8 @@ def test_long_chain_critical_rate(n):
     assert swept.ok.all()
     k = int(np.flatnonzero(swept.element == n)[0])
     assert k > 0 and list(swept.element) == [1] * k + [n] * (rates.size - k)
-    v = float(cd.critical_rate(chain, (rates[k - 1], rates[k]), 0, n - 1, +1))
-    ref = float(cd.critical_rate(chain, (0.99 * v, 1.01 * v), 0, n - 1, +1, solver=TIGHT))
+    v = float(cd.critical_rate(chain, (rates[k - 1], rates[k]), 1, n, +1))
+    ref = float(cd.critical_rate(chain, (0.99 * v, 1.01 * v), 1, n, +1, solver=TIGHT))
     np.testing.assert_allclose(v, ref, rtol=1e-10)
     assert list(cd.sweep(chain, [v * (1 - 1e-6), v * (1 + 1e-6)], "extend").element) == [1, n]
     # The whole pipeline (same compiled shapes) finds the same root.
@@ -233,11 +233,11 @@ def test_folding_springs_converge_to_the_quasi_static_closed_form():
     ref = _quasi_static_fold_vc()
     chain = _fold_pair()
     assert chain.fold_index == (0, 1)
-    dev = float(cd.critical_rate(chain, (25.0, 40.0), 0, 1, +1)) / ref - 1
+    dev = float(cd.critical_rate(chain, (25.0, 40.0), 1, 2, +1)) / ref - 1
     assert abs(dev) < 1e-2  # O(eta/c) = 1e-2 by construction
     solver = cd.Solver(max_steps=65536)
     v3, v4 = (
-        float(cd.critical_rate(_fold_pair(f * PAPER_C), (25.0, 40.0), 0, 1, +1, solver=solver)) for f in (1e-3, 1e-4)
+        float(cd.critical_rate(_fold_pair(f * PAPER_C), (25.0, 40.0), 1, 2, +1, solver=solver)) for f in (1e-3, 1e-4)
     )
     d3, d4 = v3 / ref - 1, v4 / ref - 1
     assert 9.5 < d3 / d4 < 10.5  # first order in eta
@@ -384,8 +384,8 @@ def test_stages_that_end_before_the_turnover_are_unaffected():
     rest = float(chain.rest_phase1()[0])
     assert 6.0 < rest < e_turn and abs(np.polynomial.polynomial.polyval(rest, TURNING)) < 1e-12
     for d in (+1, -1):
-        v = float(cd.critical_rate(chain, (20.0, 40.0), 0, 1, d))
-        ref = float(cd.critical_rate(chain, (20.0, 40.0), 0, 1, d, solver=TIGHT))
+        v = float(cd.critical_rate(chain, (20.0, 40.0), 1, 2, d))
+        ref = float(cd.critical_rate(chain, (20.0, 40.0), 1, 2, d, solver=TIGHT))
         assert np.isfinite(ref)
         np.testing.assert_allclose(v, ref, rtol=1e-9)
 
@@ -474,7 +474,7 @@ def test_gradient_with_a_bracket_hugging_the_critical_rate(trilinear_pair, width
     must not care. Reference: central differences of the exact closed form (step 1e-5,
     error ~1e-10). Measured 4e-11 (f_max), asserted 1e-8."""
     vc = PAPER_VC[+1]
-    f = lambda c: cd.critical_rate(c, (vc * (1 - width), vc * (1 + width)), 0, 1, +1)  # noqa: E731
+    f = lambda c: cd.critical_rate(c, (vc * (1 - width), vc * (1 + width)), 1, 2, +1)  # noqa: E731
     grad = eqx.filter_grad(f)(trilinear_pair)
     law = grad.laws[0]
     fd_fmax = central_difference(lambda x: _closed_form_extension(x, (2.0, 2.0)), np.array(PAPER_F_MAX), rel=1e-5)
@@ -492,7 +492,7 @@ def test_contraction_gradient_with_a_bracket_hugging_the_critical_rate(trilinear
     vcc = PAPER_VC[-1]
     g = jax.grad(
         lambda fm: cd.critical_rate(
-            eqx.tree_at(lambda c: c.laws[0].f_min, trilinear_pair, fm), (vcc * (1 - width), vcc * (1 + width)), 0, 1, -1
+            eqx.tree_at(lambda c: c.laws[0].f_min, trilinear_pair, fm), (vcc * (1 - width), vcc * (1 + width)), 1, 2, -1
         )
     )(trilinear_pair.laws[0].f_min)
     k1 = [f / 2.0 for f in PAPER_F_MAX]
@@ -520,7 +520,7 @@ def test_gradient_through_a_folding_spring_near_the_fold_threshold():
     matches its closed form to 6e-13) differs by O(eta/c): measured 0.5 %."""
     chain = _one_spring_pair(0.99 * K_STAR)
     assert chain.fold_index == (0,)
-    f = lambda c: cd.critical_rate(c, (15.0, 40.0), 0, 1, +1)  # noqa: E731
+    f = lambda c: cd.critical_rate(c, (15.0, 40.0), 1, 2, +1)  # noqa: E731
     grad = eqx.filter_grad(f)(chain)
     for get in (lambda c: c.laws[0].f_max, lambda c: c.fold_stiffness):
         fd = central_difference(
@@ -541,7 +541,7 @@ def test_gradient_through_a_stiff_spring_near_the_fold_threshold():
     chain = _one_spring_pair(k_s)
     assert chain.spring_index == (0,)
     g = jax.grad(
-        lambda fm: cd.critical_rate(eqx.tree_at(lambda c: c.laws[0].f_max, chain, fm), (15.0, 40.0), 0, 1, +1)
+        lambda fm: cd.critical_rate(eqx.tree_at(lambda c: c.laws[0].f_max, chain, fm), (15.0, 40.0), 1, 2, +1)
     )(chain.laws[0].f_max)
 
     def closed(f_max):
@@ -568,7 +568,7 @@ for d, vc in (("1", {vc_ext}), ("-1", {vc_con})):
     out["sweep" + d] = dict(element=s.element.tolist(), ok=s.ok.tolist(), time=s.time.tolist())
     s = cd.sweep(chain, rates, int(d))
     out["default" + d] = dict(element=s.element.tolist(), ok=s.ok.tolist())
-    out["critical" + d] = float(cd.critical_rate(chain, (20.0, 35.0), 0, 1, int(d), solver=solver))
+    out["critical" + d] = float(cd.critical_rate(chain, (20.0, 35.0), 1, 2, int(d), solver=solver))
 print(json.dumps(out))
 """
 
@@ -598,7 +598,7 @@ def test_float32_sweeps_with_float32_tolerances(float32_run, trilinear_pair):
         assert run["element"] == [1, 2, 1, 2]
         f64 = cd.sweep(trilinear_pair, [5.0, 100.0], d)
         np.testing.assert_allclose(run["time"][2:], f64.time, rtol=4e-6)
-        v64 = float(cd.critical_rate(trilinear_pair, (20.0, 35.0), 0, 1, d))
+        v64 = float(cd.critical_rate(trilinear_pair, (20.0, 35.0), 1, 2, d))
         np.testing.assert_allclose(v64, d * PAPER_VC[d], rtol=2e-11)
 
 

@@ -203,7 +203,7 @@ def test_a_scene_keeps_its_fits_and_their_trusted_range(tmp_path):
     wide = cd.load_scene(_cyclic_scene(tmp_path, trusted=[-1.0, 12.0]))
     np.testing.assert_array_equal(np.asarray(wide.chain.law(1).trusted), [-1.0, 12.0])
     assert wide.fits[1].trusted == (-1.0, 12.0)
-    with pytest.raises(cd.SceneError, match=r"chain\.elements\[1\]\.trusted: must satisfy lo < hi"):
+    with pytest.raises(cd.SceneError, match=r"chain\.elements\[1\]\.trusted \(element 2\): must satisfy lo < hi"):
         cd.load_scene(_cyclic_scene(tmp_path, trusted=[5.0, 1.0]))
     coeffs = cd.parse_scene({"chain": {"damping": 0.01, "elements": [{"law": "polynomial", "coeffs": CYCLIC_LAW}]}})
     assert coeffs.fits == {} and np.all(np.abs(np.asarray(coeffs.chain.law(0).trusted)) == 1e9)

@@ -20,13 +20,18 @@ DEGREES = (3, 12)  # design.degree: from a cubic, the lowest degree with two ext
 
 @dataclass(frozen=True)
 class Target:
-    """`element` (1-based) must win the stage of `direction` (+1/-1) from `initial`
-    (elongations at rest, or `None` for the default start) for every |v| in `rates`."""
+    """`element` (an element number, counted from 1) must win the stage of `direction`
+    ("extend" / "contract", or +1 / -1; kept as a `Direction`) from `initial`
+    (elongations at rest in mm, or `None` for the default start) for every |v| in
+    `rates` (mm/s)."""
 
     direction: int
     element: int
     rates: tuple[float, float]
     initial: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "direction", Direction.of(self.direction))
 
     @property
     def stage_key(self):
