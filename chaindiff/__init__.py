@@ -30,6 +30,7 @@ from ._design import (
 from ._design import run as design_run
 from ._design import step as design_step
 from ._direction import Direction
+from ._drive import Leg, cycle, default_duration, default_schedule, drive
 from ._equilibria import (
     Branch,
     Equilibrium,
@@ -52,7 +53,7 @@ from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._session import PrecisionWarning
 from ._sharding import initialize_distributed
-from ._simulate import Simulation, Transition, default_duration, default_schedule, simulate
+from ._simulate import Simulation, Transition, simulate
 from ._solver import ACCURACY, Solver
 from ._stage import pair_margin
 from ._start import Handoff, start_state, state_string
@@ -75,6 +76,7 @@ __all__ = [
     "Target",
     "Workers",
     "design",
+    "drive",
     "design_run",
     "design_step",
     "initialize_distributed",
@@ -111,6 +113,7 @@ __all__ = [
     "InputError",
     "Interval",
     "LawError",
+    "Leg",
     "PHASE_LABELS",
     "Polynomial",
     "PrecisionWarning",
@@ -127,6 +130,7 @@ __all__ = [
     "critical_rate",
     "critical_rates",
     "default_chunk",
+    "cycle",
     "default_duration",
     "default_schedule",
     "fit_polynomial",

@@ -112,12 +112,26 @@ def _node_masses(masses: ArrayLike, n: int) -> Float[Array, " n_minus_1"] | None
     return None if n < 2 else masses
 
 
+def _stroke(stroke: ArrayLike) -> Float[Array, " 2"]:
+    """The driven end's travel `(lo, hi)` (mm), checked."""
+    stroke = jnp.asarray(stroke, dtype=float)
+    if stroke.shape != (2,):
+        raise LawError(f"stroke must be a range (lo, hi) of the chain's length in mm, got shape {stroke.shape}")
+    if not isinstance(stroke, jax.core.Tracer) and not (bool(jnp.all(jnp.isfinite(stroke))) and stroke[0] < stroke[1]):
+        raise LawError(f"stroke must satisfy lo < hi (mm), got [{float(stroke[0]):g}, {float(stroke[1]):g}]")
+    return stroke
+
+
 class Chain(eqx.Module):
     """N elements in series, element 1 at the fixed wall, element N at the driven end.
 
-    Build it with `Chain(elements, damping, masses=None)`: `elements` a sequence of
-    `Element` or of laws; `damping` one value for every inner node or `(N-1,)` values,
-    in N s/mm; `masses` (kg) the same way, or `None` for the overdamped chain.
+    Build it with `Chain(elements, damping, masses=None, stroke=None)`: `elements` a
+    sequence of `Element` or of laws; `damping` one value for every inner node or
+    `(N-1,)` values, in N s/mm; `masses` (kg) the same way, or `None` for the
+    overdamped chain; `stroke` `(lo, hi)` (mm), the travel of the driven end: the motor
+    cannot take the chain's length L = sum e_i outside it (a solve that would stops
+    with `RESULTS.stroke_ended`), or `None` for a motor that goes as far as the chain
+    needs.
 
     The fields are PyTrees of differentiable parameters: laws stacked by class, the
     node damping, the series springs. Which element is what is static.
@@ -130,13 +144,20 @@ class Chain(eqx.Module):
     fold_damping: Float[Array, " n_fold"]
     material_damping: Float[Array, " n_material"]
     masses: Float[Array, " n_minus_1"] | None
+    stroke: Float[Array, " 2"] | None
     law_index: tuple[tuple[int, ...], ...] = eqx.field(static=True)
     spring_index: tuple[int, ...] = eqx.field(static=True)
     fold_index: tuple[int, ...] = eqx.field(static=True)
     material_index: tuple[int, ...] = eqx.field(static=True)
     n: int = eqx.field(static=True)
 
-    def __init__(self, elements: Sequence[Element | AbstractLaw], damping: ArrayLike, masses: ArrayLike | None = None):
+    def __init__(
+        self,
+        elements: Sequence[Element | AbstractLaw],
+        damping: ArrayLike,
+        masses: ArrayLike | None = None,
+        stroke: ArrayLike | None = None,
+    ):
         start()  # the compilation cache and the float64 check, once per process (`_session`)
         elements = [e if isinstance(e, Element) else Element(e) for e in elements]
         if len(elements) == 0:
@@ -153,6 +174,7 @@ class Chain(eqx.Module):
             [float(elements[i].material_damping) for i in self.material_index], dtype=float
         )
         self.masses = None if masses is None else _node_masses(masses, n)
+        self.stroke = None if stroke is None else _stroke(stroke)
 
     # -- structure -----------------------------------------------------------------
 
@@ -224,6 +246,10 @@ class Chain(eqx.Module):
             idx = np.asarray(self.spring_index)
             q = q.at[idx].add(self.bistable_force(q)[idx] / self.spring_stiffness)
         return q
+
+    def length(self, y: Float[Array, " state"]) -> Float[Array, ""]:
+        """The chain's length L = sum e_i (mm): the position of the driven end."""
+        return jnp.sum(self.elongations(y))
 
     def forces(self, y: Float[Array, " state"]) -> Float[Array, " n"]:
         """Elastic force (N) carried by each element (without a parallel damper's

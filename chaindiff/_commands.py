@@ -32,24 +32,24 @@ from ._errors import SolverError
 
 
 def _simulate(args, scene, initial) -> int:
-    from ._simulate import input_schedule, simulate
+    from ._drive import run_input
 
     if args.duration is not None and not (args.duration > 0 and _finite(args.duration)):
         raise _UsageError("--duration must be a positive number of seconds")
     if args.rate is not None and (args.rate == 0 or not _finite(args.rate)):
         raise _UsageError("--rate must be a non-zero finite number (mm/s)")
     rate = args.rate if args.rate is not None else scene.rate
-    schedule, duration = input_schedule(
+    t0 = time.perf_counter()
+    _say(f"simulating {scene.name} ({scene.chain.n} elements) ...")
+    sim = run_input(
         scene.chain,
         initial,
         rate=rate,
         duration=args.duration or scene.duration,
         schedule=scene.schedule,
         ramp=scene.ramp,
+        solver=scene.solver,
     )
-    t0 = time.perf_counter()
-    _say(f"simulating {scene.name} ({scene.chain.n} elements) ...")
-    sim = simulate(scene.chain, schedule, initial, duration, scene.solver)
     _say(f"done in {time.perf_counter() - t0:.1f} s: states {' -> '.join(sim.binary_states)}")
 
     from ._plots import plot_laws, plot_plane, plot_response, save
@@ -67,6 +67,10 @@ def _simulate(args, scene, initial) -> int:
         _print_json(args, doc)
     else:
         print(f"states visited: {' -> '.join(sim.states)}")
+        lo, hi = sim.stroke
+        print(f"motor travel (stroke): L from {lo:.4g} to {hi:.4g} mm")
+        if sim.note:
+            print(f"note: {sim.note}")
         for name, path in files.items():
             print(f"wrote {path}  ({name})")
     return 0

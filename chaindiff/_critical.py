@@ -340,7 +340,7 @@ def straddle(
     fall where its winner does not snap alone moves to the nearest rate (1 % inside the
     edge) at which it does, so that each run shows its winner snapping. `result` must
     have a critical rate."""
-    from ._simulate import stage_run
+    from ._drive import stage_run
 
     if not result.critical_rates:
         raise ChainDiffError("straddle: the result has no critical rate")

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._chain import Chain
+from ._drive import cycle
 from ._errors import ChainDiffError
-from ._schedule import Schedule
-from ._simulate import Simulation, default_duration, hold_time, simulate
+from ._simulate import Simulation
 from ._solver import Solver
 
 
@@ -46,20 +46,6 @@ class ThreeLink:
     def to_dict(self) -> dict:
         """JSON-ready: the `kind` and the closed and open `angles` (degrees)."""
         return {"kind": "three_link", "angles": [self.down, self.up]}
-
-
-def cycle(chain: Chain, speed: float, solver: Solver = Solver(), samples: int = 2001) -> Simulation:
-    """A complete cycle at constant |v| = `speed` (mm/s) from rest at e = 0: extend
-    until every element is open (`default_duration`), contract back to zero length
-    at the same speed, and hold there while the chain settles (`hold_time`)."""
-    if not speed > 0:
-        raise ChainDiffError(f"a cycle needs a positive speed |v| (mm/s), got {speed}")
-    t_ext = default_duration(chain, speed)
-    t_con = t_ext  # the extension ends at length speed * t_ext; the same time back to 0
-    schedule = Schedule.from_list([(0.0, t_ext, speed), (t_ext, t_ext + t_con, -speed)])
-    # then hold at zero length (`hold_time`), so that a snap under way when the motor
-    # stops completes
-    return simulate(chain, schedule, duration=2 * t_ext + hold_time(chain, t_ext), solver=solver, samples=samples)
 
 
 @dataclass(frozen=True)

@@ -26,12 +26,10 @@ from ._critical import critical_rates
 from ._direction import Direction
 from ._errors import ChainDiffError
 from ._replay import replay_states
-from ._results import message
-from ._results import name as result_name
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import Simulation, binary_states, simulate
 from ._solver import Solver
-from ._stage import CONTRACT, EXTEND, law_range_message
+from ._stage import CONTRACT, EXTEND, stop_message
 from ._start import Handoff, next_state, stage_candidates, state_string
 from ._stiffness import solve_stiff_again
 
@@ -77,6 +75,12 @@ class Plan:
     verified: bool = True
 
     @property
+    def stroke(self) -> tuple[float, float]:
+        """The motor travel the plan needs, `(L_min, L_max)` (mm): the extremes of the
+        chain's length under its schedule from zero length (`Schedule.stroke`)."""
+        return self.schedule.stroke()
+
+    @property
     def narrowest(self) -> Stage:
         """The stage whose winning interval is narrowest (in |v|)."""
         return min(self.stages, key=lambda s: abs(s.rates[1] - s.rates[0]))
@@ -95,6 +99,7 @@ class Plan:
                 }
                 for s in self.stages
             ],
+            "stroke": list(self.stroke),
             "verified": self.verified,
         }
 
@@ -230,11 +235,7 @@ class StageRunner:
         t, y, ok, result = solved
         state = state_string(start.phases)
         if not bool(ok):
-            why = (
-                law_range_message(self.chain, np.asarray(self.chain.phase_coordinates(y)), rate, float(t))
-                if result_name(result) == "law_range_left"
-                else message(result)
-            )
+            why = stop_message(self.chain, result, y, rate, float(t))
             raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")
         phases = [int(x) for x in np.asarray(start.phases)]
         phases[element - 1] = 2 if direction == EXTEND else 0

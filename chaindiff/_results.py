@@ -28,6 +28,10 @@ class RESULTS(dfx.RESULTS):
         "its measured data end there)"
     )
     no_crossing = "no candidate reached its threshold within the stage horizon (the chain never snaps)"
+    stroke_ended = (
+        "the motor reached the end of its stroke (the chain's length left the scene's motor.stroke) before the "
+        "stage was done: the stage needs more travel than the stroke allows"
+    )
 
 
 def codes(result) -> np.ndarray:
@@ -78,6 +82,7 @@ NAMES = (
     "internal_error",
     "law_range_left",
     "no_crossing",
+    "stroke_ended",
 )
 
 

@@ -20,8 +20,10 @@ input:                          # optional
   initial: [0.0, 0.0]           # optional start configuration at rest (mm)
 solver: {name: dopri8, rtol: 1.0e-11, atol: 1.0e-13, max_steps: 16384}   # optional
 critical: {rates: [0.0, 1000.0]}                                          # optional
-motor: {rates: [1.0, 100.0], ramp: 0.0}   # optional: the rates plans may use (|v|, mm/s),
-                                  # and the time (s) the motor takes to change rate
+motor: {rates: [1.0, 100.0], ramp: 0.0, stroke: [-10.0, 60.0]}   # optional: the rates plans
+                                  # may use (|v|, mm/s), the time (s) the motor takes to
+                                  # change rate, and the range of the chain's length L
+                                  # (mm) it can drive (default: as far as the chain needs)
 mechanism: {kind: three_link, angles: [-30, 30]}   # optional kinematic output (deg)
 ```
 
@@ -108,14 +110,14 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
         raise SceneError("name", "must be a string")
     laws, elements, damping, masses, fits = _chain(top["chain"], base)
     laws = tuple(laws)
+    motor, ramp, stroke = _motor(top.get("motor"))
     try:
-        chain = Chain(elements, damping, masses)
+        chain = Chain(elements, damping, masses, stroke)
     except LawError as err:
         raise SceneError("chain", str(err)) from None
     rate, schedule, duration, initial = _input(top.get("input"), len(elements))
     solver = _solver(top.get("solver"))
     rates = _critical(top.get("critical"))
-    motor, ramp = _motor(top.get("motor"))
     if schedule is not None and ramp > 0:
         schedule = schedule.with_ramp(ramp)
     spec = None

@@ -87,25 +87,39 @@ def _critical(value):
     return (lo, hi)
 
 
-def _motor(value) -> tuple[tuple[float, float], float]:
+def _motor(value) -> tuple[tuple[float, float], float, tuple[float, float] | None]:
+    """The motor's rates (|v| range, mm/s), ramp (s) and stroke (the range of the
+    chain's length it can drive, mm; None: unbounded)."""
     if value is None:
-        return DEFAULT_MOTOR, 0.0
+        return DEFAULT_MOTOR, 0.0, None
     m = _mapping(value, "motor")
-    _keys(m, "motor", required=set(), allowed={"rates", "ramp"})
+    _keys(m, "motor", required=set(), allowed={"rates", "ramp", "stroke"})
     ramp = 0.0
     if "ramp" in m:
         ramp = _number(m["ramp"], "motor.ramp")
         if ramp < 0:
             raise SceneError("motor.ramp", "must be a time >= 0 (s): how long the motor takes to change its rate")
+    stroke = None
+    if "stroke" in m:
+        r = m["stroke"]
+        if not isinstance(r, list) or len(r) != 2:
+            raise SceneError(
+                "motor.stroke", "must be [lo, hi]: the range of the chain's length L (mm) the motor drives"
+            )
+        stroke = _number(r[0], "motor.stroke[0]"), _number(r[1], "motor.stroke[1]")
+        if not stroke[0] < 0 < stroke[1]:
+            raise SceneError(
+                "motor.stroke", "must satisfy lo < 0 < hi (mm): the chain starts at rest at zero length, L = 0"
+            )
     if "rates" not in m:
-        return DEFAULT_MOTOR, ramp
+        return DEFAULT_MOTOR, ramp, stroke
     r = m["rates"]
     if not isinstance(r, list) or len(r) != 2:
         raise SceneError("motor.rates", "must be [lo, hi] (|v| in mm/s)")
     lo, hi = _number(r[0], "motor.rates[0]"), _number(r[1], "motor.rates[1]")
     if not 0 < lo < hi:
         raise SceneError("motor.rates", "must satisfy 0 < lo < hi")
-    return (lo, hi), ramp
+    return (lo, hi), ramp, stroke
 
 
 def _mechanism(value) -> ThreeLink:

@@ -86,6 +86,8 @@ def scene_dict(
     out["motor"] = {"rates": list(scene.motor)}
     if scene.ramp > 0:
         out["motor"]["ramp"] = scene.ramp
+    if chain.stroke is not None:
+        out["motor"]["stroke"] = [float(x) for x in np.asarray(chain.stroke)]
     return out
 
 

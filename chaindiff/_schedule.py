@@ -122,5 +122,35 @@ class Schedule:
             v = np.where((t >= piece.t_start) & (t <= piece.t_end), v_from + (piece.rate - v_from) * x, v)
         return v
 
+    def travel(self, duration: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Where the motor is: times `(K,)` (s) from 0 to `duration` (default the
+        schedule's end) at which the rate changes or, while ramping, passes through
+        zero, and the travel since t = 0 there, the integral of v(t) (mm). Between
+        them the travel is monotone, so its extremes are among these points."""
+        times, travel, x = [0.0], [0.0], 0.0
+        for piece, v_from in self.ramps(duration):
+            t0, t1, v1 = piece.t_start, piece.t_end, piece.rate
+            if self.ramp > 0:  # linear from v_from over the ramp, then constant
+                tr = min(t0 + self.ramp, t1)
+                v_r = v_from + (v1 - v_from) * (tr - t0) / self.ramp
+                if v_from * v_r < 0:  # the rate passes through zero: the travel turns
+                    tz = t0 + (tr - t0) * v_from / (v_from - v_r)
+                    x += 0.5 * v_from * (tz - t0)
+                    times.append(tz), travel.append(x)
+                    x += 0.5 * v_r * (tr - tz)
+                else:
+                    x += 0.5 * (v_from + v_r) * (tr - t0)
+                times.append(tr), travel.append(x)
+                t0 = tr
+            x += v1 * (t1 - t0)
+            times.append(t1), travel.append(x)
+        return np.asarray(times), np.asarray(travel)
+
+    def stroke(self, start: float = 0.0, duration: float | None = None) -> tuple[float, float]:
+        """The motor travel the schedule needs, `(L_min, L_max)` (mm): the extremes of
+        the chain's length from `start` (mm, its length at t = 0) to `duration`."""
+        _, x = self.travel(duration)
+        return float(start + x.min()), float(start + x.max())
+
     def to_list(self) -> list[dict]:
         return [{"t_start": s.t_start, "t_end": s.t_end, "rate": s.rate} for s in self.segments]

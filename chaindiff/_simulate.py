@@ -31,11 +31,12 @@ from ._results import RESULTS, message
 from ._schedule import Schedule
 from ._solve import solve_until
 from ._solver import Solver
-from ._stage import edge_offset, guarded, law_range_message, outcome, range_guard
+from ._stage import edge_offset, guarded, outcome, range_guard, stop_message
 from ._start import check_default_contraction_start, state_string
 from ._stiffness import solve_stiff_again
 
 MAX_TRANSITIONS = 10_000
+SAMPLES = 2001  # uniform output times of a simulation
 
 
 def region_distances(p: Float[Array, " n"], phase: Int[Array, " n"], extrema: Extrema) -> Float[Array, " n"]:
@@ -139,6 +140,9 @@ class Simulation:
     - `states`: the sequence of states visited, starting with the initial one.
     - `thresholds`: `(N, 2)` elongations (mm) of each whole element at its force
       maximum and minimum, for marking plots.
+    - `note`: where the run did not do what it was for, why: the motor reached the end
+      of its stroke, a cycle did not return to its start state, a driven run did not
+      reach the state it was driven to ("" where it did).
     """
 
     times: np.ndarray
@@ -150,21 +154,37 @@ class Simulation:
     transitions: list[Transition]
     states: list[str]
     thresholds: np.ndarray
+    note: str = ""
 
     @property
     def binary_states(self) -> list[str]:
         """The visited states that have no element in "s", consecutive repeats merged."""
         return binary_states(self.states)
 
+    @property
+    def lengths(self) -> np.ndarray:
+        """The chain's length L = sum e_i (mm) at each time `(T,)`: the driven end's position."""
+        return self.elongations.sum(axis=1)
+
+    @property
+    def stroke(self) -> tuple[float, float]:
+        """The motor travel the run needed, `(L_min, L_max)` (mm): the extremes of the
+        chain's length (at every rate switch and transition, where they lie)."""
+        return float(self.lengths.min()), float(self.lengths.max())
+
     def to_dict(self) -> dict:
         """JSON-ready summary (what `chaindiff simulate --json` prints, less the scene
-        and files): `states`, `binary_states`, `transitions` (`Transition.to_dict`) and
-        `duration`, the last time (s)."""
+        and files): `states`, `binary_states`, `transitions` (`Transition.to_dict`),
+        `duration`, the last time (s), `stroke` ([L_min, L_max], mm), `end_state`
+        (the last binary state) and `note` (`Simulation.note`, null where empty)."""
         return {
             "states": self.states,
             "binary_states": self.binary_states,
             "transitions": [tr.to_dict() for tr in self.transitions],
             "duration": float(self.times[-1]),
+            "stroke": list(self.stroke),
+            "end_state": self.binary_states[-1] if self.binary_states else None,
+            "note": self.note or None,
         }
 
     def to_csv(self) -> str:
@@ -195,7 +215,7 @@ def simulate(
     initial: ArrayLike | None = None,
     duration: float | None = None,
     solver: Solver = Solver(),
-    samples: int = 2001,
+    samples: int = SAMPLES,
 ) -> Simulation:
     """Integrate `chain` under `schedule` from `initial` (elongations in mm at rest)
     until `duration` (s; default the schedule's end).
@@ -206,66 +226,136 @@ def simulate(
     `samples` uniform output times, plus the state at every transition. With the
     default solver ("auto"), a piece that fails with Tsit5 as a stiff one does (slow
     rates: `_stiffness`) is solved again with Kvaerno5. Raises `SolverError` if a
-    solve fails.
+    solve fails. Where the chain has a stroke (`Chain.stroke`) and the schedule would
+    drive it past an end, the simulation ends there, and `Simulation.note` says so;
+    it also says when a schedule that extends and contracts (a cycle) does not bring
+    the chain back to its start state, and why.
     """
-    if initial is None:
-        first = next((seg.rate for seg in schedule.segments if seg.rate != 0), 1.0)
-        if first < 0:
-            check_default_contraction_start(chain)
-            y = chain.rest_state(phase1=[True] * chain.n)
-        else:
-            y = chain.rest_state()
-    else:
+    first = next((seg.rate for seg in schedule.segments if seg.rate != 0), 1.0)
+    y = start_of(chain, first, initial)
+    pieces = schedule.pieces(duration)
+    run = Pieces(chain, y, jnp.linspace(0.0, pieces[-1].t_end, samples), solver)
+    for piece, v_from in schedule.ramps(duration):
+        ramp = None if schedule.ramp == 0 else (v_from, piece.t_start, schedule.ramp)
+        if run.advance(piece.t_end, piece.rate, ramp) == STROKE:
+            break
+    note = run.stopped
+    rates = {np.sign(seg.rate) for seg in schedule.segments} - {0}
+    start, end = run.states[0], binary_states(run.states)[-1]
+    if not note and rates == {-1, 1} and "s" not in start and end != start:
+        note = short_of(chain, run.y, run.phase, start, "the cycle did not return to its start state")
+    return run.simulation(schedule, note)
+
+
+def start_of(chain: Chain, rate: float, initial: ArrayLike | None = None):
+    """The ODE state a run at `rate` (mm/s, its first non-zero rate) starts from:
+    `initial` (elongations `(N,)` in mm, at rest), or by default rest at e = 0
+    extending, rest in 1...1 at zero force contracting (docs/model.md, "Stages")."""
+    if initial is not None:
         initial = jnp.asarray(initial, dtype=float)
         if initial.shape != (chain.n,):
             raise ChainDiffError(f"initial configuration needs {chain.n} elongations")
-        y = chain.state_from_elongations(initial)
-    pieces = schedule.pieces(duration)
-    t_final = pieces[-1].t_end
-    grid = jnp.linspace(0.0, t_final, samples)
-    grid_np = np.asarray(grid)
-    extrema = jax.tree.map(np.asarray, chain.extrema())
-    phase = np.asarray(phase_of(np.asarray(chain.phase_coordinates(y)), extrema))
-    states = [state_string(phase)]
-    transitions: list[Transition] = []
-    out_t, out_y = [np.array([0.0])], [np.asarray(y)[None]]
-    for piece, v_from in schedule.ramps(duration):
-        t = piece.t_start
-        ramp = None
-        if schedule.ramp > 0:
-            ramp = (jnp.asarray(v_from), jnp.asarray(piece.t_start), jnp.asarray(schedule.ramp))
+        return chain.state_from_elongations(initial)
+    if rate < 0:
+        check_default_contraction_start(chain)
+        return chain.rest_state(phase1=[True] * chain.n)
+    return chain.rest_state()
+
+
+END, UNTIL, STROKE = "end", "until", "stroke"  # how `Pieces.advance` ended
+
+
+class Pieces:
+    """A run of `chain` from the state `y` at t = 0, a piece at a time (`advance`):
+    each piece holds one rate (or a ramp to it) and is solved to its end one phase
+    change at a time, so that every transition is located by an event. It keeps what
+    a `Simulation` is made of: the solution at the times of `grid` (s) inside each
+    piece and at every piece end and transition, the transitions and the states
+    visited; `stopped` says why a run ended early (the motor's stroke)."""
+
+    def __init__(self, chain: Chain, y, grid, solver: Solver):
+        self.chain, self.solver, self.grid = chain, solver, grid
+        self._grid = np.asarray(grid)
+        self.extrema = jax.tree.map(np.asarray, chain.extrema())
+        self.t, self.y = 0.0, y
+        self.phase = np.asarray(phase_of(np.asarray(chain.phase_coordinates(y)), self.extrema))
+        self.states = [state_string(self.phase)]
+        self.transitions: list[Transition] = []
+        self.out_t, self.out_y = [np.array([0.0])], [np.asarray(y)[None]]
+        self.stopped = ""
+
+    def advance(self, t_end: float, rate: float, ramp=None, until=None) -> str:
+        """Run at `rate` (mm/s; with `ramp` = (v_from, t_start, ramp time), ramping
+        there from v_from) until `t_end` (s): `END`. With `until` (a predicate of the
+        state string), stop at the first transition after which it holds: `UNTIL`.
+        Where the motor reaches the end of its stroke: `STROKE` (and `stopped` says
+        where). Raises `SolverError` where a solve fails."""
+        chain = self.chain
+        if ramp is not None:
+            ramp = tuple(jnp.asarray(x) for x in ramp)
         while True:
-            args = (chain, y, jnp.asarray(t), jnp.asarray(piece.t_end), jnp.asarray(piece.rate), jnp.asarray(phase))
-            ts, ys, t_end, y_end, j, event, ok, result = solve_stiff_again(
-                lambda chosen, a=args, r=ramp: _solve_piece(*a, grid, chosen, r), solver
+            args = (chain, self.y, jnp.asarray(self.t), jnp.asarray(t_end), jnp.asarray(rate), jnp.asarray(self.phase))
+            ts, ys, t1, y1, j, event, ok, result = solve_stiff_again(
+                lambda chosen, a=args: _solve_piece(*a, self.grid, chosen, ramp), self.solver
             )
             ts, ys = np.asarray(ts), np.asarray(ys)
             if not bool(ok):
+                if result == RESULTS.stroke_ended:
+                    self._keep(ts, ys, float(t1), y1)
+                    self.stopped = stop_message(chain, result, y1, rate, float(t1), "run")
+                    return STROKE
                 if result == RESULTS.law_range_left:
-                    p_end = np.asarray(chain.phase_coordinates(y_end))
-                    raise SolverError(
-                        f"simulation stopped: {law_range_message(chain, p_end, piece.rate, float(t_end))}"
-                    )
-                raise SolverError(_failure(chain, np.concatenate([ys, np.asarray(y_end)[None]]), t, piece.rate, result))
-            keep = (grid_np > t) & (grid_np < float(t_end))
-            out_t.append(ts[keep])
-            out_y.append(ys[keep])
-            out_t.append(np.array([float(t_end)]))
-            out_y.append(np.asarray(y_end)[None])
-            t, y = float(t_end), y_end
+                    raise SolverError(f"simulation stopped: {stop_message(chain, result, y1, rate, float(t1))}")
+                raise SolverError(_failure(chain, np.concatenate([ys, np.asarray(y1)[None]]), self.t, rate, result))
+            self._keep(ts, ys, float(t1), y1)
             if not bool(event):
-                break
-            j = int(j)
-            before = phase[j]
-            phase = phase.copy()
-            phase[j] = int(next_phase(before, float(chain.phase_coordinates(y)[j]), extrema, j))
-            states.append(state_string(phase))
-            transitions.append(Transition(t, j + 1, PHASE_LABELS[before], PHASE_LABELS[phase[j]], states[-1]))
-            if len(transitions) > MAX_TRANSITIONS:
-                raise SolverError(f"more than {MAX_TRANSITIONS} phase changes: an element is chattering on a threshold")
-    times = np.concatenate(out_t)
-    ys = np.concatenate(out_y)
-    return _assemble(chain, schedule, times, ys, transitions, states)
+                return END
+            self._transition(int(j))
+            if until is not None and until(self.states[-1]):
+                return UNTIL
+
+    def _keep(self, ts, ys, t1: float, y1) -> None:
+        keep = (self._grid > self.t) & (self._grid < t1)
+        self.out_t += [ts[keep], np.array([t1])]
+        self.out_y += [ys[keep], np.asarray(y1)[None]]
+        self.t, self.y = t1, y1
+
+    def _transition(self, j: int) -> None:
+        before = self.phase[j]
+        self.phase = self.phase.copy()
+        p = float(self.chain.phase_coordinates(self.y)[j])
+        self.phase[j] = int(next_phase(before, p, self.extrema, j))
+        self.states.append(state_string(self.phase))
+        self.transitions.append(
+            Transition(self.t, j + 1, PHASE_LABELS[before], PHASE_LABELS[self.phase[j]], self.states[-1])
+        )
+        if len(self.transitions) > MAX_TRANSITIONS:
+            raise SolverError(f"more than {MAX_TRANSITIONS} phase changes: an element is chattering on a threshold")
+
+    def simulation(self, schedule: Schedule, note: str = "") -> Simulation:
+        """The `Simulation` of the run so far under `schedule`."""
+        times, ys = np.concatenate(self.out_t), np.concatenate(self.out_y)
+        return _assemble(self.chain, schedule, times, ys, self.transitions, self.states, note)
+
+
+def short_of(chain: Chain, y, phase, wanted: str, what: str) -> str:
+    """Why the chain, at state `y` in phases `phase`, is not in the binary state
+    `wanted`: `what`, the state it is in, its length, and for each element still in
+    the wrong phase the force at which it would snap there and the force it carries."""
+    now = state_string(phase)
+    ext = jax.tree.map(np.asarray, chain.extrema())
+    force = np.asarray(chain.forces(y))
+    length = float(chain.length(y))
+    why = []
+    for i, (a, b) in enumerate(zip(now, wanted)):
+        if a == b:
+            continue
+        if b == "0":
+            need = f"it snaps back to phase 0 when it carries f_min = {ext.f_min[i]:.4g} N"
+        else:
+            need = f"it snaps to phase 1 when it carries f_max = {ext.f_max[i]:.4g} N"
+        why.append(f"element {i + 1} is in phase {a}: {need}, and it carries {force[i]:.4g} N")
+    return f"{what} {wanted}: it ended in {now} at L = {length:.4g} mm; " + "; ".join(why)
 
 
 def _failure(chain: Chain, ys: np.ndarray, t: float, rate: float, result) -> str:
@@ -291,98 +381,6 @@ def _failure(chain: Chain, ys: np.ndarray, t: float, rate: float, result) -> str
     return f"{where}: {message(result)}"
 
 
-def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:
-    """A duration (s) long enough for a constant `rate` to drive the chain through
-    every transition of its stage sequence: extending until the total length is 1.5
-    times that of the zero-force rest in 1...1 (2 sum eps_min where that rest does not
-    exist), contracting until the length is back to 0."""
-    if initial is not None:
-        length0 = float(np.sum(initial))
-    elif rate < 0:
-        length0 = float(jnp.sum(chain.elongations(chain.rest_state(phase1=[True] * chain.n))))
-    else:
-        length0 = 0.0
-    if rate > 0:
-        rest = np.asarray(chain.rest_phase1())
-        _, eps_min = chain.elongation_thresholds()
-        target = 1.5 * float(np.sum(rest)) if np.all(np.isfinite(rest)) else 2.0 * float(jnp.sum(eps_min))
-        return max(target - length0, 0.1 * target) / rate
-    return max(length0, 1e-9) / abs(rate)
-
-
-HOLD = 0.25  # a default contraction holds at zero length for this fraction of its time,
-SETTLE = 3.0  # ... and at least this many times the chain's `snap_time`
-
-
-def snap_time(chain: Chain) -> float:
-    """How long (s) an element takes to snap through on its own force, the motor
-    stopped: the largest node damping times the widest spinodal branch over the
-    weakest force extremum (the speed a damper lets that force drive). A hold at the
-    end of a fast contraction must last a few of these, whatever the rate was."""
-    ext = jax.tree.map(np.asarray, chain.extrema())
-    c = float(np.max(np.asarray(chain.damping))) if chain.n > 1 else 1.0
-    force = float(np.min(np.minimum(ext.f_max, np.abs(ext.f_min))))
-    return c * float(np.max(ext.eps_min - ext.eps_max)) / max(force, 1e-12)
-
-
-def hold_time(chain: Chain, moving: float) -> float:
-    """The hold (s) after `moving` seconds of motion that end at zero length: `HOLD`
-    of it, and at least `SETTLE` snap times, so that a snap under way completes."""
-    return max(HOLD * moving, SETTLE * snap_time(chain))
-
-
-def default_schedule(chain: Chain, rate: float, initial: ArrayLike | None = None) -> Schedule:
-    """The input of a simulation at constant `rate` (mm/s) given no duration: the rate
-    for `default_duration`, and for a contraction, which that ends at zero length where
-    the last snap may still be under way, a hold there (`hold_time`, as `cycle`
-    holds), so that the chain ends at rest in its last state."""
-    t = default_duration(chain, rate, initial)
-    if rate > 0:
-        return Schedule.constant(rate, t)
-    return Schedule.from_list([(0.0, t, rate), (t, t + hold_time(chain, t), 0.0)])
-
-
-def input_schedule(
-    chain: Chain,
-    initial: ArrayLike | None = None,
-    *,
-    rate: float | None = None,
-    duration: float | None = None,
-    schedule: Schedule | None = None,
-    ramp: float = 0.0,
-) -> tuple[Schedule, float | None]:
-    """The input of a simulation and its duration (s, `None`: the schedule's end),
-    from what a scene and the command line give.
-
-    A constant `rate` (mm/s) wins over a `schedule`: for `duration` seconds, or without
-    one `default_schedule` (long enough for the whole stage sequence, with its hold
-    after a contraction). Either way the motor's `ramp` (s) is applied to it. Without a
-    rate, `schedule` is used as it is, for `duration` (or to its end). `initial` is the
-    start (elongations `(N,)` in mm, `None`: the default start of `rate`'s direction).
-    Raises `ChainDiffError` when neither a rate nor a schedule is given.
-    """
-    if rate is not None:
-        if duration is None:
-            return default_schedule(chain, rate, initial).with_ramp(ramp), None
-        return Schedule.constant(rate, duration).with_ramp(ramp), duration
-    if schedule is not None:
-        return schedule, duration
-    raise ChainDiffError("no input: give --rate, or input.rate or input.schedule in the scene")
-
-
-STAGE_FRACTION = 0.75  # a stage run lasts this fraction of `default_duration`: enough
-# for the first snap of the stage (later snaps of the sequence may show too)
-
-
-def stage_run(chain: Chain, rate: float, initial: ArrayLike | None = None, solver: Solver = Solver()) -> Simulation:
-    """One stage at constant `rate` (mm/s) from `initial` (elongations `(N,)` in mm,
-    `None`: the default start): a simulation for `STAGE_FRACTION` of `default_duration`,
-    long enough to see which element snaps first (the critical-rate figure runs it
-    just below and above a critical rate)."""
-    duration = STAGE_FRACTION * default_duration(chain, rate, initial)
-    return simulate(chain, Schedule.constant(rate, duration), initial, duration, solver)
-
-
 @eqx.filter_jit
 def _observables(chain: Chain, ys):
     return (
@@ -393,7 +391,7 @@ def _observables(chain: Chain, ys):
     )
 
 
-def _assemble(chain, schedule, times, ys, transitions, states) -> Simulation:
+def _assemble(chain, schedule, times, ys, transitions, states, note="") -> Simulation:
     # padded to a power of two (at least 4096 rows): simulations with any number of
     # transitions share one compilation
     size = max(4096, 1 << (len(ys) - 1).bit_length())
@@ -403,4 +401,10 @@ def _assemble(chain, schedule, times, ys, transitions, states) -> Simulation:
     ext = jax.tree.map(np.asarray, out[3])
     thresholds = np.stack([np.asarray(x) for x in chain.elongation_thresholds()], axis=1)
     phases = np.asarray(phase_of(p, ext))
-    return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds)
+    return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds, note)
+
+
+def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:  # TEMPORARY shim
+    from ._drive import default_duration
+
+    return default_duration(chain, rate, initial)

@@ -27,7 +27,8 @@ from ._chain import Chain
 from ._direction import Direction
 from ._errors import InputError
 from ._laws import Extrema
-from ._results import RESULTS
+from ._results import RESULTS, message
+from ._results import name as result_name
 from ._solve import solve_until
 from ._solver import Solver
 
@@ -63,36 +64,62 @@ def range_distances(p: Float[Array, " n"], bounds, extrema: Extrema) -> Float[Ar
 
 
 class RangeGuard(eqx.Module):
-    """The range where every law of a chain is valid, as a solve's event watches it:
-    `distance(y)` is the smallest normalised distance of a bistable part to the edge
-    of its range (offset like the thresholds, `edge_offset`, so a start on the edge
-    is not a crossing). Every stage, simulation piece and plan stage puts it beside
-    its own event distance and reads its outcome with `outcome`."""
+    """Where a solve of a chain may go, as its event watches it: the range where every
+    law is valid (`Chain.law_range`, `bounds`; None where no law can turn over) and
+    the motor's stroke (`Chain.stroke`, None where unbounded). `distance(y)` is the
+    smallest normalised distance to an edge of either (offset like the thresholds,
+    `edge_offset`, so that a start on an edge is not a crossing). Every stage,
+    simulation piece and plan stage puts it beside its own event distance and reads
+    its outcome with `outcome`."""
 
     chain: Chain
     extrema: Extrema
-    bounds: tuple
-    offset: Float[Array, " n"]
+    bounds: tuple | None
+    offset: Float[Array, " n"] | None
+    stroke_offset: Float[Array, " 2"] | None
 
-    def distance(self, y) -> Float[Array, ""]:
+    def law_distance(self, y) -> Float[Array, ""]:
+        if self.bounds is None:
+            return jnp.inf
         d = range_distances(self.chain.phase_coordinates(y), self.bounds, self.extrema)
         return jnp.min(d + self.offset)
 
+    def stroke_distance(self, y) -> Float[Array, ""]:
+        if self.stroke_offset is None:
+            return jnp.inf
+        return jnp.min(stroke_distances(self.chain, y, self.extrema) + self.stroke_offset)
+
+    def distance(self, y) -> Float[Array, ""]:
+        return jnp.minimum(self.law_distance(y), self.stroke_distance(y))
+
+
+def stroke_distances(chain: Chain, y, extrema: Extrema) -> Float[Array, " 2"]:
+    """The chain's length L (mm) from the ends of its stroke, (L - lo, hi - L), in units
+    of the narrowest spinodal width (as every event distance), positive inside it."""
+    lo, hi = chain.stroke[0], chain.stroke[1]
+    length = chain.length(y)
+    return jnp.stack([length - lo, hi - length]) / jnp.min(extrema.eps_min - extrema.eps_max)
+
 
 # `bounds` of a chain none of whose laws turns over within the range searched
-# (`AbstractLaw.valid_range` gave -NEVER / NEVER for every element): no guard.
+# (`AbstractLaw.valid_range` gave -NEVER / NEVER for every element): no law guard.
 UNBOUNDED = ()
 
 
 def range_guard(chain: Chain, y0, extrema: Extrema, bounds=None) -> RangeGuard | None:
     """The guard of solves from `y0`, or None where no law of the chain can turn over
-    (then a solve carries no guard at all). `bounds`: `chain.law_range(extrema)`
-    where already computed (computed here if None), or `UNBOUNDED`."""
+    and its stroke is unbounded (then a solve carries no guard at all). `bounds`:
+    `chain.law_range(extrema)` where already computed (computed here if None), or
+    `UNBOUNDED`."""
     bounds = chain.law_range(extrema) if bounds is None else bounds
-    if not bounds:  # None (no law can turn over) or UNBOUNDED
+    bounds = bounds or None  # None (no law can turn over) or UNBOUNDED: no law guard
+    if bounds is None and chain.stroke is None:
         return None
-    offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
-    return RangeGuard(chain, extrema, bounds, offset)
+    offset = None
+    if bounds is not None:
+        offset = edge_offset(range_distances(chain.phase_coordinates(y0), bounds, extrema))
+    stroke = None if chain.stroke is None else edge_offset(stroke_distances(chain, y0, extrema))
+    return RangeGuard(chain, extrema, bounds, offset, stroke)
 
 
 def guarded(guard: RangeGuard | None, own):
@@ -106,14 +133,18 @@ def guarded(guard: RangeGuard | None, own):
 def outcome(solved, y, t, guard: RangeGuard | None, own: Float[Array, ""]):
     """`(event, result)` of a guarded solve that ended at `(t, y)` with diffrax's result
     code `solved`: `event` where its own event stopped it at a finite state, `result`
-    a chaindiff result code (`RESULTS.nonfinite` for a non-finite end, `RESULTS.law_range_left` where the guard
-    stopped it first, `own` being the event's own distance at `y`)."""
+    a chaindiff result code (`RESULTS.nonfinite` for a non-finite end,
+    `RESULTS.law_range_left` or `RESULTS.stroke_ended` where the guard stopped it
+    first, `own` being the event's own distance at `y`)."""
     finite = jnp.all(jnp.isfinite(y)) & jnp.isfinite(t)
     event = (solved == dfx.RESULTS.event_occurred) & finite
     result = RESULTS.where(finite, RESULTS.promote(solved), RESULTS.nonfinite)
     if guard is not None:
         left = event & (guard.distance(y) < own)
-        result = RESULTS.where(left, RESULTS.law_range_left, result)
+        why = RESULTS.where(
+            guard.stroke_distance(y) < guard.law_distance(y), RESULTS.stroke_ended, RESULTS.law_range_left
+        )
+        result = RESULTS.where(left, why, result)
         event = event & ~left
     return event, result
 
@@ -160,6 +191,31 @@ def law_range_message(chain: Chain, p: np.ndarray, rate: float, t: float) -> str
         "is negative outside the spinodal branch and the element would run away); the law is not a bistable "
         "element's there: redesign or refit it over the range the chain reaches, or keep the input within it"
     )
+
+
+def stroke_message(chain: Chain, length: float, rate: float, t: float, what: str = "stage") -> str:
+    """The motor at the end of its stroke: the chain's length `length` (mm) at time `t`
+    (s) at `rate` (mm/s), against `Chain.stroke`, before `what` was done."""
+    lo, hi = (float(x) for x in np.asarray(chain.stroke))
+    end = "lower" if abs(length - lo) < abs(hi - length) else "upper"
+    return (
+        f"the motor reached the {end} end of its stroke [{lo:.4g}, {hi:.4g}] mm (L = {length:.4g} mm at "
+        f"t = {t:.6g} s, rate {rate:g} mm/s) before the {what} was done: it needs more travel than the stroke "
+        "allows (motor.stroke)"
+    )
+
+
+def stop_message(chain: Chain, result, y, rate: float, t: float, what: str = "stage") -> str:
+    """Why a solve of `chain` that ended at state `y` at time `t` (s), at `rate`
+    (mm/s), with result `result` (an item or its code) did not finish: where an element
+    left its law's range (`law_range_message`), where the motor reached the end of its
+    stroke (`stroke_message`), else the result's message."""
+    which = result_name(result)
+    if which == "law_range_left":
+        return law_range_message(chain, np.asarray(chain.phase_coordinates(y)), rate, t)
+    if which == "stroke_ended":
+        return stroke_message(chain, float(chain.length(y)), rate, t, what)
+    return message(result)
 
 
 def horizon(chain: Chain, y0: Float[Array, " state"], speed: Float[Array, ""], extrema: Extrema) -> Float[Array, ""]:

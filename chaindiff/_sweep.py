@@ -26,7 +26,7 @@ from ._results import codes, message
 from ._results import name as result_name
 from ._sharding import padded_size
 from ._solver import Solver, resolution
-from ._stage import law_range_message
+from ._stage import law_range_message, stroke_message
 from ._start import Handoff, next_state, stage_candidates, start_state, state_string
 from ._workers import Workers, in_process_threads, run_tasks
 
@@ -192,9 +192,9 @@ def sweep(
     reason = [""] * speeds.size
     if y_failed:
         failed = np.fromiter(y_failed, int)
-        p_end = np.asarray(_phase_coordinates(chain, np.stack([y_failed[i] for i in failed])))
-        for i, p in zip(failed, p_end):
-            reason[i] = failure_reason(chain, int(code[i]), p, d * speeds[i], time_[i])
+        p_end, length = (np.asarray(x) for x in _phase_coordinates(chain, np.stack([y_failed[i] for i in failed])))
+        for i, p, L in zip(failed, p_end, length):
+            reason[i] = failure_reason(chain, int(code[i]), p, d * speeds[i], time_[i], L)
     return Sweep(
         initial_state=state0,
         rates=d * speeds,
@@ -221,11 +221,14 @@ def _stage_start(chain: Chain, direction: int, initial):
     return y0, phases, extrema, chain.law_range(extrema)
 
 
-def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float) -> str:
-    """Why a stage solve at `rate` (mm/s) failed, from its result `code` and the
-    bistable-part elongations `p` (mm) where it stopped at time `t` (s)."""
+def failure_reason(chain: Chain, code: int, p: np.ndarray, rate: float, t: float, length: float) -> str:
+    """Why a stage solve at `rate` (mm/s) failed, from its result `code`, the
+    bistable-part elongations `p` (mm) and the chain's length `length` (mm) where it
+    stopped at time `t` (s)."""
     if code == result_code("law_range_left"):
         return law_range_message(chain, p, rate, t)
+    if code == result_code("stroke_ended"):
+        return stroke_message(chain, length, rate, t)
     return f"{message(code)} (|v| = {abs(rate):.6g} mm/s)"
 
 
@@ -246,8 +249,9 @@ def _classify(chain, members: Members, y0, mask, direction: int, solver, batch: 
 
 @eqx.filter_jit
 def _phase_coordinates(chain: Chain, y):
-    """`chain.phase_coordinates` of every row of `y` `(m, state)`: one compiled call."""
-    return jax.vmap(chain.phase_coordinates)(y)
+    """`chain.phase_coordinates` and `chain.length` of every row of `y` `(m, state)`:
+    one compiled call."""
+    return jax.vmap(chain.phase_coordinates)(y), jax.vmap(chain.length)(y)
 
 
 # A batch's rates run in lock step until its slowest is done. A batch whose fastest

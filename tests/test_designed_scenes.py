@@ -71,15 +71,16 @@ FOUR = Path(__file__).resolve().parent / "data" / "four_element_designed.yaml"  
 
 @pytest.mark.slow  # 14 s on 2 cores: four simulations of demo 2's chain
 def test_a_default_contraction_of_the_designed_four_element_chain_ends_at_rest(tmp_path, capsys):
-    # Contracting to zero length leaves element 1 mid-snap ("s000") when the motor
-    # stops, at -20 mm/s without a hold and at -80 mm/s with one of a quarter of the
-    # contraction time (0.09 s; an element snaps on its own force in ~0.24 s here,
-    # `snap_time`). A simulation given no duration holds for `hold_time`, and ends in
-    # 0000 at every rate, as a complete cycle does.
+    # Contracting to zero length and stopping there leaves element 1 mid-snap ("s000"),
+    # at -20 mm/s, and at -80 mm/s with a hold of a quarter of the contraction time
+    # (an element snaps on its own force in ~0.24 s here, `snap_time`). A simulation
+    # given no duration contracts until the chain is in 0000, however far that is,
+    # and holds for `hold_time`: it ends in 0000 at every rate, as a complete cycle does.
     chain = cd.load_scene(FOUR).chain
-    bare = cd.simulate(chain, cd.Schedule.constant(-20.0, cd.default_duration(chain, -20.0)))
+    open_length = float(chain.length(chain.rest_state(phase1=[True] * chain.n)))
+    bare = cd.simulate(chain, cd.Schedule.constant(-20.0, open_length / 20.0))
     assert bare.states[-1] == "s000"
-    t = cd.default_duration(chain, -80.0)
+    t = open_length / 80.0
     short = cd.simulate(chain, cd.Schedule.from_list([(0.0, t, -80.0), (t, 1.25 * t, 0.0)]))
     assert short.states[-1] == "s000"
     # The first winner from the same start (rest in 1111 at zero force), by the

@@ -25,7 +25,7 @@ def test_a_stage_run_drives_at_its_rate_until_it_ends(trilinear_pair):
     """`stage_run` (the critical-rate figure's runs) holds its rate for its whole
     duration, so a slow stage still reaches the first crossing (at 2 mm/s about 1.6 s
     in: it once stopped the motor after 1 s), at the closed-form time."""
-    from chaindiff._simulate import stage_run
+    from chaindiff._drive import stage_run
 
     v = 2.0
     run = stage_run(trilinear_pair, v)

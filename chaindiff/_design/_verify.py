@@ -21,8 +21,8 @@ import numpy as np
 from .._chain import Chain
 from .._critical import critical_rates
 from .._direction import Direction
+from .._drive import cycle
 from .._errors import ChainDiffError
-from .._mechanism import cycle
 from .._solver import Solver
 from .._sweep import sweep
 from ._spec import DesignSpec
