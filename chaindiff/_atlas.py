@@ -68,6 +68,19 @@ class Atlas:
                 best = (c, s)
         return best
 
+    @property
+    def stroke(self) -> tuple[tuple[float, float], Cycle] | None:
+        """The motor travel the achievable cycles need: the range of the chain's length
+        `(L_min, L_max)` (mm) over all of them (`Plan.stroke`), and the cycle whose own
+        range is the widest; None where no cycle is achievable."""
+        strokes = [(c.plan.stroke, c) for c in self.achievable]
+        if not strokes:
+            return None
+        lo = min(s[0] for s, _ in strokes)
+        hi = max(s[1] for s, _ in strokes)
+        widest = max(strokes, key=lambda sc: sc[0][1] - sc[0][0])[1]
+        return (lo, hi), widest
+
     def extension_orders(self) -> dict[tuple[int, ...], bool]:
         """Whether each extension order is part of some achievable cycle."""
         out: dict[tuple[int, ...], bool] = {}
@@ -94,7 +107,11 @@ class Atlas:
         return {edge: label for edge, label in labels.items() if label}
 
     def to_dict(self) -> dict:
+        """JSON-ready: the counts, the `narrowest_interval`, the `stroke` (the range of
+        lengths, mm, all achievable cycles need, and the widest cycle with its own), the
+        extension orders, and every cycle with its stages and `stroke` (or why not)."""
         narrow = self.narrowest
+        stroke = self.stroke
         return {
             "n": self.n,
             "motor": list(self.motor),
@@ -110,6 +127,16 @@ class Atlas:
                 "extend": list(narrow[0].extend),
                 "contract": list(narrow[0].contract),
             },
+            "stroke": None
+            if stroke is None
+            else {
+                "range": list(stroke[0]),
+                "widest": {
+                    "extend": list(stroke[1].extend),
+                    "contract": list(stroke[1].contract),
+                    "stroke": list(stroke[1].plan.stroke),
+                },
+            },
             "extension_orders": [{"order": list(k), "achievable": v} for k, v in self.extension_orders().items()],
             "cycles": [
                 {
@@ -120,7 +147,8 @@ class Atlas:
                         {
                             "stages": [
                                 {"element": s.element, "rates": list(s.rates), "rate": s.rate} for s in c.plan.stages
-                            ]
+                            ],
+                            "stroke": list(c.plan.stroke),
                         }
                         if c.plan
                         else {"reason": c.reason}

@@ -67,6 +67,7 @@ def _plan(args, scene, initial) -> int:
         _print_json(args, doc)
     else:
         print(f"verified plan: {' -> '.join(plan.states)}")
+        print(f"  motor travel (stroke): L from {plan.stroke[0]:.4g} to {plan.stroke[1]:.4g} mm")
         for k, st in enumerate(plan.stages, 1):
             lo, hi = sorted(abs(r) for r in st.rates)
             print(
@@ -122,6 +123,13 @@ def _atlas(args, scene, initial) -> int:
             print(
                 f"narrowest stage interval: {narrow['width']:.3f} mm/s (element {narrow['element']} from {narrow['state']}, "
                 f"cycle {narrow['extend']} / {narrow['contract']})"
+            )
+        if doc["stroke"]:
+            lo, hi = doc["stroke"]["range"]
+            wide = doc["stroke"]["widest"]
+            print(
+                f"motor travel: the cycles need L from {lo:.4g} to {hi:.4g} mm (the widest, {wide['extend']} / "
+                f"{wide['contract']}, from {wide['stroke'][0]:.4g} to {wide['stroke'][1]:.4g} mm)"
             )
         bad = [o["order"] for o in doc["extension_orders"] if not o["achievable"]]
         print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))

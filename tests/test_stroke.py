@@ -89,3 +89,21 @@ def test_a_plans_stroke_is_its_replays():
     plan = cd.plan_cycle(chain, (1, 2), (2, 1), motor=(10.0, 60.0))
     np.testing.assert_allclose(plan.stroke, plan.replay.stroke, atol=1e-8)
     assert plan.stroke[0] == 0.0 and plan.stroke[1] > 8.0  # from rest; both open: beyond 2 eps_min
+
+
+def test_the_atlas_reports_each_cycles_stroke_and_the_largest():
+    """Each achievable cycle of the pair's atlas needs the travel its own plan needs
+    (`plan_cycle` chooses the same rates: to 1e-9 mm), and the atlas's range is the
+    envelope of them all."""
+    chain = paper_pair()
+    result = cd.atlas(chain, (10.0, 60.0))
+    doc = result.to_dict()
+    cycles = [c for c in doc["cycles"] if c["verified"]]
+    assert len(cycles) == 4
+    for c in cycles:
+        plan = cd.plan_cycle(chain, c["extend"], c["contract"], motor=(10.0, 60.0))
+        np.testing.assert_allclose(c["stroke"], plan.stroke, atol=1e-9)
+    lows, highs = zip(*(c["stroke"] for c in cycles))
+    assert doc["stroke"]["range"] == [min(lows), max(highs)]
+    widths = [c["stroke"][1] - c["stroke"][0] for c in cycles]
+    assert doc["stroke"]["widest"]["stroke"][1] - doc["stroke"]["widest"]["stroke"][0] == max(widths)
