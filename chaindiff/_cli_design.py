@@ -112,6 +112,16 @@ def _design_text(result, doc: dict, seconds: float) -> None:
         )
     if "safety" in result.verification:
         print(f"  {_safety_text(result.verification['safety'])}")
+    checked = result.verification.get("checked_range") or []
+    if checked:
+        print(
+            "  designed laws checked (and trusted) on: "
+            + "; ".join(
+                f"element {c['element']} e in [{c['range'][0]:.2f}, {c['range'][1]:.2f}] mm"
+                + (f" (its cycles: {c['visited'][0]:.2f} to {c['visited'][1]:.2f})" if "visited" in c else "")
+                for c in checked
+            )
+        )
     for name, path in doc["files"].items():
         print(f"wrote {path}  ({name})")
 
@@ -119,9 +129,13 @@ def _design_text(result, doc: dict, seconds: float) -> None:
 def _safety_text(safety: dict) -> str:
     cycles = safety["cycles"]
     done = sum(c["complete"] for c in cycles)
-    span = safety["elongation_range"]
+    span, stroke = safety["elongation_range"], safety.get("stroke")
     where = f", elongations {span[0]:.2f} to {span[1]:.2f} mm" if span else ""
-    crit = ", ".join(f"{d} {'answers' if c['ok'] else 'FAILS'}" for d, c in safety["critical"].items())
+    where += f", motor travel L from {stroke[0]:.2f} to {stroke[1]:.2f} mm" if stroke else ""
+    crit = ", ".join(
+        f"{d} {'skipped' if 'skipped' in c else 'answers' if c['ok'] else 'FAILS'}"
+        for d, c in safety["critical"].items()
+    )
     bad = next((c for c in cycles if not c["complete"]), None)
     text = f"safe to use: {done} of {len(cycles)} complete cycles over the motor range{where}; critical: {crit}"
     return text + (f"; first failure at {bad['rate']:.4g} mm/s: {bad['reason']}" if bad else "")

@@ -178,10 +178,11 @@ def law_range_message(chain: Chain, p: np.ndarray, rate: float, t: float) -> str
     where = f"e = {p[i]:.4g} mm at t = {t:.6g} s (rate {rate:g} mm/s)"
     if (trusted[i, 0] > turn[i, 0]) if low else (trusted[i, 1] < turn[i, 1]):
         return (
-            f"element {i + 1} left the range its measured data cover: {where}, past the "
-            f"{'lower' if low else 'upper'} end of e in [{trusted[i, 0]:.4g}, {trusted[i, 1]:.4g}] mm, where its "
-            "fitted law is trusted; beyond it the law is an extrapolation: measure the element over the range the "
-            "chain reaches, or keep the input within it"
+            f"element {i + 1} left the range its law is trusted on: {where}, past the "
+            f"{'lower' if low else 'upper'} end of e in [{trusted[i, 0]:.4g}, {trusted[i, 1]:.4g}] mm (the range "
+            "its measured data cover, for a fitted law, or its design checked, for a designed one); beyond it the "
+            "law is an extrapolation: measure or design the element over the range the chain reaches, or keep the "
+            "input within it"
         )
     side = "in compression" if low else "past eps_min"
     edge = turn[i, 0] if low else turn[i, 1]

@@ -176,10 +176,10 @@ def test_a_chain_driven_past_its_data_says_so_and_one_within_them_is_unaffected(
     assert unbounded.ok.all() and list(unbounded.element) == [2] * 5  # what it would say untrusted
     np.testing.assert_array_equal(swept.ok, [False, False, False, True, True])
     for reason in swept.reason[:3]:
-        assert "element 1 left the range its measured data cover" in reason, reason
+        assert "element 1 left the range its law is trusted on" in reason, reason
         assert "e in [-0.16, 8.162] mm" in reason and "upper end" in reason
         e = float(reason.split("e = ")[1].split(" mm")[0])
         assert abs(e - 1.02 * 8.002) < 1e-3  # stopped where it leaves the range
     np.testing.assert_allclose(swept.time[3:], unbounded.time[3:], rtol=1e-12)
-    with pytest.raises(cd.SolverError, match=r"element 1 left the range its measured data cover: e = 8\.162 mm"):
+    with pytest.raises(cd.SolverError, match=r"element 1 left the range its law is trusted on: e = 8\.162 mm"):
         cd.simulate(fitted, cd.Schedule.constant(10.0, cd.default_duration(fitted, 10.0)))

@@ -264,5 +264,5 @@ def test_critical_answers_where_its_figure_run_leaves_the_measured_range(tmp_pat
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert len(doc["critical_rates"]) == 1 and "files" not in doc
-    assert "no figure" in captured.err and "left the range its measured data cover" in captured.err
+    assert "no figure" in captured.err and "left the range its law is trusted on" in captured.err
     assert not list(tmp_path.iterdir())

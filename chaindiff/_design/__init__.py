@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import equinox as eqx
+import jax
 import numpy as np
 
 from .._atlas import atlas as atlas_of
@@ -43,6 +44,7 @@ from .._solver import Solver
 from . import _loop, _verify
 from ._handoffs import handoff_stages
 from ._loop import run, step
+from ._loss import checked_range, trusted_where_checked
 from ._problem import DesignError, DesignProblem
 from ._report import Report, progress, target_minima
 from ._robust import MonteCarlo, monte_carlo, perturbed
@@ -153,6 +155,8 @@ def design(
     state = load(checkpoint, problem) if resume else DesignState.init(problem)
     if resume:
         log(f"resumed from {checkpoint} at step {state.steps_taken}")
+    for line in rest_state_notes(problem):
+        log(line)
     t0 = time.perf_counter()
     # The step's own programs compile in a thread while the checks before the loop run
     # (they compile the programs the step shares with them), and the verification's
@@ -173,7 +177,7 @@ def design(
     state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
     log(f"stopped: {reason}")
     ahead.join()
-    designed, atlas, atlas_s, best = _loop.chain_at(problem, state.u), None, 0.0, None
+    designed, atlas, atlas_s, best = trusted_where_checked(problem, _loop.chain_at(problem, state.u)), None, 0.0, None
     while spec.handoffs is not None:
         log("atlas of the designed chain (stages from moving handoffs) ...")
         t_atlas = time.perf_counter()
@@ -201,12 +205,13 @@ def design(
         )
         state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
         log(f"stopped: {reason}")
-        designed, atlas = _loop.chain_at(problem, state.u), None
+        designed, atlas = trusted_where_checked(problem, _loop.chain_at(problem, state.u)), None
     if best is not None and best[2] is not state:
         _, problem, state, designed, atlas = best  # a round that left the atlas worse is not kept
         log(f"the atlas was best after round {problem.rounds}: its design is the result")
     t3 = time.perf_counter()
     verification = evaluate(designed, spec, solver, log, rates=rates, workers=workers, atlas=atlas)
+    verification["checked_range"] = _checked_report(problem, designed, verification.get("safety"))
     t4 = time.perf_counter()
     gaps = np.diff(stamps) if len(stamps) > 1 else np.asarray([np.nan])
     timings = {
@@ -232,6 +237,49 @@ def design(
         state,
         timings,
     )
+
+
+def _checked_report(problem: DesignProblem, chain: Chain, safety: dict | None) -> list[dict]:
+    """Each tuned element's checked range (mm: where the constraints checked its law,
+    and where its designed law is trusted) and, where the safety check ran, the
+    elongations its cycles took it through (mm), which lie inside (a cycle that left
+    it stopped there, and the safety check names it)."""
+    lo, hi = (np.asarray(x) for x in checked_range(problem, chain))
+    seen = (safety or {}).get("elongations")
+    return [
+        {"element": i + 1, "range": [float(lo[i]), float(hi[i])], **({"visited": seen[i]} if seen else {})}
+        for i in problem.tuned
+    ]
+
+
+def rest_state_notes(problem: DesignProblem) -> list[str]:
+    """What the rest-state constraint (`Constraints.rest_states`) says of the starting
+    laws: each tuned element without a rest state in both phases at zero force with
+    the margin delta, which the loop then moves there. Raises `DesignError` for an
+    element that lacks one and is not tuned (the loop cannot give it one)."""
+    if not problem.spec.constraints.rest_states:
+        return []
+    ext = jax.tree.map(np.asarray, problem.chain0.extrema())
+    delta = float(problem.rest_margin)
+    notes, fixed = [], []
+    for i in range(problem.chain0.n):
+        short = [f"f_max = {ext.f_max[i]:.4g} N < {delta:.4g} N"] if ext.f_max[i] < delta else []
+        short += [f"f_min = {ext.f_min[i]:.4g} N > -{delta:.4g} N"] if ext.f_min[i] > -delta else []
+        if not short:
+            continue
+        if i not in problem.tuned:
+            fixed.append(f"element {i + 1} ({', '.join(short)})")
+            continue
+        notes.append(
+            f"note: element {i + 1} starts without a rest state in both phases at zero force with the margin "
+            f"delta = {delta:.4g} N ({', '.join(short)}): the loop moves it there (constraints.rest_states)"
+        )
+    if fixed:
+        raise DesignError(
+            f"{'; '.join(fixed)} without a rest state in both phases at zero force (delta = {delta:.4g} N), and not "
+            "tuned: tune it (design.tune), or set design.constraints.rest_states: false"
+        )
+    return notes
 
 
 def step_limit(problem: DesignProblem) -> int:
@@ -273,6 +321,7 @@ __all__ = [
     "evaluate",
     "monte_carlo",
     "perturbed",
+    "rest_state_notes",
     "run",
     "save",
     "step",

@@ -57,6 +57,7 @@ from ._loss import (
     loss_terms,
     margins_and_tangents,
     member_margins,
+    rest_states_kept,
     stage_gaps,
 )
 from ._problem import DesignError, DesignProblem
@@ -206,6 +207,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     critical = [v for k, v in terms.items() if k.startswith("critical")]
     gaps_found = jnp.all(found | (problem.pairs.stage >= 0))
     met = margins_ok & gaps_found & (jnp.all(jnp.stack(critical) == 0.0) if critical else True)
+    met = met & rest_states_kept(problem, problem.chain_of(u).extrema())
     clean_worst = jnp.min(jnp.where(clean_use, clean, jnp.inf), initial=jnp.inf)
     clean_worst = jnp.where(jnp.isfinite(clean_worst), clean_worst, jnp.nan)
     if problem.stages:

@@ -39,8 +39,10 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import diffrax as dfx
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from .._alone import FAILED_MARGIN, alone_margin  # a failed solve's margin: a constant, no gradient
@@ -72,6 +74,11 @@ BOUNDS_WEIGHT = 1e2  # weight of the printable bounds terms, per N^2 or mm^2 (by
 STABLE_BELOW = 0.9  # a stable intermediate asks the K_eq ratio (< 1: stable) 10 % below 1 (by hand)
 UNSTABLE_ABOVE = 1.1  # an unstable one asks it 10 % above 1 (by hand)
 INTERMEDIATE_WEIGHT = 10.0  # weight of the intermediates term (by hand)
+COMPRESSION_MARGIN = 1.5  # phase 0 is checked down to where 1.5 times the smallest f_min compresses it (by hand)
+LEAST_COMPRESSION = 2.0  # ... and at least 2 eps_max below zero (the range checked before the force rule)
+STIFFENING = 0.8  # in compression the stiffness stays at least 0.8 of its value at zero (by hand)
+REST_INSIDE = 1.5  # the rest-state hinge asks f_max >= 1.5 delta and f_min <= -1.5 delta; the goal is delta
+REST_WEIGHT = 10.0  # weight of the rest-state term, per delta^2 (by hand)
 
 
 class Observed(NamedTuple):
@@ -284,6 +291,41 @@ def cascade_speeds(problem: DesignProblem, roots, found):
     return safe_lower * (safe_upper / safe_lower) ** c.fraction, use
 
 
+def checked_range(problem: DesignProblem, chain: Chain, ext=None) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
+    """Per element, the elongations (mm) over which the bistability constraint checks
+    its law (`Constraints`): from the compression a cycle takes it to, to the reach.
+
+    The most negative force a cycle needs is the smallest f_min of the chain (the last
+    element to snap back needs it, and the closed elements carry it then); an element
+    that keeps `STIFFENING` of its stiffness at zero, k_0, sits at f / (STIFFENING k_0)
+    or above under force f. So phase 0 is checked from `COMPRESSION_MARGIN` times that,
+    and at least `LEAST_COMPRESSION` eps_max below zero (or `compression` eps_max where
+    the constraints say). Not differentiated: it says where to look."""
+    c = problem.spec.constraints
+    ext = chain.extrema() if ext is None else ext
+    if c.compression is not None:
+        lo = -c.compression * ext.eps_max
+    else:
+        k0 = jnp.maximum(chain.bistable_stiffness(jnp.zeros(chain.n)), c.stiffness_floor)
+        force = COMPRESSION_MARGIN * jnp.minimum(jnp.min(ext.f_min), 0.0)
+        lo = jnp.minimum(-LEAST_COMPRESSION * ext.eps_max, force / (STIFFENING * k0))
+    return jax.lax.stop_gradient(lo), problem.reach
+
+
+def trusted_where_checked(problem: DesignProblem, chain: Chain) -> Chain:
+    """`chain` with every tuned law trusted on the range the design checked it on
+    (`checked_range`, `Polynomial.trusted`): a solve that takes a designed element
+    outside it stops and names the element and its elongation, as for a law fitted to
+    data that end there."""
+    if not problem.spec.constraints.bistable:
+        return chain
+    lo, hi = (np.asarray(x) for x in checked_range(problem, chain))
+    trusted = np.array(chain.laws[problem.stack].trusted)
+    for r, i in zip(problem.rows, problem.tuned):
+        trusted[r] = [lo[i], hi[i]]
+    return eqx.tree_at(lambda c: c.laws[problem.stack].trusted, chain, jnp.asarray(trusted))
+
+
 def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float[Array, ""]]:
     c = problem.spec.constraints
     ext = chain.extrema()
@@ -291,16 +333,21 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
     tuned = jnp.asarray(problem.tuned)
     if c.bistable:
         laws = chain.laws[problem.stack]
+        lo, _ = checked_range(problem, chain, ext)
         pen = 0.0
         steps = jnp.linspace(0.0, 1.0, GRID)
         for r, i in zip(problem.rows, problem.tuned):
             law = jax.tree.map(lambda x, r=r: x[r], laws)
-            # phase 0 from compression to 0.9 eps_max; phase 1 from 1.1 eps_min to the
-            # reach (points crowded near eps_min, where the law bends most)
-            x0 = ext.eps_max[i] * (-c.compression + (PHASE0_END + c.compression) * steps)
+            # phase 0 from where the cycles compress it to 0.9 eps_max; phase 1 from
+            # 1.1 eps_min to the reach (points crowded near eps_min, where the law bends most)
+            x0 = lo[i] + (PHASE0_END * ext.eps_max[i] - lo[i]) * steps
             x1 = PHASE1_START * ext.eps_min[i] + (problem.reach[i] - PHASE1_START * ext.eps_min[i]) * steps**2
             k = jnp.concatenate([law.stiffness(x0), law.stiffness(x1)])
             pen = pen + jnp.sum(jax.nn.relu(c.stiffness_floor - k) ** 2) / c.stiffness_floor**2
+            if c.stiffening:  # no softer in compression than STIFFENING of its stiffness at zero
+                least = STIFFENING * law.stiffness(0.0)
+                soft = jnp.where(x0 < 0, jax.nn.relu(least - law.stiffness(x0)), 0.0)
+                pen = pen + jnp.sum(soft**2) / least**2
             # keep both extrema well defined: F'' < 0 at eps_max, > 0 at eps_min
             pen = pen + jax.nn.relu(law.curvature(ext.eps_max[i]) + CURVATURE_MARGIN) ** 2 * CURVATURE_WEIGHT
             pen = pen + jax.nn.relu(CURVATURE_MARGIN - law.curvature(ext.eps_min[i])) ** 2 * CURVATURE_WEIGHT
@@ -324,7 +371,22 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
         terms["eps_min_bound"] = jnp.sum(jax.nn.relu(ext.eps_min[tuned] - c.eps_min_max) ** 2) * BOUNDS_WEIGHT
     if c.intermediates is not None:
         terms["intermediates"] = _intermediates(ext, c.intermediates)
+    if c.rest_states:
+        delta = REST_INSIDE * problem.rest_margin
+        short = jax.nn.relu(delta - ext.f_max[tuned]) ** 2 + jax.nn.relu(ext.f_min[tuned] + delta) ** 2
+        terms["rest_states"] = REST_WEIGHT * jnp.sum(short) / problem.rest_margin**2
     return terms
+
+
+def rest_states_kept(problem: DesignProblem, ext) -> Bool[Array, ""]:
+    """Whether every tuned element has a rest state in both phases at zero force with
+    the constraint's margin: f_max >= delta and f_min <= -delta (True where the
+    constraint is off)."""
+    if not problem.spec.constraints.rest_states:
+        return jnp.asarray(True)
+    tuned = jnp.asarray(problem.tuned)
+    delta = problem.rest_margin
+    return jnp.all(ext.f_max[tuned] >= delta) & jnp.all(ext.f_min[tuned] <= -delta)
 
 
 def _intermediates(ext, kind: str):

@@ -131,6 +131,7 @@ class DesignProblem(eqx.Module):
     slots: Int[Array, "stages k"]  # pair index of each stage's k-th critical rate (-1: none)
     cascades: Cascades
     reach: Float[Array, " n"]  # where the bistability check of phase 1 ends (mm)
+    rest_margin: Float[Array, ""]  # delta of the rest-state constraint (N)
     spec: DesignSpec = eqx.field(static=True)
     solver: Solver
     scene_solver: Solver
@@ -191,6 +192,7 @@ class DesignProblem(eqx.Module):
         directions = np.concatenate([np.asarray(self.samples.direction), np.asarray(self.pairs.members.direction)])
         self.contraction_rest = bool(np.any(defaults & (directions < 0)))
         self.reach = jnp.asarray(_reach(chain, spec))
+        self.rest_margin = jnp.asarray(rest_margin(chain, spec))
 
     # -- structure ----------------------------------------------------------------
 
@@ -294,6 +296,16 @@ class DesignProblem(eqx.Module):
         return tuple(self.theta0.shape)
 
 
+REST_FRACTION = 0.05  # delta of the rest-state constraint: 5 % of the starting chain's smallest f_max (by hand)
+
+
+def rest_margin(chain: Chain, spec: DesignSpec) -> float:
+    """delta (N) of the rest-state constraint (`Constraints.rest_states`):
+    `constraints.rest_margin`, or `REST_FRACTION` of the smallest f_max of `chain`."""
+    given = spec.constraints.rest_margin
+    return float(given) if given is not None else REST_FRACTION * float(np.min(np.asarray(chain.extrema().f_max)))
+
+
 def _reach(chain: Chain, spec: DesignSpec) -> np.ndarray:
     """Where the phase-1 bistability check ends, per element (mm): `constraints.reach`,
     or the length of the whole chain at the end of the default complete cycle (1.5 times
@@ -305,6 +317,6 @@ def _reach(chain: Chain, spec: DesignSpec) -> np.ndarray:
         return np.full(chain.n, c.reach)
     rest = np.asarray(chain.rest_phase1())
     open_length = float(np.sum(np.where(np.isfinite(rest), rest, OPEN_WITHOUT_ZERO * ext.eps_min)))
-    squeeze = c.compression * ext.eps_max
+    squeeze = (2.0 if c.compression is None else c.compression) * ext.eps_max
     total = CYCLE_EXTENT * open_length + (np.sum(squeeze) - squeeze)
     return np.maximum(total, c.working_range * ext.eps_min)

@@ -50,12 +50,27 @@ class Constraints:
 
     - `bistable`: stiffness above `stiffness_floor` (N/mm) wherever a chain takes the
       element outside its spinodal branch, negative curvature at eps_max and positive
-      at eps_min. Phase 0 is checked from `compression` times eps_max below zero (a
-      snapping neighbour and a fast contraction push an element into compression) up
-      to 0.9 eps_max; phase 1 from 1.1 eps_min up to `reach` (mm), by default the
-      length of the whole chain at the end of the default complete cycle (extended
-      to 1.5 times its zero-force open length, plus every other element's
-      compression margin): no element of such a cycle is longer than that.
+      at eps_min. Phase 0 is checked in compression down to where the chain's cycles
+      take it (`_loss.checked_range`): by default where the element, at `STIFFENING`
+      of its stiffness at zero, carries `COMPRESSION_MARGIN` times the most negative
+      force a cycle needs (the smallest f_min of the chain: the last element to snap
+      back needs it, and every closed element carries it then), and at least 2
+      eps_max; or `compression` times eps_max below zero where given. Up to 0.9
+      eps_max; phase 1 from 1.1 eps_min up to `reach` (mm), by default the length of
+      the whole chain at 1.5 times its zero-force open length plus every other
+      element's compression margin: no element of a cycle is longer than that. The
+      designed laws are trusted on that range (`Polynomial.trusted`): a solve that
+      takes an element outside it stops and names the element and its elongation.
+    - `stiffening`: in compression (phase 0 below zero) the stiffness stays at least
+      `STIFFENING` of its value at zero: the element does not soften when pushed back,
+      as the paper's arches stiffen, so that the range above covers every state at
+      rest the cycles reach.
+    - `rest_states`: every designed element keeps a rest state in both phases at zero
+      force, f_max >= delta and f_min <= -delta, with delta = `rest_margin` (N), by
+      default `REST_FRACTION` of the smallest f_max of the starting chain: what the
+      default contraction start and its check need. A goal the loop meets (a start
+      without it is moved there); False opts out, and the verification then skips the
+      contraction from rest that cannot exist.
     - `ordered`: f_max,i < f_max,i+1 and f_min,i > f_min,i+1 (paper Eq. 1; docs/model.md, "Force laws").
     - `intermediates`: "stable" or "unstable" (K_eq criterion, see `_loss`), or None.
     - `extrema_tolerance`: relative drift allowed for eps_max, f_max, eps_min, f_min
@@ -66,8 +81,11 @@ class Constraints:
     """
 
     bistable: bool = True
-    compression: float = 2.0
+    compression: float | None = None
     reach: float | None = None
+    stiffening: bool = True
+    rest_states: bool = True
+    rest_margin: float | None = None
     ordered: bool = True
     intermediates: str | None = None
     extrema_tolerance: float | None = None
@@ -153,7 +171,7 @@ _DESIGN_KEYS = {
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
     "bistable", "ordered", "intermediates", "extrema_tolerance", "bounds", "regularization", "working_range",
-    "compression", "reach",
+    "compression", "reach", "stiffening", "rest_states", "rest_margin",
 }  # fmt: skip
 _ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
 _HANDOFF_KEYS = {"rounds", "stages", "steps"}
@@ -266,7 +284,7 @@ def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
     c = {} if value is None else mapping(value, "design.constraints")
     keys(c, "design.constraints", required=set(), allowed=_CONSTRAINT_KEYS)
     kw = {}
-    for name in ("bistable", "ordered"):
+    for name in ("bistable", "ordered", "stiffening", "rest_states"):
         if name in c:
             if not isinstance(c[name], bool):
                 raise SceneError(f"design.constraints.{name}", "must be true or false")
@@ -281,6 +299,11 @@ def _constraints(value, intermediates, number, keys, mapping) -> Constraints:
             raise SceneError("design.constraints.extrema_tolerance", "must be positive")
         kw["extrema_tolerance"] = x
     kw.update(_non_negative(c, "design.constraints", ("regularization", "working_range", "compression"), number))
+    if "rest_margin" in c:
+        x = number(c["rest_margin"], "design.constraints.rest_margin")
+        if not x > 0:
+            raise SceneError("design.constraints.rest_margin", "must be a positive force (N)")
+        kw["rest_margin"] = x
     if "reach" in c:
         x = number(c["reach"], "design.constraints.reach")
         if not x > 0:

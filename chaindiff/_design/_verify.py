@@ -102,7 +102,7 @@ def evaluate(
     out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
     if safety:
         log("checking that the chain is safe to use: complete cycles over the motor range, critical rates ...")
-        out["safety"] = safe_to_use(chain, spec.motor, solver, rates)
+        out["safety"] = safe_to_use(chain, spec.motor, solver, rates, spec.constraints.rest_states)
     out["met"] = (
         all(t["met"] for t in out["targets"])
         and out.get("atlas", {}).get("met", True)
@@ -139,14 +139,28 @@ def prepare(chain: Chain, motor: tuple[float, float], solver: Solver = Solver())
         pass
 
 
-def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=CRITICAL_RATES) -> dict:
-    """Complete cycles at `CYCLE_RATES` log-spaced rates of `motor` and `NEAR` below and
-    above every critical rate of the default stages inside it, and the critical rates
-    of both default stages over `rates` (|v|, mm/s). Says which failed and why, and the
-    range of elongations (mm) the cycles took the elements through."""
+def safe_to_use(
+    chain: Chain, motor: tuple[float, float], solver: Solver, rates=CRITICAL_RATES, rest_states: bool = True
+) -> dict:
+    """Complete cycles (`_drive.cycle`: out to 1...1 and back to 0...0, however far the
+    motor must travel, within the chain's stroke where it has one) at `CYCLE_RATES`
+    log-spaced rates of `motor` and `NEAR` below and above every critical rate of the
+    default stages inside it, and the critical rates of both default stages over
+    `rates` (|v|, mm/s). Says which failed and why, the motor travel the cycles
+    needed (`stroke`, mm) and the elongations (mm) they took each element through
+    (`elongations`, per element [lo, hi]; `elongation_range` over all). Where
+    `rest_states` is off and some element has no rest state in phase 1 at zero force,
+    the contraction from rest, which cannot exist, is skipped and says so."""
     out = {"critical": {}, "cycles": []}
     critical = []
+    no_rest = not np.all(np.isfinite(np.asarray(chain.rest_phase1())))
     for direction in ("extend", "contract"):
+        if direction == "contract" and no_rest and not rest_states:
+            out["critical"][direction] = {
+                "ok": True,
+                "skipped": "no rest state in phase 1 at zero force (constraints.rest_states is off)",
+            }
+            continue
         try:
             cr = critical_rates(chain, direction, rates=rates, solver=solver)
         except ChainDiffError as err:
@@ -156,21 +170,27 @@ def safe_to_use(chain: Chain, motor: tuple[float, float], solver: Solver, rates=
             critical += [abs(v) for v in cr.critical_rates if motor[0] <= abs(v) <= motor[1]]
     speeds = list(np.geomspace(motor[0], motor[1], CYCLE_RATES))
     speeds += [v * (1 + s * NEAR) for v in critical for s in (-1, 1)]
-    low, high = np.inf, -np.inf
+    n = chain.n
+    low, high = np.full(n, np.inf), np.full(n, -np.inf)
+    travel = [np.inf, -np.inf]
     for v in sorted(speeds):
-        n = chain.n
         try:
             sim = cycle(chain, float(v), solver, samples=CYCLE_SAMPLES)
         except ChainDiffError as err:
             out["cycles"].append({"rate": float(v), "complete": False, "reason": str(err)})
             continue
         states = sim.binary_states
-        complete = states[0] == "0" * n and "1" * n in states and states[-1] == "0" * n
-        entry = {"rate": float(v), "complete": bool(complete), "states": states}
+        complete = states[0] == "0" * n and "1" * n in states and states[-1] == "0" * n and not sim.note
+        entry = {"rate": float(v), "complete": bool(complete), "states": states, "stroke": list(sim.stroke)}
         if not complete:
-            entry["reason"] = f"visits {' -> '.join(states)}, not 0...0 -> 1...1 -> 0...0"
+            entry["reason"] = sim.note or f"visits {' -> '.join(states)}, not 0...0 -> 1...1 -> 0...0"
         out["cycles"].append(entry)
-        low, high = min(low, float(sim.phase_coordinates.min())), max(high, float(sim.phase_coordinates.max()))
-    out["elongation_range"] = [low, high] if np.isfinite(low) else None
+        low = np.minimum(low, sim.phase_coordinates.min(axis=0))
+        high = np.maximum(high, sim.phase_coordinates.max(axis=0))
+        travel = [min(travel[0], sim.stroke[0]), max(travel[1], sim.stroke[1])]
+    seen = np.isfinite(low)
+    out["elongations"] = [[float(a), float(b)] for a, b in zip(low, high)] if seen.all() else None
+    out["elongation_range"] = [float(low.min()), float(high.max())] if seen.all() else None
+    out["stroke"] = travel if np.isfinite(travel[0]) else None
     out["met"] = all(c["complete"] for c in out["cycles"]) and all(c["ok"] for c in out["critical"].values())
     return out
