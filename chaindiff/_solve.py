@@ -65,7 +65,8 @@ def solve_until(
         reverse = adjoint is None
         t, y, result, _ = tsit5_until(term.vf, t0, t1, y0, args, stop, dt0, control, budget, root_finder, reverse)
         return t, y, result, None
-    adjoint = dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    # every step a checkpoint, as the lean loop's (`tsit5_until`): nothing integrated again on the way back
+    adjoint = dfx.RecursiveCheckpointAdjoint(checkpoints=solver.max_steps) if adjoint is None else adjoint
     saveat = dfx.SaveAt(t1=True) if ts is None else dfx.SaveAt(subs=[dfx.SubSaveAt(ts=ts), dfx.SubSaveAt(t1=True)])
 
     def cond_fn(t, y, args, **kwargs):

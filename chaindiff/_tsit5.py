@@ -118,10 +118,18 @@ def tsit5_until(
     find's failure; `steps` the steps taken, accepted and rejected.
 
     `reverse`: the loop is equinox's checkpointed while loop, which reverse mode can
-    differentiate (as diffrax's `RecursiveCheckpointAdjoint`: recomputed from
-    checkpoints on the way back) but forward mode cannot; else `lax.while_loop`, which
-    forward mode can (as diffrax's `ForwardMode`). Undifferentiated, both run the same
-    loop."""
+    differentiate (as diffrax's `RecursiveCheckpointAdjoint`) but forward mode cannot;
+    else `lax.while_loop`, which forward mode can (as diffrax's `ForwardMode`).
+    Undifferentiated, both run the same loop. In reverse mode every step is a
+    checkpoint (`checkpoints=max_steps`: max_steps carries, two states and six scalars,
+    a member), so the way back never integrates a run of steps again. The backward
+    program is compiled apart and need not repeat the forward pass's last bits; the
+    step control amplifies them (the error estimate is a difference of nearly equal
+    stage sums, so an ulp in a stage is ~1e-8 of the next step), and a recomputed run
+    took steps the forward pass never took (times off by up to 2.5e-6 s): the
+    backward pass joined cotangents of one trajectory to steps of another, and
+    gradients were 1e-6 to 1e-4 relative off where forward mode was right (the
+    cascade margins' 8e-5, docs/development.md)."""
     rtol, atol = controller.rtol, controller.atol
     coeff1 = (controller.icoeff + controller.pcoeff) / ERROR_ORDER
     coeff2 = -controller.pcoeff / ERROR_ORDER
@@ -172,7 +180,10 @@ def tsit5_until(
         )
 
     kind = "checkpointed" if reverse else "lax"
-    t, t_next, y, f, _, _, fired, steps = eqxi.while_loop(running, step, init, max_steps=max_steps, kind=kind)
+    checkpoints = max_steps if reverse else None  # every step: nothing recomputed on the way back
+    t, t_next, y, f, _, _, fired, steps = eqxi.while_loop(
+        running, step, init, max_steps=max_steps, kind=kind, checkpoints=checkpoints
+    )
     # The event: the step that crossed, again (it is the same arithmetic), and the
     # crossing on its dense output.
     h = t_next - t

@@ -317,7 +317,8 @@ def test_cascade_margins_gradient_matches_finite_differences(cycle_problem):
     their truncation error was 1e-4 relative on the second direction: -1.265464 at
     h = 1e-5, -1.2654268 at 1e-6, forward mode -1.2654282). Forward mode, which the
     step uses (`margins_and_tangents`), to 1e-5 relative. (Reverse mode, which no step
-    uses, was 8e-5 off: docs/development.md.)"""
+    uses, was 8e-5 off until every step was a checkpoint: docs/development.md, "Reverse
+    mode took other steps".)"""
     import diffrax as dfx
 
     from chaindiff._design._loss import cascade_speeds

@@ -4,11 +4,14 @@ forward-mode derivative, to rounding. And Kvaerno5's stage iteration
 (`_solver.StageNewton`) on a stage whose predictor is right to rounding."""
 
 import diffrax as dfx
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import chaindiff as cd
+from chaindiff._solve import solve_until
 from chaindiff._tsit5 import Tsit5Unrolled
 
 
@@ -178,3 +181,48 @@ def test_the_lean_loop_takes_diffraxs_steps(quintic_pair):
     ]
     np.testing.assert_allclose(grads[0], grads[1], rtol=1e-9)
     np.testing.assert_allclose(grads[0], tangents[0], rtol=1e-9)
+
+
+def test_reverse_mode_differentiates_the_forward_passs_steps():
+    """Reverse mode through a stage solve differentiates the steps its forward pass took,
+    even where the backward program's arithmetic differs in the last bits (another XLA
+    fusion): with every vector-field evaluation perturbed by 1e-15 relative, its
+    gradient equals forward mode's. (With a run of steps integrated again on the way
+    back, the step control amplified the last bits into other steps, and the gradient
+    of the cascade margins was 8e-5 off: docs/development.md.)"""
+    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
+    chain = cd.Chain(laws, 0.015)
+    solver = cd.Solver(rtol=1e-11, atol=1e-13)
+    rng = np.random.default_rng(0)
+
+    def jitter(t):
+        return rng.uniform(-1.0, 1.0, np.shape(t))
+
+    def field(t, y, args):
+        ch, rate = args
+        shape = jax.ShapeDtypeStruct((), y.dtype)
+        e = jax.pure_callback(jitter, shape, jax.lax.stop_gradient(t), vmap_method="expand_dims")
+        return ch.vector_field(t, y, rate) * (1 + 1e-15 * jax.lax.stop_gradient(e))
+
+    def entered(coeffs, speeds, adjoint):
+        """Where the first element has entered its new phase, at each of `speeds`."""
+        ch = eqx.tree_at(lambda c: c.laws[0].coeffs, chain, coeffs)
+        ext = ch.extrema()
+
+        def one(speed):
+            def stop(y):
+                return jnp.min((ext.eps_min - ch.phase_coordinates(y)) / (ext.eps_min - ext.eps_max)) + 1e-3
+
+            term, y0 = dfx.ODETerm(field), ch.rest_state()
+            _, y, _, _ = solve_until(term, solver, 0.0, 10.0, y0, (ch, speed), stop, adjoint=adjoint)
+            return jnp.sum(ch.phase_coordinates(y))
+
+        return jax.vmap(one)(speeds)
+
+    coeffs, speeds = chain.laws[0].coeffs, jnp.array([24.38668916572225, 32.134602943799194])
+    d = jnp.asarray(np.random.default_rng(1).normal(size=coeffs.shape)) * jnp.abs(coeffs)
+    fwd = jax.jit(lambda c, d: jax.jvp(lambda c: entered(c, speeds, dfx.ForwardMode()), (c,), (d,))[1])(coeffs, d)
+    jac = jax.jit(jax.jacrev(lambda c: entered(c, speeds, None)))(coeffs)
+    rev = jnp.tensordot(jac, d, axes=2)
+    # measured 4e-10 (the two runs' jitter differs); 1e-6 off where runs were recomputed
+    np.testing.assert_allclose(rev, fwd, rtol=1e-8)
