@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import chaindiff
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,3 +66,32 @@ def test_every_relative_link_in_the_readme_exists():
     anchored = [t.split("#") for t in links if "#" in t and t.split("#")[0].endswith(".md")]
     broken = [f"{page}#{anchor}" for page, anchor in anchored if anchor not in _anchors(ROOT / page)]
     assert not broken, f"README.md links to headings that do not exist: {broken}"
+
+
+def _python_block(markdown: str, heading: str) -> str:
+    """The first ```python block after `heading` in `markdown`."""
+    after = markdown[markdown.index(heading) :]
+    return re.search(r"```python\n(.*?)```", after, flags=re.S).group(1)
+
+
+def test_the_readme_python_snippet_runs_and_prints_what_it_computes(monkeypatch, capsys):
+    """The README's Python snippet as a newcomer runs it, from the repository's root:
+    a bracket from 0, elements by number, directions by name; it prints the critical
+    rate (the paper's 26.44 mm/s, Table 1 row 2), its gradient and a cycle."""
+    monkeypatch.chdir(ROOT)
+    exec(_python_block((ROOT / "README.md").read_text(), "## The Python API in ten lines"), {})
+    out = capsys.readouterr().out
+    assert "critical rates (mm/s): [26.44" in out
+    assert "v_c = 26.44" in out and "d v_c / d f_max =" in out
+    assert "states: 00 -> 10 -> 11 -> 01 -> 00" in out
+
+
+@pytest.mark.slow  # 2.5 min on 2 cores: every main entry point compiles its programs
+def test_the_api_pages_examples_run_as_shown(monkeypatch):
+    """docs/api.md's examples, in order, as doctests: what they print is what the page shows."""
+    import doctest
+
+    monkeypatch.chdir(ROOT)
+    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+    result = doctest.testfile(str(ROOT / "docs" / "api.md"), module_relative=False, optionflags=flags)
+    assert result.attempted > 30 and result.failed == 0
