@@ -35,6 +35,7 @@ from ._errors import ChainDiffError, InputError
 from ._schedule import Schedule
 from ._simulate import END, SAMPLES, STROKE, UNTIL, Pieces, Simulation, short_of, simulate, start_of
 from ._solver import Solver
+from ._start import state_string
 
 NEXT = None  # `Leg.until`: the first binary state other than the one the leg starts in
 
@@ -116,13 +117,13 @@ def _switches(chain: Chain, legs, y, solver: Solver, samples: int, hold: bool, r
     segments, v, note = [], 0.0, ""
     for leg in legs:
         t0, start = run.t, run.states[-1]
+        if leg.until == start:
+            continue  # there already: the motor does not move
         if leg.until is NEXT:
-            wanted = f"a state other than {start}"
 
             def arrived(s, start=start):
                 return "s" not in s and s != start
         else:
-            wanted = leg.until
 
             def arrived(s, want=leg.until):
                 return s == want
@@ -135,7 +136,11 @@ def _switches(chain: Chain, legs, y, solver: Solver, samples: int, hold: bool, r
         segments.append((t0, run.t, leg.rate))
         v = leg.rate
         if how != UNTIL:
-            note = short_of(chain, run.y, run.phase, wanted, f"the run at {leg.rate:g} mm/s did not reach")
+            why = f"the run at {leg.rate:g} mm/s did not reach"
+            if leg.until is NEXT:
+                note = f"{why} another binary state than {start}: it ended in {state_string(run.phase)}"
+            else:
+                note = short_of(chain, run.y, run.phase, leg.until, why)
             note += f" ({run.stopped})" if how == STROKE else f" (after {run.t - t0:.4g} s)"
             break
         if hold:
