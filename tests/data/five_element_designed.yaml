@@ -1,4 +1,4 @@
-# Demo 4's output (docs/design.md), shipped for the plan tests: its atlas counts 14 400 of 14 400 cycles at 5-120 mm/s.
+# Demo 4's output of 2026-12-18 (docs/design.md), shipped for the plan and stroke tests: its atlas counts 14 400 of 14 400 cycles at 5-120 mm/s; its complete cycles take the motor down to L = -9.69 mm.
 # five_element_design, designed by chaindiff (step limit (300) reached)
 # chaindiff 0.1.0, from configs/five_element_design.yaml (sha256 f156d40ec99f405a2f915be15877beb463e522fdefdd9562e3807704cf6645ec)
 name: five_element_design
