@@ -93,7 +93,7 @@ def test_a_stage_that_reaches_its_horizon_is_a_failure_that_says_so(trilinear_pa
     assert not bool(crossing.ok) and int(crossing.winner) == -1
     assert bool(crossing.result == cd.RESULTS.no_crossing)
     assert _results.name(crossing.result) == "no_crossing"
-    reason = failure_reason(trilinear_pair, int(_results.codes(crossing.result)), np.zeros(2), 20.0, 1.0)
+    reason = failure_reason(trilinear_pair, int(_results.codes(crossing.result)), np.zeros(2), 20.0, 1.0, 20.0)
     assert "the chain never snaps" in reason and "20 mm/s" in reason
 
 
@@ -108,7 +108,7 @@ def test_every_result_code_has_its_name_and_message():
         if hasattr(dfx.RESULTS, n):  # diffrax's results keep diffrax's codes
             assert bool(item == cd.RESULTS.promote(getattr(dfx.RESULTS, n)))
         else:
-            assert n in ("law_range_left", "no_crossing")  # chaindiff's own
+            assert n in ("law_range_left", "no_crossing", "stroke_ended")  # chaindiff's own
     # messages: diffrax's own where chaindiff gives no advice, chaindiff's for its own results
     assert _results.message(cd.RESULTS.event_occurred) == dfx.RESULTS[dfx.RESULTS.event_occurred]
     assert _results.message(cd.RESULTS.law_range_left) == cd.RESULTS[cd.RESULTS.law_range_left]
