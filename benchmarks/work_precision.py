@@ -75,7 +75,7 @@ def main(quick: bool):
     poly = cd.load_scene(ROOT / "configs/paper_two_element_poly.yaml").chain
     v_poly = cd.critical_rates(poly).critical_rates[0]
     cases.append(
-        ("quintic", poly, float(cd.critical_rate(poly, (0.97 * v_poly, 1.03 * v_poly), 0, 1, +1, solver=tight)))
+        ("quintic", poly, float(cd.critical_rate(poly, (0.97 * v_poly, 1.03 * v_poly), 1, 2, "extend", solver=tight)))
     )
     rows = []
     for name, chain, v_ref in cases:
@@ -88,7 +88,7 @@ def main(quick: bool):
             for rtol in rtols:
                 solver = cd.Solver(name=solver_name, rtol=rtol, atol=rtol * 1e-2, max_steps=100_000)
                 v, t_one, c_one = best_of(
-                    lambda s=solver, c=chain, b=bracket: cd.critical_rate(c, b, 0, 1, +1, solver=s)
+                    lambda s=solver, c=chain, b=bracket: cd.critical_rate(c, b, 1, 2, "extend", solver=s)
                 )
                 res, t_sweep, c_sweep = best_of(
                     lambda s=solver, c=chain, r=rates: cd.sweep(c, r, solver=s, progress=False).time, repeats=2

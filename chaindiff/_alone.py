@@ -8,23 +8,44 @@ snaps too before the winner has entered its new phase (a cascade). A plan only u
 rates at which the winner snaps alone (`_complete.RATE_POINTS`); `snaps_alone` says
 where those rates are within each winning interval of a `CriticalRates` result.
 
-The test is the plan's own: run the stage at the rate until its winner has entered its
+The test is the plan's: run the stage at the rate until its winner has entered its
 new phase (`complete_stage`); the winner snapped alone where every other element is
 still in the phase it started in. `alone_margin` is that test as a number, the
 smallest normalised distance of any other element to the edge of its phase region
 then (positive: alone), which the design loss also follows (`cycle_cascades`).
+`snaps_alone` runs each stage until the first candidate has entered its new phase
+(`entry_margin`): where that is the winner, the same test at the same instant; where
+it is another element, that one snapped instead (`_Stages.alone` says why that is no
+loss).
+
+What it costs (benchmarks/alone_cost.py). The stages of a call are members of a few
+vmapped programs, sorted by speed into batches that run side by side on every core
+(`_batch.in_batches`): every interval's rates in one go, every change narrowed
+together (`_narrow`), every note in one batch. Each stage is solved in two parts that
+meet at its first crossing (`_Stages`): the approach is the critical-rate search's
+own stage program, which the search compiled, and the snap after it the one program
+this module compiles (`_margins_batch`). A slow stage's approach is stiff
+(`_stiffness`): it goes on with Kvaerno5 from where the explicit method stopped, in
+the shapes the search compiled for its own slow rates, on a thread of its own while
+the other changes are narrowed. So the check costs one compilation and about what
+the search's own slow rates cost it (on the 32-element chain one Kvaerno5 batch).
 """
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import NamedTuple
 
+import diffrax as dfx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._batch import Members, bucket, in_batches
 from ._chain import Chain
-from ._complete import complete_stage
+from ._complete import ENTERED, complete_stage
 from ._critical import CriticalRates, sweep_speeds
 from ._direction import Direction
 from ._errors import ChainDiffError
@@ -32,19 +53,23 @@ from ._laws import PHASE_LABELS, Extrema
 from ._programs import program
 from ._results import code as result_code
 from ._results import codes, message
+from ._sharding import padded_size
 from ._simulate import region_distances
+from ._solve import solve_until
 from ._solver import Solver
-from ._start import Handoff, stage_candidates, start_phases, start_state, state_string
+from ._stage import guarded, horizon, outcome, range_guard, stage_result
+from ._start import Handoff, start_phases, start_state, state_string
 from ._stiffness import failed_as_stiff, fallback, first_choice
+from ._workers import in_process_threads
 
 FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new phase
 
-# Rates tried in each winning interval, log-spaced strictly inside it. Each change
-# between a rate where the winner snaps alone and one where it does not is then
-# narrowed ROUNDS times to one of SECTIONS equal parts (in log |v|): to 8^-8 = 2^-24
-# of the spacing, about 1e-8 of |v|. Stages are solved BATCH at a time, and the few
-# slow ones solved again implicitly IMPLICIT_BATCH at a time (each batch runs as long
-# as its slowest member: 1.8 s for 64 members of which 2 were slow, 0.3 s for 8).
+# Rates tried in each winning interval, log-spaced strictly inside it (and its ends
+# that are not critical rates). Each change between a rate where the winner snaps
+# alone and one where it does not is then narrowed ROUNDS times to one of SECTIONS
+# equal parts (in log |v|): to 8^-8 = 2^-24 of the spacing, about 1e-8 of |v|. Stages
+# are solved BATCH at a time (the critical-rate search's sweeps' shape); a snap that
+# fails as a stiff stage does with the explicit method, IMPLICIT_BATCH at a time.
 SAMPLES = 17
 SIDE = 8  # rates tried between a plan stage's rate and each end of its interval (`alone_around`)
 SECTIONS, ROUNDS = 8, 8
@@ -58,52 +83,304 @@ def alone_margin(chain: Chain, y0, phases, speed, element, direction, solver: So
     distance of any other element to the edge of its phase region then (positive where
     `element` snapped alone; `FAILED_MARGIN` where it never entered its new phase),
     `result` the stage's result code, `phases_end` `(n,)` the phases at the end and
-    `time` (s) when it ended."""
+    `time` (s) when it ended. (The design loss's form; `entry_margin` is the same test
+    for a mask of elements, which `snaps_alone` batches.)"""
     t, y_end, ok, result = complete_stage(chain, y0, direction * speed, element, direction, solver, None, adjoint)
     d = region_distances(chain.phase_coordinates(y_end), phases, extrema)
     margin = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
     return jnp.where(ok, margin, FAILED_MARGIN), result, chain.phases(y_end), t
 
 
+class Entry(NamedTuple):
+    """How stages ended (`entry_margin`; numpy with a leading member axis in `_Stages.entries`):
+    the `margin`, the result `code`, the `phases` `(n,)` and state `y` at the end, the
+    `time` (s) it ended and the `element` (0-based) that entered its new phase."""
+
+    margin: np.ndarray
+    code: np.ndarray
+    phases: np.ndarray
+    y: np.ndarray
+    time: np.ndarray
+    element: np.ndarray
+
+
+def entry_margin(chain: Chain, y0, phases, speed, mask, direction, solver: Solver, extrema: Extrema) -> Entry:
+    """`alone_margin` of the stage from `y0` (start phases `phases` `(n,)`) at |v| =
+    `speed` (mm/s) in `direction`, run until the first element of `mask` `(n,)` has
+    entered its new phase: that element, and the margin of every other element then.
+    With `mask` one element, the same solve and event as `complete_stage`'s for it
+    (tests/test_alone.py checks they agree); with every candidate, which of them gets
+    there first (a note)."""
+    width = extrema.eps_min - extrema.eps_max
+    guard = range_guard(chain, y0, extrema)
+
+    def to_enter(y):  # (n,): each masked element's distance to entering its new phase
+        p = chain.phase_coordinates(y)
+        up = (extrema.eps_min - p) / width + ENTERED
+        down = (p - extrema.eps_max) / width + ENTERED
+        return jnp.where(mask, jnp.where(direction > 0, up, down), jnp.inf)
+
+    def own(y):
+        return jnp.min(to_enter(y))
+
+    rate = direction * speed
+    t1 = horizon(chain, y0, speed, extrema)
+    t, y, solved, _ = solve_until(dfx.ODETerm(chain.vector_field), solver, 0.0, t1, y0, rate, guarded(guard, own))
+    event, result = outcome(solved, y, t, guard, own(y))
+    element = jnp.argmin(to_enter(y))
+    d = region_distances(chain.phase_coordinates(y), phases, extrema)
+    margin = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
+    return Entry(jnp.where(event, margin, FAILED_MARGIN), stage_result(event, result), chain.phases(y), y, t, element)
+
+
 @program
-def _margins_batch(chain: Chain, y0, phases, speeds, element, direction, solver: Solver):
+def _margins_batch(chain: Chain, y0, phases, speeds, mask, direction, solver: Solver) -> Entry:
+    """`entry_margin` of every member (a leading axis on every argument but `chain` and
+    `solver`; `direction` traced): the one program of the alone checks, their snaps
+    from a first crossing and their notes, in both directions."""
     extrema = chain.extrema()
 
-    def one(y0, phases, speed, element, direction):
-        return alone_margin(chain, y0, phases, speed, element, direction, solver, extrema)
+    def one(y0, phases, speed, mask, direction):
+        return entry_margin(chain, y0, phases, speed, mask, direction, solver, extrema)
 
-    return jax.vmap(one)(y0, phases, speeds, element, direction)
+    return jax.vmap(one)(y0, phases, speeds, mask, direction)
 
 
-def _margins(chain, y0, phases, speeds, element, direction, solver):
-    """`alone_margin` of the stages from `y0` (`(state,)`, or `(m, state)` one a
-    member) in phases `phases` (`(n,)` or `(m, n)`) in `direction` (one, or `(m,)`) at
-    `speeds` (numpy `(m,)`) of `element` `(m,)` (numpy): margins, result codes, end
-    phases and times, in batches of `BATCH` (one compiled shape for every call, both
-    directions); members that failed as stiff stages do with "auto"'s explicit method
-    are solved again implicitly (`_stiffness`)."""
-    m = len(speeds)
-    if m == 0:
-        return np.zeros(0), np.zeros(0, int), np.zeros((0, chain.n), int), np.zeros(0)
-    y0 = np.broadcast_to(np.asarray(y0, float), (m, np.shape(y0)[-1]))
-    phases = np.broadcast_to(np.asarray(phases, int), (m, chain.n))
-    direction = np.broadcast_to(np.asarray(direction, int), (m,))
-    rows = (y0, phases, np.asarray(speeds, float), np.asarray(element, int), direction)
+def _entries(chain: Chain, solver: Solver, part: tuple) -> Entry:
+    """`_margins_batch` of one batch of members `(y0, phases, speeds, mask, direction)`
+    (numpy in, numpy out, result codes as integers)."""
+    out = _margins_batch(chain, *(jnp.asarray(x) for x in part), solver)
+    return Entry(*(np.asarray(x) for x in out._replace(code=codes(out.code))))
 
-    def solve(chosen, which, size):
-        out = []
-        for k in range(0, which.size, size):
-            idx = np.resize(which[k : k + size], size)  # the last batch padded with its own members
-            res = _margins_batch(chain, *(jnp.asarray(x[idx]) for x in rows), chosen)
-            out.append([np.array(x)[: len(which[k : k + size])] for x in (res[0], codes(res[1]), res[2], res[3])])
-        return [np.concatenate(x) for x in zip(*out)]
 
-    out = solve(first_choice(solver), np.arange(m), BATCH)
-    again = failed_as_stiff(out[1]) & (fallback(solver) is not None)
-    if again.any():
-        for whole, part in zip(out, solve(fallback(solver), np.flatnonzero(again), IMPLICIT_BATCH)):
-            whole[again] = part
-    return tuple(out)
+class _Near(NamedTuple):
+    """The first crossings of a batch of stages (numpy, a leading member axis): whether
+    one was found, the result code, the state and the time (s) there."""
+
+    ok: np.ndarray
+    code: np.ndarray
+    y: np.ndarray
+    time: np.ndarray
+
+
+def _approach(members: Members, solver: Solver, part: tuple) -> _Near:
+    """The first crossing of one batch of stages `(y0, candidates, speeds, direction)`
+    (`Members.solve`: `_batch.stage_batch`, numpy in and out)."""
+    cross = members.solve(solver, *part)
+    return _Near(np.asarray(cross.ok), codes(cross.result), np.asarray(cross.y), np.asarray(cross.time))
+
+
+class _Stages:
+    """The stages of one call (`snaps_alone`, `alone_at`, `alone_around`) of one chain
+    and solver, solved in batches: `entries` of any number of them.
+
+    Each stage is solved in two parts that meet at its first crossing (every candidate
+    crosses its threshold before it enters its new phase). The approach is the
+    critical-rate search's own stage program (`_batch.stage_batch`, which the search
+    compiled in these shapes); the snap after it, short, is `_margins_batch`'s, the
+    one program this module compiles (the two parts together cost 0.6 s where one
+    `_margins_batch` solve of the whole stage cost 0.8 s: 42 stages of the 32-element
+    chain at 0.9-12 mm/s, warm). A slow stage is stiff (`_stiffness`): where its
+    approach fails with "auto"'s explicit method as stiff stages do, it is solved
+    again with Kvaerno5 in the shapes the search compiled for its own slow rates
+    (`_implicit_size`), on a thread of its own, while the caller goes on (`begin`);
+    its snap, short, with the explicit method again. The stiff approaches of a call's
+    first batch (every interval's rates) so run while `_margins_batch` compiles."""
+
+    def __init__(self, chain: Chain, solver: Solver, swept: np.ndarray | None = None):
+        """`swept`: the speeds (|v|, mm/s) of the critical-rate search's first sweep of
+        these stages, where they are known (`_implicit_size`)."""
+        self.chain, self.solver, self.swept = chain, solver, swept
+        self.size = padded_size(BATCH)
+        self.members = Members(chain, self.size)  # the chain side of every approach batch, made once
+        self.implicit = fallback(solver) is not None
+
+    def entries(self, y0, phases, speeds, mask, direction) -> Entry:
+        """`entry_margin` of the stages from `y0` (`(state,)`, or `(m, state)` one a
+        member) in phases `phases` (`(n,)` or `(m, n)`) in `direction` (one, or
+        `(m,)`) at `speeds` (numpy `(m,)`, |v| in mm/s), each until the first element
+        of `mask` (`(m, n)`, candidates) has entered its new phase: numpy, in the
+        members' order (`begin`, then its result)."""
+        return self.begin(y0, phases, speeds, mask, direction).result()
+
+    def begin(self, y0, phases, speeds, mask, direction) -> _Pending:
+        """`entries` of these stages (the same arguments), returned as soon as every
+        stage but the stiff ones is done: those go on beside the caller (`_Pending`).
+
+        Sorted by speed into batches (a batch runs in lock step until its slowest
+        member is done), side by side on every core (`_batch.in_batches`)."""
+        m, n = len(speeds), self.chain.n
+        y0 = np.broadcast_to(np.asarray(y0, float), (m, np.shape(y0)[-1]))
+        phases = np.broadcast_to(np.asarray(phases, int), (m, n))
+        direction = np.broadcast_to(np.asarray(direction, int), (m,))
+        mask = np.broadcast_to(np.asarray(mask, bool), (m, n))
+        order = np.argsort(np.asarray(speeds, float), kind="stable")
+        rows = tuple(np.ascontiguousarray(x[order]) for x in (y0, phases, np.asarray(speeds, float), mask, direction))
+        # a member whose approach fails keeps its result (FAILED_MARGIN, its start phases)
+        out = Entry(np.full(m, FAILED_MARGIN), np.zeros(m, int), rows[1].copy(), rows[0], np.zeros(m), np.full(m, -1))
+        if m == 0:
+            return _Pending(self, out, rows, order, np.zeros(0, int), None)
+        near = self._approaches(rows, first_choice(self.solver), self.size)
+        stiff = failed_as_stiff(near.code) & self.implicit
+        slow = self._begin_implicit(rows, near, stiff, near.ok & ~stiff)
+        out = out._replace(code=near.code, y=near.y, time=near.time)
+        crossed = np.flatnonzero(near.ok & ~stiff)
+        out = self._snaps(out, rows, crossed, near.y[crossed], near.time[crossed])
+        return _Pending(self, out, rows, order, np.flatnonzero(stiff), slow)
+
+    def _approaches(self, rows: tuple, solver: Solver, size: int, members: Members | None = None) -> _Near:
+        """The first crossings of the sorted `rows` with `solver`, in batches of `size`."""
+        y0, phases, speeds, _, direction = rows
+        part = (y0, _candidates(phases, direction), speeds, direction)
+        return in_batches(_approach, (members or self.members, solver), part, size)
+
+    def _begin_implicit(self, rows: tuple, near: _Near, stiff: np.ndarray, explicit: np.ndarray):
+        """The implicit approaches of the `stiff` members of the sorted `rows`, started
+        on the side thread (a future of their `_Near`), or None where there are none;
+        `explicit`: the members the explicit method solved (`_implicit_size`).
+
+        A stage whose explicit approach ran out of steps goes on from where it stopped
+        (`near`: a point of the stage, to the solver's tolerance; the vector field does
+        not depend on time), not from its start: Kvaerno5 then skips the transient
+        from rest, 40 % of its cost (10 stages of the 32-element chain at 0.04-0.2
+        mm/s, warm: 13.5 s against 22.7 s from rest; crossing times within 3e-13)."""
+        if not stiff.any():
+            return None
+        speeds = rows[2]
+        size = self._implicit_size(speeds[stiff], speeds[explicit])
+        members = self.members.rows(np.zeros(size, int))
+        part = tuple(x[stiff] for x in rows)
+        went_on = (near.code[stiff] == result_code("max_steps_reached")) & np.all(np.isfinite(near.y[stiff]), axis=1)
+        start = np.where(went_on[:, None], near.y[stiff], part[0])
+        elapsed = np.where(went_on, near.time[stiff], 0.0)  # s, the time the explicit steps covered
+        return _side().submit(self._resumed, (start, *part[1:]), elapsed, size, members)
+
+    def _resumed(self, part: tuple, elapsed: np.ndarray, size: int, members: Members) -> _Near:
+        """The implicit approaches of `part` (sorted rows, starting `elapsed` (s) into
+        their stages), their times counted from the stages' start."""
+        near = self._approaches(part, fallback(self.solver), size, members)
+        return near._replace(time=near.time + elapsed)
+
+    def _implicit_size(self, stiff: np.ndarray, explicit: np.ndarray) -> int:
+        """The batch shape of the implicit approaches at the `stiff` speeds (|v|, mm/s),
+        the explicit method having solved the stages at `explicit`: the shape
+        `_batch.solve_members` gave the critical-rate search's stiff rates (`bucket(k,
+        8)` for k of them, up to a batch), which it compiled (for N = 32 a Kvaerno5
+        program compiles in 20-35 s on the 2-core CPU). The search's first sweep
+        (`swept`) solved implicitly its rates slower than the stiffness threshold,
+        which lies between the fastest `stiff` speed and the slowest `explicit` one
+        above it (a stage's explicit step count grows as its speed falls): k is the
+        number of swept rates below their geometric middle. Where `swept` is not
+        known, or none of it is below, the shape of k = the stiff speeds' own number."""
+        fastest = float(np.max(stiff))
+        slower = explicit[explicit > fastest]
+        edge = np.sqrt(fastest * float(np.min(slower))) if slower.size else fastest
+        k = len(stiff) if self.swept is None else int(np.count_nonzero(self.swept <= edge)) or len(stiff)
+        return min(padded_size(bucket(k, least=IMPLICIT_BATCH)), self.size)
+
+    def _snaps(self, out: Entry, rows: tuple, idx: np.ndarray, y: np.ndarray, time: np.ndarray) -> Entry:
+        """`out` with the members `idx` of the sorted `rows` solved on from their first
+        crossings, states `y` at times `time` (s), with `_margins_batch` (implicitly,
+        `IMPLICIT_BATCH` at a time, where a snap fails with the explicit method as
+        stiff stages do)."""
+        if len(idx) == 0:
+            return out
+        _, phases, speeds, mask, direction = rows
+        part = (y, phases[idx], speeds[idx], mask[idx], direction[idx])
+        after = in_batches(_entries, (self.chain, first_choice(self.solver)), part, self.size)
+        stuck = np.flatnonzero(failed_as_stiff(after.code) & self.implicit)
+        if len(stuck):
+            again = in_batches(
+                _entries, (self.chain, fallback(self.solver)), tuple(x[stuck] for x in part), IMPLICIT_BATCH
+            )
+            after = Entry(*(_with_rows(a, stuck, b) for a, b in zip(after, again)))
+        after = after._replace(time=after.time + time)
+        return Entry(*(_with_rows(a, idx, b) for a, b in zip(out, after)))
+
+    def alone(self, y0, phases, speeds, elements, direction) -> np.ndarray:
+        """Whether `elements` (0-based, numpy `(m,)`) snap alone in the stages from
+        `y0` (phases `phases`) at `speeds` (|v|, mm/s, `(m,)`) in `direction` (as
+        `entries` takes them): numpy bool `(m,)`.
+
+        Each stage is run until the first candidate has entered its new phase: the
+        element snapped alone where it is that candidate and every other element is
+        still in the phase it started in (`entry_margin` > 0). Where it enters first
+        this is `alone_margin`'s test at the same instant. Where another candidate
+        enters first, that one snapped instead (a note's "overtakes") and the element
+        is not alone: `alone_margin` follows the stage on until the element itself has
+        entered, after the cascade that follows (on the 32-element chain of
+        benchmarks/alone_cost.py about ten times the stage's own cost), and could only
+        call it alone if the other had snapped back across its whole spinodal region
+        meanwhile."""
+        return _alone_in(self.begin_alone(y0, phases, speeds, direction).result(), elements)
+
+    def begin_alone(self, y0, phases, speeds, direction) -> _Pending:
+        """`begin` of the stages `alone` runs (the same arguments, less `elements`):
+        each until the first candidate has entered its new phase."""
+        phases = np.broadcast_to(np.asarray(phases, int), (len(speeds), self.chain.n))
+        return self.begin(y0, phases, speeds, _candidates(phases, direction), direction)
+
+
+class _Pending:
+    """Stages of `_Stages.begin` whose stiff approaches may still run: `entry` (numpy,
+    the members' order) holds every stage's `Entry` that is final, `known` (numpy
+    bool) says which; `result()` waits for the rest and returns them all."""
+
+    def __init__(self, stages: _Stages, out: Entry, rows: tuple, order: np.ndarray, stiff: np.ndarray, slow):
+        self._stages, self._out, self._rows, self._stiff, self._slow = stages, out, rows, stiff, slow
+        self._inverse = np.empty_like(order)
+        self._inverse[order] = np.arange(order.size)
+        self.known = np.ones(order.size, bool)
+        self.known[order[stiff]] = False
+        self.entry = self._unsorted(out)
+
+    def _unsorted(self, out: Entry) -> Entry:
+        return Entry(*(x[self._inverse] for x in out))
+
+    def result(self) -> Entry:
+        if self._slow is None:
+            return self.entry
+        stiff, near = self._stiff, self._slow.result()
+        out = self._out
+        out = out._replace(
+            margin=_with_rows(out.margin, stiff, FAILED_MARGIN),
+            code=_with_rows(out.code, stiff, near.code),
+            phases=_with_rows(out.phases, stiff, self._rows[1][stiff]),
+            y=_with_rows(out.y, stiff, near.y),
+            time=_with_rows(out.time, stiff, near.time),
+            element=_with_rows(out.element, stiff, -1),
+        )
+        crossed = np.flatnonzero(near.ok)
+        out = self._stages._snaps(out, self._rows, stiff[crossed], near.y[crossed], near.time[crossed])
+        self._slow, self.entry, self.known[:] = None, self._unsorted(out), True
+        return self.entry
+
+
+@functools.cache
+def _side() -> ThreadPoolExecutor:
+    """The thread the stiff approaches run on beside the caller (one for the process:
+    it waits on the batches' own threads, `_workers.run_tasks`, and nothing waits on
+    it but the caller)."""
+    return ThreadPoolExecutor(1, thread_name_prefix="chaindiff-stiff")
+
+
+def _alone_in(entry: Entry, elements) -> np.ndarray:
+    """Whether `elements` (0-based, `(m,)`) snapped alone in the stages of `entry`
+    (`_Stages.alone`): each was the first candidate to enter its new phase, with every
+    other element still in the phase it started in."""
+    return (entry.element == np.asarray(elements, int)) & (entry.margin > 0)
+
+
+def _candidates(phases: np.ndarray, direction) -> np.ndarray:
+    """`stage_candidates` of every member: phases `(m, n)`, directions one or `(m,)`."""
+    d = np.broadcast_to(np.asarray(direction, int), (len(phases),))
+    return phases == np.where(d > 0, 0, 2)[:, None]
+
+
+def _with_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a[rows] = values
+    return a
 
 
 @dataclass(frozen=True)
@@ -125,10 +402,11 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
 
     `SAMPLES` rates strictly inside each interval are tried, and each change between a
     rate where the winner snaps alone and one where it does not is narrowed (`_narrow`,
-    to about 1e-8 of |v|). A critical
-    rate is never one (two candidates cross at once there); an end of the searched range
-    is tried as it is (below the lowest swept rate, where `critical_rates` takes the
-    winner as the one found there, the lowest swept rate stands for it)."""
+    to about 1e-8 of |v|). A critical rate is never one (two candidates cross at once
+    there); an end of the searched range is tried as it is (below the lowest swept
+    rate, where `critical_rates` takes the winner as the one found there, the lowest
+    swept rate stands for it). Each stage runs until the first candidate has entered
+    its new phase (`_Stages.alone`), all of them batched (the module docstring)."""
     d = Direction.of(result.direction)
     y0 = start_state(chain, d, initial)
     phases = start_phases(chain, d, initial, y0)
@@ -142,24 +420,13 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         inside = np.exp(np.log(a) + (np.arange(SAMPLES) + 0.5) / SAMPLES * np.log(b / a))
         grids.append(np.concatenate([[a], inside, [b]]))
         elements.append(iv.element - 1)
-    speeds = np.concatenate(grids)
-    element = np.repeat(elements, SAMPLES + 2)
-    margin, *_ = _margins(chain, y0, phases, speeds, element, d, solver)
-    ok = margin > 0
-    ok[np.isin(speeds, list(critical))] = False  # a critical rate: two candidates cross at once
-    # narrow every change along each interval's grid, all at once
-    ok, grid = ok.reshape(len(grids), -1), np.stack(grids)
-    rows, cols = np.nonzero(ok[:, 1:] != ok[:, :-1])
-    a, b = grid[rows, cols], grid[rows, cols + 1]
-    a_ok = ok[rows, cols]
-    el = np.asarray(elements)
-    a, b = _narrow(a, b, a_ok, lambda k, v: _margins(chain, y0, phases, v, el[rows][k], d, solver)[0] > 0)
-    edges = {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
+    stages = _Stages(chain, solver, sweep_speeds(chain, lo, hi, result.swept) if result.swept else None)
+    ok, edges = _tried(stages, y0, phases, d, np.stack(grids), np.asarray(elements), critical)
     ranges = [_runs(grids[k], ok[k], {j: e for (r, j), e in edges.items() if r == k}) for k in range(len(grids))]
     # what happens where a winner does not snap alone: at the middle of its widest gap
     gaps = [_widest_gap(grids[k][0], grids[k][-1], ranges[k]) for k in range(len(grids))]
     shown = [k for k, g in enumerate(gaps) if g is not None]
-    notes = _notes(chain, y0, phases, d, solver, [gaps[k] for k in shown], [elements[k] for k in shown])
+    notes = _notes(stages, y0, phases, d, [gaps[k] for k in shown], [elements[k] for k in shown])
     notes = dict(zip(shown, notes))
     out = []
     for k, iv in enumerate(result.intervals):
@@ -169,6 +436,47 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         at = None if gaps[k] is None else d * gaps[k]
         out.append(Alone(iv.element, signed, notes.get(k, ""), at))
     return out
+
+
+def _tried(stages: _Stages, y0, phases, d: int, grid: np.ndarray, elements: np.ndarray, critical: set):
+    """Whether each interval's winner `elements[k]` (0-based) snaps alone at the rates
+    `grid[k]` (|v|, mm/s, `(intervals, points)`) of the stage from `y0` (phases
+    `phases`) in direction `d`: `ok` (bool, `grid`'s shape), and the narrowed edge of
+    each change `(k, j)` between `grid[k, j]` and `grid[k, j + 1]` (a dict).
+
+    Every rate in one batched solve (a critical rate is not tried: two candidates
+    cross at once there, never alone). The changes between rates already solved are
+    narrowed while the stiff stages go on (the slowest: they neighbour each other and
+    the slow end of the lowest intervals only), then the changes next to those."""
+    speeds, element = grid.ravel(), np.repeat(elements, grid.shape[1])
+    tried = ~np.isin(speeds, list(critical))
+    pending = stages.begin_alone(y0, phases, speeds[tried], d)
+    known = np.ones(speeds.size, bool)
+    known[tried] = pending.known
+    known = known.reshape(grid.shape)
+
+    def verdicts(entry):
+        ok = np.zeros(speeds.size, bool)
+        ok[tried] = _alone_in(entry, element[tried])
+        return ok.reshape(grid.shape)
+
+    def narrowed(ok, changes):
+        rows, cols = (np.array([c[i] for c in changes], int) for i in (0, 1))
+        a, b, a_ok = grid[rows, cols], grid[rows, cols + 1], ok[rows, cols]
+        a, b = _narrow(a, b, a_ok, lambda k, v: stages.alone(y0, phases, v, elements[rows][k], d))
+        return {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
+
+    ok = verdicts(pending.entry)
+    edges = narrowed(ok, [(r, c) for r, c in _changes(ok) if known[r, c] and known[r, c + 1]])
+    ok = verdicts(pending.result())
+    edges |= narrowed(ok, [c for c in _changes(ok) if c not in edges])
+    return ok, edges
+
+
+def _changes(ok: np.ndarray) -> list[tuple[int, int]]:
+    """Where `ok` `(rows, points)` changes along a row: `(row, j)` between points j and
+    j + 1."""
+    return [(int(r), int(c)) for r, c in zip(*np.nonzero(ok[:, 1:] != ok[:, :-1]))]
 
 
 def alone_at(chain: Chain, rates, elements, initial=None, solver: Solver = Solver()) -> np.ndarray:
@@ -186,26 +494,46 @@ def alone_at(chain: Chain, rates, elements, initial=None, solver: Solver = Solve
     phases = start_phases(chain, d, initial, y0)
     out = np.zeros(rates.size, bool)
     won = elements > 0
-    margin, *_ = _margins(chain, y0, phases, np.abs(rates[won]), elements[won] - 1, d, solver)
-    out[won] = margin > 0
+    out[won] = _Stages(chain, solver).alone(y0, phases, np.abs(rates[won]), elements[won] - 1, d)
     return out
 
 
 def _narrow(a, b, a_ok, alone):
     """Brackets [`a`, `b`] (numpy `(k,)`, |v|) of a change between snapping alone and
-    not (`a_ok`: alone at `a`), each narrowed `ROUNDS` times to one of its `SECTIONS`
-    parts in log |v|. `alone(rows, speeds)`: whether the stage of bracket `rows[i]`
-    snaps alone at `speeds[i]` (numpy). The narrowed `(a, b)`."""
-    frac = np.arange(1, SECTIONS) / SECTIONS
+    not (`a_ok`: alone at `a`), each narrowed `ROUNDS` times to the first of its
+    `SECTIONS` parts in log |v| whose end differs from `a`. `alone(rows, speeds)`:
+    whether the stage of bracket `rows[i]` snaps alone at `speeds[i]` (numpy). The
+    narrowed `(a, b)`.
+
+    Where few brackets leave the batches that run side by side half empty, `_depth`
+    rounds are taken at once: every point the next rounds could try (SECTIONS^depth
+    parts) in one batch, and the rounds' choices made from them. The points and the
+    choices are the rounds' own (up to rounding), so the result is too, in fewer
+    rounds (each as long as its slowest stage, one after the other)."""
+    depth = _depth(a.size)
+    parts = SECTIONS**depth
+    frac = np.arange(1, parts) / parts
     rows = np.repeat(np.arange(a.size), frac.size)
-    for _ in range(ROUNDS if a.size else 0):
-        inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, SECTIONS - 1)
+    for _ in range(0, ROUNDS if a.size else 0, depth):
+        inner = a[:, None] * (b / a)[:, None] ** frac  # (brackets, parts - 1)
         ok = alone(rows, inner.ravel()).reshape(inner.shape)
         points = np.concatenate([a[:, None], inner, b[:, None]], axis=1)
         same = np.concatenate([np.ones((a.size, 1), bool), ok == a_ok[:, None], np.zeros((a.size, 1), bool)], axis=1)
-        first = np.argmin(same, axis=1)  # the first point whose status differs from a's
-        a, b = points[np.arange(a.size), first - 1], points[np.arange(a.size), first]
+        lo = np.zeros(a.size, int)  # each bracket's part, as indices of `points`
+        for step in (SECTIONS ** (depth - 1 - q) for q in range(depth)):  # one round each
+            ends = lo[:, None] + step * np.arange(1, SECTIONS + 1)  # the ends of its SECTIONS parts
+            first = np.argmin(same[np.arange(a.size)[:, None], ends], axis=1)  # the first end that differs from a
+            lo = lo + step * first
+        a, b = points[np.arange(a.size), lo], points[np.arange(a.size), lo + 1]
     return a, b
+
+
+def _depth(brackets: int) -> int:
+    """Rounds of `_narrow` taken at once for `brackets` brackets: 2 where their points
+    (63 a bracket) fit in the batches that run side by side (`BATCH` on each core:
+    a batch costs as much padded as full), else 1. (Rounds must divide `ROUNDS`.)"""
+    room = BATCH * in_process_threads()
+    return 2 if brackets * (SECTIONS**2 - 1) <= room else 1
 
 
 def _runs(grid, ok, edges) -> list[tuple[float, float]]:
@@ -254,9 +582,11 @@ def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solve
     at_motor = np.isclose(end, lo_m, rtol=1e-12) | np.isclose(end, hi_m, rtol=1e-12)
     grid = rate[side][:, None] * (end / rate[side])[:, None] ** (np.arange(1, SIDE + 1) / SIDE)
 
+    solves = _Stages(chain, solver)
+
     def alone(rows, speeds):
         st = side[rows]
-        return _margins(chain, y0[st], phases[st], speeds, element[st], d[st], solver)[0] > 0
+        return solves.alone(y0[st], phases[st], speeds, element[st], d[st])
 
     ok = alone(np.repeat(np.arange(side.size), SIDE), grid.ravel()).reshape(grid.shape)
     ok[:, -1] &= at_motor  # a critical rate: two candidates cross at once
@@ -270,31 +600,24 @@ def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solve
     return [tuple(sorted((st.direction * edge[j], st.direction * edge[j + k]), key=abs)) for j, st in enumerate(stages)]
 
 
-def _notes(chain, y0, phases, direction, solver, speeds, winners) -> list[str]:
+def _notes(stages: _Stages, y0, phases, direction, speeds, winners) -> list[str]:
     """What happens at each of `speeds` (|v|, mm/s) where the winner `winners[k]`
-    (0-based) of the stage from `y0` does not snap alone: every candidate's stage is
-    run until that candidate has entered its new phase, and the first to get there
-    tells overtaking (another element gets there first; the winner turns back or is
-    still snapping) from a cascade (the winner first, another element snapped too or
-    still in its spinodal region)."""
-    cands = np.flatnonzero(stage_candidates(phases, direction))
+    (0-based) of the stage from `y0` does not snap alone: the stage is run until the
+    first candidate has entered its new phase (one stage a note, all in one batch), and
+    which one it is tells overtaking (another element gets there first; the winner
+    turns back or is still snapping) from a cascade (the winner first, another element
+    snapped too or still in its spinodal region)."""
     if not speeds:
         return []
-    v = np.repeat(np.asarray(speeds, float), cands.size)
-    e = np.tile(cands, len(speeds))
-    _, code, end, t = _margins(chain, y0, phases, v, e, direction, solver)
-    done = code == result_code("event_occurred")
-    t = np.where(done, t, np.inf).reshape(len(speeds), cands.size)
-    end = end.reshape(len(speeds), cands.size, -1)
+    entry = stages.begin_alone(y0, phases, np.asarray(speeds, float), direction).result()
+    done = entry.code == result_code("event_occurred")
     out = []
     for k, (speed, w) in enumerate(zip(speeds, winners)):
         at = f"at |v| = {speed:.6g} mm/s"
-        if not np.isfinite(t[k]).any():
-            why = message(int(code.reshape(len(speeds), -1)[k, 0]))
-            out.append(f"{at} no candidate entered its new phase: {why}")
+        if not done[k]:
+            out.append(f"{at} no candidate entered its new phase: {message(int(entry.code[k]))}")
             continue
-        first = int(np.argmin(t[k]))
-        j, final = int(cands[first]), end[k, first]
+        j, final = int(entry.element[k]), entry.phases[k]
         state = state_string(final)
         if j != w:
             winner = "turns back" if final[w] == phases[w] else f"is in phase {PHASE_LABELS[int(final[w])]}"

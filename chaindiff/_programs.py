@@ -125,6 +125,12 @@ def program(fn):
     def call(*args, **kwargs):
         if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
             return nested(*args, **kwargs)
+        if not _one_at_a_time((*args, *kwargs.values())):
+            return run(*args, **kwargs)
+        with _LU_LOCK:
+            return jax.block_until_ready(run(*args, **kwargs))
+
+    def run(*args, **kwargs):
         folder = _directory()
         if folder is None or kwargs:
             return jitted(*args, **kwargs)
@@ -153,6 +159,23 @@ def program(fn):
 
     call.jitted = None
     return call
+
+
+# XLA's CPU LU kernel (LAPACK getrf over a batch, which Kvaerno5's Newton iteration
+# calls) splits its batch over the intra-op thread pool and blocks its own pool thread
+# until the parts are done. Two programs doing so at once, from batches run side by
+# side (`_workers.run_tasks`), can hold every thread of the pool waiting for parts that
+# no thread is left to run: a deadlock, seen on 2 cores (the 64-element chain's
+# Kvaerno5 batches, benchmarks/alone_cost.py, 2026-12-23: both pool threads in
+# `ParallelBatchMap`, the process idle). So on the CPU the programs of an implicit
+# solver run one at a time; explicit ones still run side by side.
+_LU_LOCK = threading.Lock()
+
+
+def _one_at_a_time(args) -> bool:
+    """Whether a program called with `args` solves with an implicit method on the CPU
+    (a `Solver` among its arguments with `implicit` set)."""
+    return any(getattr(x, "implicit", False) is True for x in args) and jax.default_backend() == "cpu"
 
 
 def _device(leaves: list):

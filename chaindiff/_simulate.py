@@ -402,9 +402,3 @@ def _assemble(chain, schedule, times, ys, transitions, states, note="") -> Simul
     thresholds = np.stack([np.asarray(x) for x in chain.elongation_thresholds()], axis=1)
     phases = np.asarray(phase_of(p, ext))
     return Simulation(times, schedule.rate_at(times), elong, forces, p, phases, transitions, states, thresholds, note)
-
-
-def default_duration(chain: Chain, rate: float, initial: ArrayLike | None = None) -> float:  # TEMPORARY shim
-    from ._drive import default_duration
-
-    return default_duration(chain, rate, initial)

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import chaindiff as cd
-from chaindiff._simulate import default_duration
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def entries(chain, rate: float):
     """The start state, and (element, state after) of every transition of the stage
     from the default start at `rate` into an element's new phase (simulate)."""
-    duration = default_duration(chain, rate)
+    duration = cd.default_duration(chain, rate)
     sim = cd.simulate(chain, cd.Schedule.constant(rate, duration), None, duration)
     target = "1" if rate > 0 else "0"
     return sim.states[0], [(tr.element, tr.state) for tr in sim.transitions if tr.after == target]
@@ -150,3 +149,118 @@ def test_a_sweep_checks_each_winner_against_simulations(capsys, tmp_path):
     assert doc["alone"] == want == [True, False, False, False, True]
     header = (tmp_path / "sweep_extend.csv").read_text().splitlines()[1]
     assert header.endswith(",alone")
+
+
+def _stage_start(chain, direction):
+    from chaindiff._start import start_phases, start_state
+
+    y0 = start_state(chain, direction, None)
+    return y0, np.asarray(start_phases(chain, direction, None, y0))
+
+
+def _alone_margins(chain, direction, speeds, elements, solver):
+    """`alone_margin` (the plans' and the design loss's test: one solve until the
+    element has entered its new phase) of the default start's stages, numpy."""
+    import jax
+    import jax.numpy as jnp
+
+    from chaindiff._alone import alone_margin
+    from chaindiff._results import codes
+
+    y0, phases = _stage_start(chain, direction)
+    ext = chain.extrema()
+
+    def one(v, e):
+        return alone_margin(chain, y0, jnp.asarray(phases), v, e, direction, solver, ext)[:2]
+
+    margin, code = jax.jit(jax.vmap(one))(jnp.asarray(speeds, float), jnp.asarray(elements))
+    return np.asarray(margin), codes(code)
+
+
+def test_a_stage_solved_in_two_parts_gives_alone_margins():
+    """`snaps_alone` solves each stage in two parts that meet at its first crossing
+    (the approach as the critical-rate search solves it, then the snap) and stops at
+    the first candidate to enter its new phase: where that is the element, its margin
+    is `alone_margin`'s (one solve until the element has entered) to solver accuracy,
+    on both sides of the three-link pair's critical rate 26.44 mm/s and in the band
+    where element 2 overtakes (below 26.9 mm/s), and the verdicts agree everywhere."""
+    from chaindiff._alone import _candidates, _Stages
+
+    chain = cd.load_scene(ROOT / "configs" / "three_link.yaml").chain
+    speeds = np.array([5.0, 20.0, 26.0, 26.3, 26.6, 27.5, 100.0])
+    y0, phases = _stage_start(chain, 1)
+    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, _candidates(np.tile(phases, (7, 1)), 1), 1)
+    assert entry.element.tolist() == [0, 0, 0, 0, 1, 1, 1]  # the first to enter its new phase (0-based)
+    margin, code = _alone_margins(chain, 1, speeds, entry.element, cd.Solver())
+    assert np.all(code == cd._results.code("event_occurred"))
+    np.testing.assert_allclose(entry.margin, margin, atol=1e-6)
+    # the winner's own test, whoever enters first: the same verdicts
+    winner = np.where(speeds < 26.44, 0, 1)
+    margin, _ = _alone_margins(chain, 1, speeds, winner, cd.Solver())
+    alone = cd.alone_at(chain, speeds, winner + 1)
+    assert alone.tolist() == (margin > 0).tolist() == [True, True, True, False, False, True, True]
+
+
+@pytest.mark.slow  # 40-70 s: Kvaerno5's compilations (the reference's and the approach's)
+def test_slow_stages_take_the_implicit_approach_of_the_search():
+    """At 0.5-2 um/s the paper's pair is stiff: Tsit5 fails as a stiff stage does
+    (its step budget), and `snaps_alone`'s stages take the approach with Kvaerno5 (as
+    the critical-rate search's sweep does) and the snap after it with Tsit5 again;
+    their margins are those of one Kvaerno5 solve until the element has entered."""
+    from chaindiff._alone import _candidates, _Stages
+    from chaindiff._stiffness import failed_as_stiff
+
+    chain = cd.load_scene(ROOT / "configs" / "paper_two_element.yaml").chain
+    speeds = np.array([0.0005, 0.002, 2.0])
+    _, code = _alone_margins(chain, 1, speeds, [0, 0, 0], cd.Solver(name="tsit5"))
+    assert failed_as_stiff(code).tolist() == [True, True, False]
+    y0, phases = _stage_start(chain, 1)
+    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, _candidates(np.tile(phases, (3, 1)), 1), 1)
+    assert entry.element.tolist() == [0, 0, 0]
+    margin, code = _alone_margins(chain, 1, speeds, [0, 0, 0], cd.Solver(name="kvaerno5"))
+    np.testing.assert_allclose(entry.margin, margin, atol=1e-6)
+    assert np.all(entry.margin > 0.7)  # alone, nearly quasi-statically
+
+
+def _long_chain(n: int):
+    """The n-element quintic chain of benchmarks/_long_chain.py (f_max growing about
+    as i^2, every element winning somewhere from rest)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("_long_chain", ROOT / "benchmarks" / "_long_chain.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.long_chain(n)
+
+
+@pytest.mark.slow  # 1-2 min: the 16-element chain's search, alone check and simulations
+def test_a_long_chain_alone_ranges_and_notes_match_simulations():
+    """The 16-element quintic chain over 0.04-400 mm/s: every element wins somewhere,
+    and the winners of the middle intervals are overtaken or joined throughout (alone
+    nowhere). Simulate agrees at the middle of every range where a winner snaps
+    alone, 0.2 % inside and outside each of its edges that is not a critical rate or
+    the range's end, and with the story of the first, a middle and the last note."""
+    chain = _long_chain(16)
+    result = cd.critical_rates(chain, "extend", rates=(0.04, 400.0))
+    assert [iv.element for iv in result.intervals] == list(range(1, 17)) and not result.unreachable
+    alone = cd.snaps_alone(chain, result)
+    assert [a.element for a in alone] == list(range(1, 17))
+    assert all(a.note and a.note_at for a in alone)
+    assert any(a.rates for a in alone) and any(not a.rates for a in alone)
+    ends = {abs(r) for r in result.critical_rates} | {float(x) for x in result.rate_range}
+    got = []
+    for a in alone:
+        for x, y in a.rates:
+            got.append((np.sqrt(x * y), a.element, True))
+            for edge, inside in ((x, 1.002), (y, 0.998)):
+                if min(abs(edge - e) for e in ends) > 1e-6 * edge:
+                    got += [(edge * inside, a.element, True), (edge / inside, a.element, False)]
+    wrong = [(v, e, want) for v, e, want in got if alone_in_simulation(chain, v, e) != want]
+    assert not wrong, f"snaps_alone disagrees with simulate at (rate, element, alone): {wrong}"
+    for a in (alone[0], alone[7], alone[-1]):
+        start, entered = entries(chain, a.note_at)
+        first, state = entered[0]
+        if "overtakes" in a.note:
+            assert f"element {first} overtakes element {a.element}" in a.note and f"-> {state})" in a.note
+        else:
+            assert first == a.element and a.note.endswith(f"({state})")

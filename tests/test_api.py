@@ -72,7 +72,12 @@ def test_a_zero_rate_is_refused_as_on_the_command_line():
 
 
 def test_scene_errors_in_the_element_list_name_the_element_number():
-    data = {"chain": {"damping": 0.015, "elements": [{"law": "trilinear", "eps_max": 2, "f_max": "x", "eps_min": 6, "f_min": -0.3}]}}
+    data = {
+        "chain": {
+            "damping": 0.015,
+            "elements": [{"law": "trilinear", "eps_max": 2, "f_max": "x", "eps_min": 6, "f_min": -0.3}],
+        }
+    }
     with pytest.raises(cd.SceneError, match=r"chain\.elements\[0\]\.f_max \(element 1\): must be a number"):
         cd.parse_scene(data)
 
