@@ -36,6 +36,9 @@ class Direction(enum.IntEnum):
     def __str__(self) -> str:
         return self.word
 
+    def __repr__(self) -> str:  # as it is written: `Direction.EXTEND` (a Target's repr evaluates)
+        return f"Direction.{self.name}"
+
     @property
     def short(self) -> str:
         """ "ext" or "con" (labels of a design's losses)."""

@@ -254,15 +254,16 @@ def test_the_fit_command_refuses_a_scene_without_a_fitted_law(tmp_path, capsys):
     assert not (tmp_path / "out").exists()  # nothing written
 
 
-@pytest.mark.slow  # 20-30 s of compilation for one rare path
-def test_critical_answers_where_its_figure_run_leaves_the_measured_range(tmp_path, capsys):
-    """Contracting the fitted pair, the figure's run 5 % above the critical rate drives
-    element 1 past the range its data cover: the rates stand, the figure is skipped
-    with the reason, and the command succeeds."""
+@pytest.mark.slow  # 20-30 s of compilation
+def test_critical_figure_runs_end_with_their_stage_inside_the_measured_range(tmp_path, capsys):
+    """Contracting the fitted pair, the figure's run 5 % below the critical rate used
+    to go on past its stage, until element 1 left the range its data cover (e = -0.16
+    mm at -14.403 mm/s, 27156fc: the figure was skipped). A stage run now stops a
+    little after its winner has entered its new phase (`stage_run`), so the runs stay
+    inside the data and the figure is drawn; the rates are the same."""
     scene = DATA / "cyclic_pair.yaml"
     assert main(["critical", str(scene), "--direction", "contract", "--json", "--out", str(tmp_path)]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
-    assert len(doc["critical_rates"]) == 1 and "files" not in doc
-    assert "no figure" in captured.err and "left the range its law is trusted on" in captured.err
-    assert not list(tmp_path.iterdir())
+    assert len(doc["critical_rates"]) == 1 and abs(doc["critical_rates"][0] + 15.1611) < 1e-4
+    assert "no figure" not in captured.err and Path(doc["files"]["figure"]).is_file()

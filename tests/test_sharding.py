@@ -26,7 +26,7 @@ import json, sys
 import jax
 jax.config.update("jax_enable_x64", True)
 import chaindiff as cd
-from chaindiff import Robust, Target
+from chaindiff import Direction, Robust, Target
 from chaindiff._design._robust import monte_carlo
 assert len(jax.devices()) == 4, jax.devices()
 chain = cd.load_scene({str(SCENE)!r}).chain
