@@ -43,9 +43,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._batch import Members, bucket, in_batches
+from ._batch import Members, _with_rows, bucket, in_batches
 from ._chain import Chain
-from ._complete import ENTERED, complete_stage
+from ._complete import complete_stage, to_enter
 from ._critical import CriticalRates, sweep_speeds
 from ._direction import Direction
 from ._errors import ChainDiffError
@@ -58,7 +58,7 @@ from ._simulate import region_distances
 from ._solve import solve_until
 from ._solver import Solver
 from ._stage import guarded, horizon, outcome, range_guard, stage_result
-from ._start import Handoff, start_phases, start_state, state_string
+from ._start import Handoff, stage_candidates, start_phases, start_state, state_string
 from ._stiffness import failed_as_stiff, fallback, first_choice
 from ._workers import in_process_threads
 
@@ -111,23 +111,19 @@ def entry_margin(chain: Chain, y0, phases, speed, mask, direction, solver: Solve
     With `mask` one element, the same solve and event as `complete_stage`'s for it
     (tests/test_alone.py checks they agree); with every candidate, which of them gets
     there first (a note)."""
-    width = extrema.eps_min - extrema.eps_max
     guard = range_guard(chain, y0, extrema)
 
-    def to_enter(y):  # (n,): each masked element's distance to entering its new phase
-        p = chain.phase_coordinates(y)
-        up = (extrema.eps_min - p) / width + ENTERED
-        down = (p - extrema.eps_max) / width + ENTERED
-        return jnp.where(mask, jnp.where(direction > 0, up, down), jnp.inf)
+    def masked(y):  # (n,): each masked element's distance to entering its new phase
+        return jnp.where(mask, to_enter(chain, y, extrema, direction), jnp.inf)
 
     def own(y):
-        return jnp.min(to_enter(y))
+        return jnp.min(masked(y))
 
     rate = direction * speed
     t1 = horizon(chain, y0, speed, extrema)
     t, y, solved, _ = solve_until(dfx.ODETerm(chain.vector_field), solver, 0.0, t1, y0, rate, guarded(guard, own))
     event, result = outcome(solved, y, t, guard, own(y))
-    element = jnp.argmin(to_enter(y))
+    element = jnp.argmin(masked(y))
     d = region_distances(chain.phase_coordinates(y), phases, extrema)
     margin = jnp.min(jnp.where(jnp.arange(chain.n) == element, jnp.inf, d))
     return Entry(jnp.where(event, margin, FAILED_MARGIN), stage_result(event, result), chain.phases(y), y, t, element)
@@ -231,7 +227,7 @@ class _Stages:
     def _approaches(self, rows: tuple, solver: Solver, size: int, members: Members | None = None) -> _Near:
         """The first crossings of the sorted `rows` with `solver`, in batches of `size`."""
         y0, phases, speeds, _, direction = rows
-        part = (y0, _candidates(phases, direction), speeds, direction)
+        part = (y0, stage_candidates(phases, direction), speeds, direction)
         return in_batches(_approach, (members or self.members, solver), part, size)
 
     def _begin_implicit(self, rows: tuple, near: _Near, stiff: np.ndarray, explicit: np.ndarray):
@@ -318,7 +314,7 @@ class _Stages:
         """`begin` of the stages `alone` runs (the same arguments, less `elements`):
         each until the first candidate has entered its new phase."""
         phases = np.broadcast_to(np.asarray(phases, int), (len(speeds), self.chain.n))
-        return self.begin(y0, phases, speeds, _candidates(phases, direction), direction)
+        return self.begin(y0, phases, speeds, stage_candidates(phases, direction), direction)
 
 
 class _Pending:
@@ -369,18 +365,6 @@ def _alone_in(entry: Entry, elements) -> np.ndarray:
     (`_Stages.alone`): each was the first candidate to enter its new phase, with every
     other element still in the phase it started in."""
     return (entry.element == np.asarray(elements, int)) & (entry.margin > 0)
-
-
-def _candidates(phases: np.ndarray, direction) -> np.ndarray:
-    """`stage_candidates` of every member: phases `(m, n)`, directions one or `(m,)`."""
-    d = np.broadcast_to(np.asarray(direction, int), (len(phases),))
-    return phases == np.where(d > 0, 0, 2)[:, None]
-
-
-def _with_rows(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
-    a = np.array(a)
-    a[rows] = values
-    return a
 
 
 @dataclass(frozen=True)

@@ -39,14 +39,10 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
     an element leaving the range where it is valid stops the solve too: the result is
     then `RESULTS.law_range_left` and the event flag False."""
     ext = chain.extrema()
-    width = ext.eps_min[element] - ext.eps_max[element]
     guard = range_guard(chain, y0, ext)
 
     def entered(y):
-        p = chain.phase_coordinates(y)[element]
-        up = (ext.eps_min[element] - p) / width + ENTERED
-        down = (p - ext.eps_max[element]) / width + ENTERED
-        return jnp.where(direction > 0, up, down)
+        return to_enter(chain, y, ext, direction)[element]
 
     stop = guarded(guard, entered)
     if ramp is None:
@@ -58,6 +54,19 @@ def complete_stage(chain: Chain, y0, rate, element, direction, solver: Solver, r
     t, y, solved, _ = solve_until(term, solver, 0.0, t1, y0, args, stop, adjoint=adjoint)
     event, result = outcome(solved, y, t, guard, entered(y))
     return t, y, event, stage_result(event, result)
+
+
+def to_enter(chain: Chain, y, ext, direction):
+    """How far each element (`(n,)`, a fraction of its spinodal width) still is from
+    having entered its new phase in `direction` (+1 / -1, may be traced) at state `y`:
+    crossed eps_min going up, or eps_max going down, by `ENTERED`; negative once it has.
+    The event of `complete_stage` (one element) and of the alone check (the first of
+    several, `_alone.entry_margin`)."""
+    p = chain.phase_coordinates(y)
+    width = ext.eps_min - ext.eps_max
+    up = (ext.eps_min - p) / width + ENTERED
+    down = (p - ext.eps_max) / width + ENTERED
+    return jnp.where(direction > 0, up, down)
 
 
 # The points of a winning interval [a, b] at which a stage is tried, as fractions of its

@@ -88,9 +88,11 @@ def start_phases(chain: Chain, direction: int, initial: ArrayLike | Handoff | No
     return np.asarray(chain.phases(start_state(chain, direction, initial) if y0 is None else y0))
 
 
-def stage_candidates(phases: np.ndarray, direction: int) -> np.ndarray:
-    """Elements that can snap: phase 0 when extending, phase 1 when contracting."""
-    return np.asarray(phases) == (0 if direction == EXTEND else 2)
+def stage_candidates(phases: np.ndarray, direction) -> np.ndarray:
+    """Elements that can snap: phase 0 when extending, phase 1 when contracting.
+    `phases` `(..., n)`, `direction` one (+1 / -1) or one a row (`phases.shape[:-1]`)."""
+    start = np.where(np.asarray(direction) == EXTEND, 0, 2)
+    return np.asarray(phases) == np.expand_dims(start, -1)
 
 
 def check_default_contraction_start(chain: Chain) -> None:

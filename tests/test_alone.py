@@ -184,12 +184,13 @@ def test_a_stage_solved_in_two_parts_gives_alone_margins():
     is `alone_margin`'s (one solve until the element has entered) to solver accuracy,
     on both sides of the three-link pair's critical rate 26.44 mm/s and in the band
     where element 2 overtakes (below 26.9 mm/s), and the verdicts agree everywhere."""
-    from chaindiff._alone import _candidates, _Stages
+    from chaindiff._alone import _Stages
+    from chaindiff._start import stage_candidates
 
     chain = cd.load_scene(ROOT / "configs" / "three_link.yaml").chain
     speeds = np.array([5.0, 20.0, 26.0, 26.3, 26.6, 27.5, 100.0])
     y0, phases = _stage_start(chain, 1)
-    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, _candidates(np.tile(phases, (7, 1)), 1), 1)
+    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, stage_candidates(np.tile(phases, (7, 1)), 1), 1)
     assert entry.element.tolist() == [0, 0, 0, 0, 1, 1, 1]  # the first to enter its new phase (0-based)
     margin, code = _alone_margins(chain, 1, speeds, entry.element, cd.Solver())
     assert np.all(code == cd._results.code("event_occurred"))
@@ -207,7 +208,8 @@ def test_slow_stages_take_the_implicit_approach_of_the_search():
     (its step budget), and `snaps_alone`'s stages take the approach with Kvaerno5 (as
     the critical-rate search's sweep does) and the snap after it with Tsit5 again;
     their margins are those of one Kvaerno5 solve until the element has entered."""
-    from chaindiff._alone import _candidates, _Stages
+    from chaindiff._alone import _Stages
+    from chaindiff._start import stage_candidates
     from chaindiff._stiffness import failed_as_stiff
 
     chain = cd.load_scene(ROOT / "configs" / "paper_two_element.yaml").chain
@@ -215,7 +217,7 @@ def test_slow_stages_take_the_implicit_approach_of_the_search():
     _, code = _alone_margins(chain, 1, speeds, [0, 0, 0], cd.Solver(name="tsit5"))
     assert failed_as_stiff(code).tolist() == [True, True, False]
     y0, phases = _stage_start(chain, 1)
-    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, _candidates(np.tile(phases, (3, 1)), 1), 1)
+    entry = _Stages(chain, cd.Solver()).entries(y0, phases, speeds, stage_candidates(np.tile(phases, (3, 1)), 1), 1)
     assert entry.element.tolist() == [0, 0, 0]
     margin, code = _alone_margins(chain, 1, speeds, [0, 0, 0], cd.Solver(name="kvaerno5"))
     np.testing.assert_allclose(entry.margin, margin, atol=1e-6)
