@@ -71,13 +71,13 @@ FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new
 
 # Rates tried in each winning interval, log-spaced strictly inside it (and its ends
 # that are not critical rates). Each change between a rate where the winner snaps
-# alone and one where it does not is then narrowed to SECTIONS^-ROUNDS = 8^-8 = 2^-24
-# of the spacing (in log |v|), about 1e-8 of |v| (`_narrow`). Stages
+# alone and one where it does not is then narrowed to RESOLUTION of |v| (`_narrow`),
+# each round in at least SECTIONS parts. Stages
 # are solved BATCH at a time (the critical-rate search's sweeps' shape); a snap that
 # fails as a stiff stage does with the explicit method, IMPLICIT_BATCH at a time.
 SAMPLES = 17
 SIDE = 8  # rates tried between a plan stage's rate and each end of its interval (`alone_around`)
-SECTIONS, ROUNDS = 8, 8
+SECTIONS, RESOLUTION = 8, 1e-7
 BATCH, IMPLICIT_BATCH = 64, 8
 
 
@@ -427,7 +427,7 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
 
     `SAMPLES` rates strictly inside each interval are tried, and each change between a
     rate where the winner snaps alone and one where it does not is narrowed (`_narrow`,
-    to about 1e-8 of |v|). A critical rate is never one (two candidates cross at once
+    to `RESOLUTION` of |v|). A critical rate is never one (two candidates cross at once
     there); an end of the searched range is tried as it is (below the lowest swept
     rate, where `critical_rates` takes the winner as the one found there, the lowest
     swept rate stands for it). Each stage runs until the first candidate has entered
@@ -521,8 +521,15 @@ def _tried(stages: _Stages, y0, phases, d: int, grid: np.ndarray, elements: np.n
         rows, cols = (np.array([c[i] for c in changes], int) for i in (0, 1))
         a, b, a_ok = grid[rows, cols], grid[rows, cols + 1], ok[rows, cols]
         stiff = a <= stages.stiff_edge  # (a part of) the bracket is solved implicitly
+        toward = np.isin(b, list(critical)).astype(int) - np.isin(a, list(critical))
         a, b = _narrow(
-            a, b, a_ok, lambda k, v: stages.alone(y0, phases, v, elements[rows][k], d), stiff, stages.implicit_size
+            a,
+            b,
+            a_ok,
+            lambda k, v: stages.alone(y0, phases, v, elements[rows][k], d),
+            stiff,
+            stages.implicit_size,
+            toward,
         )
         return {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
 
@@ -558,43 +565,67 @@ def alone_at(chain: Chain, rates, elements, initial=None, solver: Solver = Solve
     return out
 
 
-def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0):
+def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
     """Brackets [`a`, `b`] (numpy `(k,)`, |v|) of a change between snapping alone and
-    not (`a_ok`: alone at `a`), each narrowed to `SECTIONS`^-`ROUNDS` of its width in
-    log |v| (2^-24). `alone(rows, speeds)`: whether the stage of bracket `rows[i]`
-    snaps alone at `speeds[i]` (numpy). `stiff` (bool `(k,)`): the brackets whose
-    stages are solved implicitly (`_Stages.stiff_edge`), `stiff_room` of them a batch
-    (`_Stages.implicit_size`). The narrowed `(a, b)`.
+    not (`a_ok`: alone at `a`), each narrowed to `RESOLUTION` of |v| (its width in log
+    |v|). `alone(rows, speeds)`: whether the stage of bracket `rows[i]` snaps alone at
+    `speeds[i]` (numpy). `stiff` (bool `(k,)`): the brackets whose stages are solved
+    implicitly (`_Stages.stiff_edge`), `stiff_room` of them a batch
+    (`_Stages.implicit_size`). `toward` (int `(k,)`): +1 where the bracket's `b` is a
+    critical rate, -1 where its `a` is (never tried: two candidates cross at once
+    there), else 0. The narrowed `(a, b)`.
 
-    Each round splits every bracket into equal parts in log |v| and keeps the first
-    whose end differs from `a`. A round is as long as its slowest batch, and rounds run
-    one after the other, so each round tries as many points as the batches that run at
-    once hold (`_parts`): the explicit brackets share `BATCH` points on each core
-    (one bracket: four rounds of 129 parts; three: five of 43), the stiff ones
-    `stiff_room` points, since implicit programs run one at a time on the CPU
-    (`_programs`): four stiff brackets of the 64-element chain, 32 a batch, take eight
-    rounds of one batch each, where 33 parts a round would take five of four."""
+    Each round tries points inside every bracket and keeps the part between the
+    first point whose verdict differs from `a`'s and the point before it. A round is
+    as long as its slowest batch, and rounds run one after the other, so each round
+    tries as many points as the batches that run at once hold (`_parts`): the
+    explicit brackets share `BATCH` points on each core (one bracket: 129 parts a
+    round), the stiff ones `stiff_room` points, since implicit programs run one at a
+    time on the CPU (`_programs`): four stiff brackets of the 64-element chain, 32 a
+    batch, take rounds of one batch each. The points are spread evenly in log |v|;
+    toward a critical rate, half of them geometrically, down to `RESOLUTION` / 2 from it:
+    a winner that snaps alone up to the critical rate, the commonest such edge, is
+    then found in one round (docs/development.md)."""
     a, b = np.array(a, float), np.array(b, float)
-    stiff = np.zeros(a.size, bool) if stiff is None else np.asarray(stiff, bool)
-    left = np.full(a.size, float(SECTIONS) ** ROUNDS)  # the factor each bracket has still to shrink by
-    while np.any(left > 1):
-        active = left > 1
-        parts = np.ones(a.size, int)
+    x0, x1 = np.log(a), np.log(b)
+    k = x0.size
+    stiff = np.zeros(k, bool) if stiff is None else np.asarray(stiff, bool)
+    toward = np.zeros(k, int) if toward is None else np.asarray(toward, int)
+    while np.any(x1 - x0 > RESOLUTION):
+        active = x1 - x0 > RESOLUTION
+        parts = np.ones(k, int)
         for group, room in ((active & stiff, stiff_room), (active & ~stiff, BATCH * in_process_threads())):
             if group.any():
-                parts[group] = np.minimum(_parts(int(group.sum()), room), np.ceil(left[group]).astype(int))
-        rows = np.repeat(np.arange(a.size), parts - 1)
-        frac = np.concatenate([np.arange(1, p) / p for p in parts])
-        inner = a[rows] * (b / a)[rows] ** frac
-        ok = np.asarray(alone(rows, inner), bool)
+                need = np.ceil((x1 - x0)[group] / RESOLUTION).astype(int)
+                parts[group] = np.minimum(_parts(int(group.sum()), room), need)
+        inner = [_points(x0[i], x1[i], parts[i] - 1, toward[i]) for i in range(k)]
+        rows = np.repeat(np.arange(k), [p.size for p in inner])
+        ok = np.asarray(alone(rows, np.exp(np.concatenate(inner))), bool)
         for i in np.flatnonzero(active):
             mine = rows == i
-            points = np.concatenate([[a[i]], inner[mine], [b[i]]])
+            x = np.concatenate([[x0[i]], inner[i], [x1[i]]])
             differs = np.concatenate([ok[mine] != a_ok[i], [True]])
             first = int(np.argmax(differs))  # the part whose end is the first point that differs
-            a[i], b[i] = points[first], points[first + 1]
-        left = left / parts
-    return a, b
+            toward[i] *= (first == 0 and toward[i] < 0) or (first == x.size - 2 and toward[i] > 0)
+            x0[i], x1[i] = x[first], x[first + 1]
+    # an end that stayed is returned as given (not through log and exp)
+    return np.where(x0 == np.log(a), a, np.exp(x0)), np.where(x1 == np.log(b), b, np.exp(x1))
+
+
+def _points(x0: float, x1: float, count: int, toward: int) -> np.ndarray:
+    """`count` points (log |v|) strictly inside [`x0`, `x1`], sorted: evenly spaced,
+    or, `toward` an end (`_narrow`: +1 `x1`, -1 `x0`), half of them geometrically
+    toward it, the nearest `RESOLUTION` / 2 from it."""
+    width = x1 - x0
+    if count < 1:
+        return np.zeros(0)
+    if toward == 0 or count < 4 or width <= RESOLUTION:
+        return x0 + width * np.arange(1, count + 1) / (count + 1)
+    even, steep = count - count // 2, count // 2
+    gaps = width * (RESOLUTION / 2 / width) ** (np.arange(1, steep + 1) / steep)  # from the end: down to RESOLUTION / 2
+    x = np.concatenate([x0 + width * np.arange(1, even + 1) / (even + 1), x1 - gaps if toward > 0 else x0 + gaps])
+    x = np.unique(x)
+    return x[(x > x0) & (x < x1)]
 
 
 def _parts(brackets: int, room: int) -> int:
@@ -662,7 +693,8 @@ def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solve
     first = np.argmin(ok, axis=1)  # the first rate, outward, at which it does not
     inner = np.where(first > 0, grid[np.arange(side.size), np.maximum(first - 1, 0)], rate[side])
     a, b = inner[bad], grid[np.flatnonzero(bad), first[bad]]
-    a, _ = _narrow(a, b, np.ones(a.size, bool), lambda r, v: alone(np.flatnonzero(bad)[r], v))
+    critical_end = (first[bad] == SIDE - 1) & ~at_motor[bad]  # never tried there
+    a, _ = _narrow(a, b, np.ones(a.size, bool), lambda r, v: alone(np.flatnonzero(bad)[r], v), toward=critical_end)
     edge = end.copy()
     edge[bad] = a
     return [tuple(sorted((st.direction * edge[j], st.direction * edge[j + k]), key=abs)) for j, st in enumerate(stages)]

@@ -89,8 +89,8 @@ def test_going_on_from_the_searchs_crossings_gives_the_same_ranges():
     """`snaps_alone` samples an interval at the search's swept rates where it holds
     enough of them, and goes on from their crossings (`CriticalRates.crossings`);
     without them it samples log-spaced rates and solves each stage whole. The same
-    ranges either way, to the narrowing's precision (2^-24 of a sample spacing in
-    log |v|, under 1e-7 of |v|), and the same notes."""
+    ranges either way, to the narrowing's precision (`RESOLUTION` of |v|, 1e-7: two
+    edges each narrowed to it may differ by twice that), and the same notes."""
     import dataclasses
 
     chain = cd.load_scene(ROOT / "configs" / "four_element.yaml").chain
@@ -101,7 +101,7 @@ def test_going_on_from_the_searchs_crossings_gives_the_same_ranges():
     assert [a.element for a in went_on] == [a.element for a in fresh]
     for a, b in zip(went_on, fresh):
         assert len(a.rates) == len(b.rates)
-        np.testing.assert_allclose(np.array(a.rates, float), np.array(b.rates, float), rtol=1e-7)
+        np.testing.assert_allclose(np.array(a.rates, float), np.array(b.rates, float), rtol=2e-7)
         assert (a.note == "") == (b.note == "")
 
 
@@ -290,10 +290,10 @@ def test_a_long_chain_alone_ranges_and_notes_match_simulations():
 
 def test_narrowing_fills_each_round_with_what_runs_at_once():
     """`_narrow` against a known edge (alone below it): every bracket ends around its
-    edge, 2^-24 of its log width wide; the stiff brackets share one implicit batch a
+    edge, `RESOLUTION` wide in log |v|; the stiff brackets share one implicit batch a
     round (here 32 points: 4 brackets of 9 parts), the explicit ones the side-by-side
     batches, so the stiff brackets take more, smaller rounds."""
-    from chaindiff._alone import BATCH, _narrow
+    from chaindiff._alone import BATCH, RESOLUTION, _narrow
     from chaindiff._workers import in_process_threads
 
     edge = np.array([1.3, 2.7, 5.1, 7.9, 11.0, 19.0])
@@ -307,6 +307,30 @@ def test_narrowing_fills_each_round_with_what_runs_at_once():
 
     lo, hi = _narrow(a, b, np.ones(6, bool), alone, stiff, 32)
     assert np.all((lo < edge) & (edge <= hi))
-    np.testing.assert_array_less(np.log(hi / lo), np.log(b / a) * 2.0**-24 * (1 + 1e-9))
+    np.testing.assert_array_less(np.log(hi / lo), RESOLUTION * (1 + 1e-6))
     assert all(s <= 32 for s, _ in rounds) and all(e <= BATCH * in_process_threads() for _, e in rounds)
-    assert sum(1 for s, _ in rounds if s) == 8  # 9 parts a round: 9^8 > 2^24 > 9^7
+    # 9 parts a round: 9^6 < log(1.2 / 0.9) / RESOLUTION = 2.9e6 < 9^7
+    assert sum(1 for s, _ in rounds if s) == 7
+
+
+def test_narrowing_toward_a_critical_rate_finds_an_edge_there_in_one_round():
+    """A bracket whose end is a critical rate (`toward`), where the winner snaps alone
+    right up to it: one round ends it within `RESOLUTION` of that end; an edge inside
+    the bracket is still found there, each side."""
+    from chaindiff._alone import RESOLUTION, _narrow
+
+    edge = np.array([4.0, 3.5, 9.0, 9.8])  # where alone stops (at the critical rate for the 1st and 3rd)
+    a = np.array([3.0, 3.0, 9.0, 9.0])
+    b = np.array([4.0, 4.0, 12.0, 12.0])
+    a_ok = np.array([True, True, False, False])
+    toward = np.array([1, 1, -1, -1])
+    calls = []
+
+    def alone_up_to_edge(rows, speeds):  # a > crit: not alone from crit up to the edge
+        calls.append(np.unique(rows))
+        return np.where(a_ok[rows], speeds < edge[rows], speeds > edge[rows])
+
+    lo, hi = _narrow(a, b, a_ok, alone_up_to_edge, toward=toward)
+    assert np.all((lo <= edge) & (edge <= hi)) and np.all(np.log(hi / lo) <= RESOLUTION * (1 + 1e-6))
+    assert hi[0] == 4.0 and lo[2] == 9.0  # at the critical rates themselves
+    assert 0 not in np.concatenate(calls[1:]) and 2 not in np.concatenate(calls[1:])  # done after one round
