@@ -21,7 +21,8 @@ import jax.numpy as jnp  # noqa: E402
 from _tables import write_tables  # noqa: E402
 
 import chaindiff as cd  # noqa: E402
-from chaindiff._beam import BeamGeometry, CurvedBeam, beam_curve  # noqa: E402
+from chaindiff._beam import BeamGeometry, beam_curve  # noqa: E402
+from chaindiff._laws import CurvedBeam  # noqa: E402
 
 
 def timed(fn, *args, repeat: int):

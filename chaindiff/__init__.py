@@ -10,9 +10,8 @@ chain built (`CHAINDIFF_CACHE_DIR=off` keeps it off; `enable_compilation_cache`)
 from ._alone import Alone, alone_at, snaps_alone
 from ._analytic import two_element_closed_form, two_element_linear
 from ._atlas import Atlas, Cycle, atlas, distributed_atlas
-from ._beam import MATERIALS, BeamCurve, BeamGeometry, CurvedBeam, Material, StrainWarning, beam_curve
+from ._beam import MATERIALS, BeamCurve, BeamGeometry, Material, beam_curve
 from ._beam._export import export_element
-from ._beam._fit import BeamFit, fit_beam
 from ._beam._shape import beam_shape
 from ._cache import enable_compilation_cache
 from ._chain import Chain, Element
@@ -47,12 +46,28 @@ from ._equilibria import (
     stable_states,
 )
 from ._errors import ChainDiffError, InputError, LawError, SceneError, SolverError
-from ._fit import FitReport, fit_force_curve, fit_polynomial, polynomial_with_extrema, trilinear_approximation
-from ._law_summary import law_summary
-from ._laws import PHASE_LABELS, AbstractLaw, Extrema, Trilinear, phase_of
-from ._measured import MeasuredDataError, loading_cycles, read_force_curve
+from ._laws import (
+    PHASE_LABELS,
+    AbstractLaw,
+    BeamFit,
+    CurvedBeam,
+    Extrema,
+    FitReport,
+    MeasuredDataError,
+    Polynomial,
+    StrainWarning,
+    Trilinear,
+    fit_beam,
+    fit_force_curve,
+    fit_polynomial,
+    law_summary,
+    loading_cycles,
+    phase_of,
+    polynomial_with_extrema,
+    read_force_curve,
+    trilinear_approximation,
+)
 from ._plan import Plan, PlanError, Stage, plan_cycle
-from ._polynomial import Polynomial
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment

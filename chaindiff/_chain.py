@@ -41,9 +41,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from . import _law_stacks as stacks
 from ._errors import LawError
-from ._laws import AbstractLaw, Extrema, phase_of
+from ._laws import AbstractLaw, Extrema, LawStack, phase_of
 from ._series_springs import FOLD_DAMPING_FRACTION, bistable_elongations, compliance, series_springs
 from ._session import start
 from ._vector_field import MASS_UNIT, field
@@ -133,11 +132,12 @@ class Chain(eqx.Module):
     with `RESULTS.stroke_ended`), or `None` for a motor that goes as far as the chain
     needs.
 
-    The fields are PyTrees of differentiable parameters: laws stacked by class, the
+    The fields are PyTrees of differentiable parameters: the laws as one batch
+    (`LawStack`, stacked by class: `chain.laws[k]` is the k-th class's stack), the
     node damping, the series springs. Which element is what is static.
     """
 
-    laws: tuple[AbstractLaw, ...]
+    laws: LawStack
     damping: Float[Array, " n_minus_1"]
     spring_stiffness: Float[Array, " n_spring"]
     fold_stiffness: Float[Array, " n_fold"]
@@ -145,7 +145,6 @@ class Chain(eqx.Module):
     material_damping: Float[Array, " n_material"]
     masses: Float[Array, " n_minus_1"] | None
     stroke: Float[Array, " 2"] | None
-    law_index: tuple[tuple[int, ...], ...] = eqx.field(static=True)
     spring_index: tuple[int, ...] = eqx.field(static=True)
     fold_index: tuple[int, ...] = eqx.field(static=True)
     material_index: tuple[int, ...] = eqx.field(static=True)
@@ -164,7 +163,7 @@ class Chain(eqx.Module):
             raise LawError("a chain needs at least one element")
         n = len(elements)
         damping = _node_damping(damping, n)
-        self.laws, self.law_index = stacks.by_class([e.law for e in elements])
+        self.laws = LawStack([e.law for e in elements])
         self.damping = damping
         self.n = n
         springs = series_springs(elements, damping)
@@ -203,25 +202,30 @@ class Chain(eqx.Module):
             return y
         return jnp.concatenate([y, jnp.zeros(self.n - 1, y.dtype)])
 
+    @property
+    def law_index(self) -> tuple[tuple[int, ...], ...]:
+        """Which elements (0-based) each stack of `laws` holds."""
+        return self.laws.index
+
     def law(self, i: int) -> AbstractLaw:
         """The bistable law of element `i` (0-based), unstacked."""
-        return stacks.unstack(self, i)
+        return self.laws.law(i)
 
     # -- per-element quantities -------------------------------------------------------
 
     def bistable_force(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """Force (N) of each element's bistable part at its elongation `p` (mm); with
         `branch` (see `stage_vector_field`), on the given branches."""
-        return stacks.gather(self, "force", p, branch)
+        return self.laws.force(p, branch)
 
     def bistable_stiffness(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """dF_b/dp (N/mm) of each element's bistable part."""
-        return stacks.gather(self, "stiffness", p, branch)
+        return self.laws.stiffness(p, branch)
 
     @eqx.filter_jit
     def extrema(self) -> Extrema:
         """Extrema of each element's bistable part, fields of shape `(N,)`."""
-        return stacks.extrema(self)
+        return self.laws.extrema()
 
     @eqx.filter_jit
     def law_range(self, extrema: Extrema | None = None) -> tuple[Float[Array, " n"], Float[Array, " n"]] | None:
@@ -229,15 +233,15 @@ class Chain(eqx.Module):
         valid (`AbstractLaw.valid_range`: it turns over beyond them), or None where no
         law of the chain can turn over (tri-linear laws), so that solves of such a
         chain carry no guard at all. `extrema` may be passed in when computed."""
-        if not any(laws.can_turn_over for laws in self.laws):
+        if not self.laws.can_turn_over:
             return None
-        return stacks.law_range(self, self.extrema() if extrema is None else extrema)
+        return self.laws.law_range(self.extrema() if extrema is None else extrema)
 
     @eqx.filter_jit
     def rest_phase1(self) -> Float[Array, " n"]:
         """Bistable-part elongation (mm) of each element at rest in phase 1 under zero
         force (NaN where the phase-1 branch has no zero)."""
-        return stacks.gather_scalar(self, "rest_phase1")
+        return self.laws.rest_phase1()
 
     # -- state <-> physical quantities ------------------------------------------------
 
@@ -345,7 +349,7 @@ class Chain(eqx.Module):
     def turnover_points(self) -> np.ndarray:
         """`(N, 2)`: per element, where its law turns over in compression (below 0) and
         past eps_min (mm, concrete; -inf / inf where it does not)."""
-        return stacks.turnover_points(self)
+        return self.laws.turnover_points()
 
     def relaxation_time(self) -> float:
         """A characteristic relaxation time c/k (s) from the phase-0 slopes, concrete."""

@@ -154,7 +154,7 @@ def _one_line_warnings() -> None:
     `chaindiff: warning: ...`, as errors are; others as Python shows them."""
     import warnings
 
-    from ._beam import StrainWarning
+    from ._laws import StrainWarning
     from ._session import PrecisionWarning
 
     shown = warnings.showwarning
@@ -261,7 +261,7 @@ def _fit_beams(scene, out, files) -> list:
     """The beam closest to each requested element's law (its measured points, where it
     was fitted to some), its figure, and the scene with those beams
     (`<name>_beams.yaml`) beside the report."""
-    from ._beam._fit import fit_beam, start_geometry
+    from ._laws._beam_fit import fit_beam, start_geometry
     from ._plots import save
     from ._plots_beams import plot_beam_fit
     from ._scene_write import scene_dict, write_scene

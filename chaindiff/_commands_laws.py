@@ -10,10 +10,9 @@ from ._cli_io import _out_dir, _print_json, _stamped, _write_text
 
 
 def _laws(args, scene, initial) -> int:
-    from ._beam import CurvedBeam
     from ._beam._export import export_element
     from ._beam._shape import beam_shape
-    from ._law_summary import law_summary
+    from ._laws import CurvedBeam, law_summary
     from ._plots import save
     from ._plots_beams import plot_law_summaries
 

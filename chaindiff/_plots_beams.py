@@ -9,7 +9,7 @@ from ._plot_style import _color, plt
 
 
 def plot_law_summaries(summaries: list[dict], shapes: dict, title: str = ""):
-    """`summaries` (`_law_summary.law_summary` of each element, in order) as force
+    """`summaries` (`_laws.law_summary` of each element, in order) as force
     laws in one panel, extrema marked (the force axis is cut at 2.5 times the largest
     extremum: a beam stiffens fast in tension and past its second stable state);
     `shapes`: element index (0-based) -> `[(label, x, y), ...]` (mm, one beam's
@@ -44,7 +44,7 @@ def plot_law_summaries(summaries: list[dict], shapes: dict, title: str = ""):
 
 
 def plot_beam_fit(target, fit, title: str = ""):
-    """A fitted beam's law (`_beam._fit.BeamFit`) against its target: a law (its
+    """A fitted beam's law (`_laws.BeamFit`) against its target: a law (its
     curve and extrema) or measured points `(e, f)`."""
     from ._laws import AbstractLaw
 

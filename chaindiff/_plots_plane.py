@@ -11,7 +11,7 @@ import numpy as np
 
 from ._chain import Chain
 from ._equilibria import plane_curves
-from ._fit import trilinear_approximation
+from ._laws import trilinear_approximation
 from ._plot_style import _color, _plot_masked, plt
 from ._simulate import Simulation
 

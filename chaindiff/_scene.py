@@ -42,10 +42,8 @@ import yaml
 from ._chain import Chain
 from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
-from ._fit import FitReport
-from ._laws import AbstractLaw
+from ._laws import AbstractLaw, FitReport, Polynomial
 from ._mechanism import ThreeLink
-from ._polynomial import Polynomial
 from ._scene_elements import _chain
 from ._scene_sections import _critical, _input, _mechanism, _motor, _solver
 from ._scene_values import _keys, _mapping, _number

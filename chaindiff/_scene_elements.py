@@ -10,10 +10,7 @@ import numpy as np
 
 from ._chain import Element
 from ._errors import LawError, SceneError
-from ._fit import FitReport, fit_force_curve
-from ._laws import Trilinear
-from ._measured import MeasuredDataError, read_force_curve
-from ._polynomial import Polynomial
+from ._laws import FitReport, MeasuredDataError, Polynomial, Trilinear, fit_force_curve, read_force_curve
 from ._scene_values import _keys, _mapping, _number, _positive, _range
 
 _CHAIN = {"damping", "elements", "masses"}
@@ -123,9 +120,10 @@ def _curved_beam(spec, path):
     import dataclasses
     import warnings
 
-    from ._beam import BeamGeometry, CurvedBeam, StrainWarning
+    from ._beam import BeamGeometry
     from ._beam._materials import Material, material
     from ._beam._path import STROKE
+    from ._laws import CurvedBeam, StrainWarning
 
     dims = {k: _positive(spec[k], f"{path}.{k}") for k in ("span", "apex", "width")}
     t = spec["thickness"]
@@ -185,7 +183,7 @@ _BEAM_FIT = {"material", "modulus", "vary", "bounds", "start", "beams", "width",
 @dataclass(frozen=True)
 class BeamRequest:
     """`fit: {beam: {...}}` of an element: find the beam closest to its law
-    (`chaindiff fit`, `_beam._fit.fit_beam`). `start` is a `BeamGeometry` or None (a
+    (`chaindiff fit`, `_laws._beam_fit.fit_beam`). `start` is a `BeamGeometry` or None (a
     start from the law's extrema, `start_geometry`, with `beams`, `width`, `span` and
     `profile` values of thickness)."""
 
@@ -202,8 +200,8 @@ class BeamRequest:
 
 def _beam_request(value, path) -> BeamRequest:
     from ._beam import BeamGeometry
-    from ._beam._fit import VARY
     from ._beam._materials import Material, material
+    from ._laws._beam_fit import VARY
 
     spec = _mapping(value, path)
     _keys(spec, path, required=set(), allowed=_BEAM_FIT)

@@ -9,10 +9,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import yaml
 
-from ._beam import CurvedBeam
 from ._chain import Chain
 from ._files import write_text_atomically
-from ._laws import NEVER, Trilinear
+from ._laws import NEVER, CurvedBeam, Trilinear
 from ._schedule import Schedule
 from ._solver import Solver
 

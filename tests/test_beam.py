@@ -16,7 +16,7 @@ from _shallow_arch import ShallowArch
 
 from chaindiff import LawError
 from chaindiff._beam import BeamGeometry, beam_curve
-from chaindiff._beam._law import CurvedBeam
+from chaindiff._laws import CurvedBeam
 
 PLA = 3500.0  # MPa, a modulus of the right size; the numbers below scale with it exactly
 

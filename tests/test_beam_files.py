@@ -17,11 +17,11 @@ import pytest
 import trimesh
 
 import chaindiff as cd
-from chaindiff._beam import MATERIALS, BeamGeometry, CurvedBeam, StrainWarning
+from chaindiff._beam import MATERIALS, BeamGeometry
 from chaindiff._beam._export import export_element, loops, outline, signed_area
 from chaindiff._beam._shape import beam_shape
 from chaindiff._cli import main
-from chaindiff._law_summary import law_summary
+from chaindiff._laws import CurvedBeam, StrainWarning, law_summary
 
 PLA_ELEMENT = {"law": "curved_beam", "span": 40, "apex": 4, "thickness": 0.5, "width": 5, "material": "PLA"}
 

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 import chaindiff as cd
-from chaindiff._beam import BeamGeometry, CurvedBeam
-from chaindiff._beam._fit import fit_beam, fit_loss, start_geometry
+from chaindiff._beam import BeamGeometry
 from chaindiff._beam._materials import MATERIALS
+from chaindiff._laws import CurvedBeam
+from chaindiff._laws._beam_fit import fit_beam, fit_loss, start_geometry
 
 QUINTIC = [0.0, 0.3293631516, -0.08309484361, 0.001621200375, -0.001055658591, 0.0002167861657]
 

@@ -1,4 +1,4 @@
-"""Measured data as a test machine exports it (`chaindiff._measured`): the shipped
+"""Measured data as a test machine exports it (`chaindiff._laws._measured`): the shipped
 export `tests/data/tensile_export.csv` (a comment, a header row, a units row,
 semicolons, time / extension / load / cycle columns, load in kN, four loading cycles)
 was written from a known quintic F(e) = 0.6 e - 0.158 e^2 - 0.00185 e^3 + 0.00174 e^4
@@ -18,7 +18,7 @@ import yaml
 
 import chaindiff as cd
 from chaindiff._cli import main
-from chaindiff._measured import MeasuredDataError, read_force_curve
+from chaindiff._laws import MeasuredDataError, read_force_curve
 from chaindiff._plots import plot_fit, save
 
 DATA = Path(__file__).resolve().parent / "data"

@@ -1,7 +1,8 @@
-"""The curved-beam element: geometry in, force law out (docs/beams.md)."""
+"""The curved-beam element's model: its geometry, the rod and its equilibrium path,
+its shapes, materials and files to print (docs/beams.md). The law built on it is
+`_laws._curved_beam.CurvedBeam`."""
 
 from ._geometry import BeamGeometry, discretise
-from ._law import CurvedBeam, StrainWarning, beam_volume
 from ._materials import MATERIALS, Material, material
 from ._path import BeamCurve, beam_curve
 
@@ -9,11 +10,8 @@ __all__ = [
     "MATERIALS",
     "BeamCurve",
     "BeamGeometry",
-    "CurvedBeam",
     "Material",
-    "StrainWarning",
     "beam_curve",
-    "beam_volume",
     "discretise",
     "material",
 ]

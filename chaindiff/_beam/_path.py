@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from .._laws import _law_root
+from .._laws._base import _law_root
 from ._geometry import BeamGeometry, Rod, discretise
 from ._rod import apply, bands, converged, deflated, equilibrium, factor, softest, strain, unstable_modes
 
@@ -143,7 +143,7 @@ def hermite(a, b, fa, fb, da, db, u):
 
 def hermite_root(a, b, fa, fb, da, db):
     """The fraction u in [0, 1] where the cubic Hermite interpolant is zero (fa, fb of
-    opposite signs), by the laws' safeguarded Newton (`_laws._law_root`: its last step
+    opposite signs), by the laws' safeguarded Newton (`_laws._base._law_root`: its last step
     carries the derivative in the node data)."""
 
     def value(u, data):

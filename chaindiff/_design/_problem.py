@@ -41,7 +41,7 @@ from jaxtyping import Array, Float, Int
 from .._chain import Chain
 from .._direction import Direction
 from .._errors import ChainDiffError
-from .._polynomial import Polynomial
+from .._laws import Polynomial
 from .._solver import Solver
 from .._start import stage_candidates, start_phases
 from ._goals import CLEAN_AT, Cascades, CycleStage, Members, Pairs, cascades, concat, cycle_stages, pair_mask

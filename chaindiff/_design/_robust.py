@@ -30,8 +30,7 @@ from jaxtyping import Array, Float
 from .._batch import crossings_by_speed
 from .._chain import Chain
 from .._errors import ChainDiffError
-from .._laws import Extrema, Trilinear
-from .._polynomial import Polynomial
+from .._laws import Extrema, Polynomial, Trilinear
 from .._programs import program
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state
@@ -85,7 +84,7 @@ def perturbed(chain: Chain, delta: Float[Array, "n 2"], extrema: Extrema | None 
         else:
             raise ChainDiffError(f"fabrication error is not modelled for {type(stack).__name__} laws")
         laws.append(stack)
-    return eqx.tree_at(lambda c: c.laws, chain, tuple(laws))
+    return eqx.tree_at(lambda c: c.laws.stacks, chain, tuple(laws))
 
 
 def perturbed_extrema(extrema: Extrema, delta: Float[Array, "n 2"]) -> Extrema:

@@ -30,12 +30,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._beam._geometry import BeamGeometry
+from .._beam._materials import Material
+from .._beam._path import NODES, SEGMENTS, STROKE, beam_curve
 from .._errors import LawError
-from .._laws import AbstractLaw
-from ._geometry import BeamGeometry
-from ._law import CurvedBeam
-from ._materials import Material
-from ._path import NODES, SEGMENTS, STROKE, beam_curve
+from ._base import AbstractLaw
+from ._curved_beam import CurvedBeam
 
 VARY = ("apex", "thickness", "span", "width")
 FIT_SEGMENTS = SEGMENTS

@@ -19,12 +19,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._beam._geometry import BeamGeometry, discretise
+from .._beam._materials import MATERIALS, Material
+from .._beam._path import NODES, SEGMENTS, STROKE, BeamCurve, beam_curve, hermite, hermite_root
 from .._errors import LawError
-from .._laws import AbstractLaw, Extrema, _law_root
 from .._programs import program
-from ._geometry import BeamGeometry, discretise
-from ._materials import MATERIALS, Material
-from ._path import NODES, SEGMENTS, STROKE, BeamCurve, beam_curve, hermite, hermite_root
+from ._base import AbstractLaw, Extrema, _law_root
 
 
 class StrainWarning(UserWarning):
@@ -258,9 +258,10 @@ def _check_beam(law: CurvedBeam, curve: BeamCurve) -> None:
     if isinstance(law.f, jax.core.Tracer):
         return
     if not bool(curve.ok):
+        single = "" if jax.config.jax_enable_x64 else "; in float32, as here, it cannot: enable jax_enable_x64"
         raise LawError(
             "curved_beam: the rod model could not follow this beam's path over its stroke "
-            "(an equilibrium did not converge, or a node is unstable under displacement control)"
+            f"(an equilibrium did not converge, or a node is unstable under displacement control){single}"
         )
     ext = law.extrema()
     if not float(ext.f_min) < 0:

@@ -13,10 +13,11 @@ import dataclasses
 import numpy as np
 from jaxtyping import ArrayLike
 
-from ._errors import LawError
-from ._laws import AbstractLaw, Trilinear
+from .._errors import LawError
+from ._base import AbstractLaw
 from ._measured import loading_cycles
 from ._polynomial import Polynomial
+from ._trilinear import Trilinear
 
 _P = np.polynomial.polynomial
 

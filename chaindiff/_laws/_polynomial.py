@@ -1,5 +1,5 @@
 """The polynomial force law F(eps) = sum_k coeffs[k] eps^k of one bistable element
-(docs/model.md, "Force laws"); the other laws and what they share are in `_laws`.
+(docs/model.md, "Force laws"); the other kinds and what they share are beside it in `_laws`.
 
 Units: elongation `eps` in mm, force in N, stiffness in N/mm; `coeffs[k]` in N/mm^k.
 
@@ -17,8 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._errors import LawError
-from ._laws import NEVER, AbstractLaw, Extrema, _law_root
+from .._errors import LawError
+from ._base import NEVER, AbstractLaw, Extrema, _law_root
 
 _GRID = 512  # grid points used to bracket the critical points of a polynomial
 _RANGE_GRID = 256  # grid points per side used to find where a polynomial turns over

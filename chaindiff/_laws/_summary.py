@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._laws import NEVER, AbstractLaw, Trilinear
+from ._base import NEVER, AbstractLaw
+from ._trilinear import Trilinear
 
 CURVE_POINTS = 201  # points of the curve a summary carries
 _ZERO_GRID = 2001  # points the zeros are bracketed on (then bisected to rounding)
@@ -14,7 +15,7 @@ _ZERO_GRID = 2001  # points the zeros are bracketed on (then bisected to roundin
 
 def law_kind(law: AbstractLaw) -> str:
     """The scene's name of the law's kind: trilinear, polynomial or curved_beam."""
-    from ._beam import CurvedBeam
+    from ._curved_beam import CurvedBeam
 
     if isinstance(law, CurvedBeam):
         return "curved_beam"
@@ -66,7 +67,7 @@ def law_summary(law: AbstractLaw, points: int = CURVE_POINTS) -> dict:
     other laws). A curved beam also gives `geometry`, `material`, `mass` (g),
     `max_strain_stroke` (the same over its whole computed stroke) and
     `allowable_strain`."""
-    from ._beam import CurvedBeam
+    from ._curved_beam import CurvedBeam
 
     ext = law.extrema()
     lo, hi = (float(x) for x in law.valid_range(ext))
