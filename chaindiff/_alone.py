@@ -575,8 +575,13 @@ def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
     critical rate, -1 where its `a` is (never tried: two candidates cross at once
     there), else 0. The narrowed `(a, b)`.
 
-    Each round tries points inside every bracket and keeps the part between the
-    first point whose verdict differs from `a`'s and the point before it. A round is
+    Each round tries points inside every bracket and keeps the part next to the run
+    of alone rates the bracket bounds: where `a` is alone, the part that ends at the
+    first point that is not; else the part that starts at the last point that is not
+    (a bracket can hold several changes: every point tried in a run is alone, and a
+    thin band of alone rates inside a bracket may be missed, never claimed; on the
+    designed five-element chain, contracting, element 4 snaps alone at 21.636-21.656
+    mm/s and again from 21.966 mm/s, and the range reported starts at 21.966). A round is
     as long as its slowest batch, and rounds run one after the other, so each round
     tries as many points as the batches that run at once hold (`_parts`): the
     explicit brackets share `BATCH` points on each core (one bracket: 129 parts a
@@ -604,8 +609,10 @@ def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
         for i in np.flatnonzero(active):
             mine = rows == i
             x = np.concatenate([[x0[i]], inner[i], [x1[i]]])
-            differs = np.concatenate([ok[mine] != a_ok[i], [True]])
-            first = int(np.argmax(differs))  # the part whose end is the first point that differs
+            if a_ok[i]:  # the run from a: up to the first point that is not alone
+                first = int(np.argmax(np.concatenate([~ok[mine], [True]])))
+            else:  # the run to b: from the last point that is not alone (a is not)
+                first = int(np.flatnonzero(np.concatenate([[True], ~ok[mine]]))[-1])
             toward[i] *= (first == 0 and toward[i] < 0) or (first == x.size - 2 and toward[i] > 0)
             x0[i], x1[i] = x[first], x[first + 1]
     # an end that stayed is returned as given (not through log and exp)

@@ -334,3 +334,21 @@ def test_narrowing_toward_a_critical_rate_finds_an_edge_there_in_one_round():
     assert np.all((lo <= edge) & (edge <= hi)) and np.all(np.log(hi / lo) <= RESOLUTION * (1 + 1e-6))
     assert hi[0] == 4.0 and lo[2] == 9.0  # at the critical rates themselves
     assert 0 not in np.concatenate(calls[1:]) and 2 not in np.concatenate(calls[1:])  # done after one round
+
+
+def test_narrowing_a_bracket_with_several_changes_claims_no_rate_that_is_not_alone():
+    """A bracket can hold more than one change (the designed five-element chain,
+    contracting: element 4 alone at 21.636-21.656 mm/s, not again until 21.966): the
+    edge kept bounds the run of alone rates that reaches the bracket's alone end, so
+    every rate between it and that end is alone; a thin alone band may be missed."""
+    from chaindiff._alone import RESOLUTION, _narrow
+
+    def alone(rows, speeds):  # alone in a thin band near a, and from 2.0 up
+        return ((speeds > 1.05) & (speeds < 1.09)) | (speeds > 2.0)
+
+    for toward in (0, -1):  # the thin band is found first where the points crowd toward a
+        lo, hi = _narrow(np.array([1.0]), np.array([3.0]), np.array([False]), alone, toward=np.array([toward]))
+        assert lo[0] <= 2.0 <= hi[0] and np.log(hi[0] / lo[0]) <= RESOLUTION * (1 + 1e-6)
+    # from an alone end, the run from it ends at its first change
+    lo, hi = _narrow(np.array([2.5]), np.array([4.0]), np.array([True]), lambda r, v: (v < 3.0) | (v > 3.5))
+    assert lo[0] <= 3.0 <= hi[0]
