@@ -4,8 +4,9 @@ geometries (`jax.vmap`), and a two-element chain simulated with beam laws agains
 same chain with tri-linear laws of the same extrema and with quintics, measured in the
 same run.
 
-`python benchmarks/beam_cost.py [--repeat 5]`: compile time (first call) and the best
-of `--repeat` warm calls. Writes benchmarks/out/beam_cost.csv and beam_cost.md.
+`python benchmarks/beam_cost.py [--repeat 5] [--rounds 20] [--simulate-only]`: compile
+time (first call) and the best of `--repeat` warm calls; the three simulations
+interleaved over `--rounds` rounds, the best of each. Writes benchmarks/out/beam_cost.csv and beam_cost.md.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ def timed(fn, *args, repeat: int):
     t0 = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t0
-    warm = []
+    warm = [float("inf")]
     for _ in range(repeat):
         t0 = time.perf_counter()
         jax.block_until_ready(fn(*args))
@@ -41,6 +42,8 @@ def timed(fn, *args, repeat: int):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=20, help="interleaved rounds of the three simulations")
+    parser.add_argument("--simulate-only", action="store_true", help="skip the law's own rows")
     args = parser.parse_args()
 
     def law_of(t):
@@ -53,9 +56,13 @@ def main() -> None:
     ts = jnp.linspace(0.45, 0.55, 8)
     rows = []
     for name, fn, x in (
-        ("one law", one, 0.5),
-        ("its gradient (d f_max / d t)", grad, 0.5),
-        ("8 laws, vmapped", batch, ts),
+        ()
+        if args.simulate_only
+        else (
+            ("one law", one, 0.5),
+            ("its gradient (d f_max / d t)", grad, 0.5),
+            ("8 laws, vmapped", batch, ts),
+        )
     ):
         first, warm = timed(fn, x, repeat=args.repeat)
         rows.append({"what": name, "first_s": first, "warm_ms": 1e3 * warm})
@@ -69,16 +76,28 @@ def main() -> None:
     trilinear = [cd.Trilinear(*x) for x in extrema]
     quintics = [cd.polynomial_with_extrema(2.0, x[1], 6.0, x[3]) for x in extrema]
     schedule = cd.Schedule.constant(100.0, 0.12)
-    for name, laws in (
+    # the three simulations interleaved, round after round (this machine's speed drifts
+    # by tens of percent within a minute): the best of `--rounds` each
+    runs = [
         ("simulate, 2 tri-linear laws (the beams' extrema)", trilinear),
         ("simulate, 2 quintics (the beams' forces at 2 and 6 mm)", quintics),
         ("simulate, 2 beams", beams),
-    ):
-        chain = cd.Chain(laws, 0.05)
-        first, warm = timed(lambda c=chain: cd.simulate(c, schedule).times, repeat=args.repeat)
+    ]
+    chains = [cd.Chain(laws, 0.05) for _, laws in runs]
+    firsts = [timed(lambda c=c: cd.simulate(c, schedule).times, repeat=0)[0] for c in chains]
+    best = [float("inf")] * len(chains)
+    for _ in range(args.rounds):
+        for k, c in enumerate(chains):
+            t0 = time.perf_counter()
+            jax.block_until_ready(cd.simulate(c, schedule).times)
+            best[k] = min(best[k], time.perf_counter() - t0)
+    for (name, _), first, warm in zip(runs, firsts, best):
         rows.append({"what": name, "first_s": first, "warm_ms": 1e3 * warm})
         print(rows[-1], flush=True)
-    caption = f"Curved-beam laws (2-core CPU unless said; first call with its compilation, warm: best of {args.repeat})"
+    caption = (
+        "Curved-beam laws (2-core CPU unless said; first call with its compilation, warm: best of "
+        f"{args.repeat}, the simulations of {args.rounds} interleaved rounds)"
+    )
     write_tables(
         "beam_cost",
         rows,

@@ -83,6 +83,26 @@ def test_a_profile_without_the_symmetry_is_smooth_and_reversing_it_changes_nothi
     np.testing.assert_allclose(np.asarray(flipped.force(es)), np.asarray(law.force(es)), atol=1e-9 * float(ext.f_max))
 
 
+def test_the_segment_of_an_elongation_is_counted_as_a_search_over_the_nodes_finds_it(shallow_pair):
+    """`CurvedBeam` finds the segment that holds an elongation by arithmetic on the
+    path's evenly spaced grids and its kink nodes (`_counts`): the same interpolant
+    as a search over the sorted nodes, on the path and both branches, at every node
+    (a kink's two included), between them and past both ends; for a kinked uniform
+    beam and a smooth profiled one."""
+    from chaindiff._laws._curved_beam import _evaluate
+
+    smooth = CurvedBeam.of(BeamGeometry(40.0, 4.0, [0.55, 0.5, 0.45], 5.0, PLA))
+    for law in (shallow_pair[1], smooth):
+        nodes = np.asarray(law.e)
+        mids = 0.5 * (nodes[1:] + nodes[:-1])
+        eps = jnp.asarray(np.concatenate([nodes, mids, nodes[[0, -1]] + [-1.0, 1.0], np.nextafter(nodes, np.inf)]))
+        counts = law._counts(eps)
+        for (e, f, df), count in zip(((law.e, law.f, law.df), law.branch0, law.branch1), counts):
+            searched = jnp.searchsorted(e, eps, side="right")
+            for got, want in zip(_evaluate(e, f, df, eps, count), _evaluate(e, f, df, eps, searched)):
+                np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-9, atol=1e-12)
+
+
 def test_bistability_needs_the_slenderness_the_shallow_theory_gives():
     """f_min = 0 at Q = 4/sqrt(3) = 2.309 in the shallow limit: Q = 2.25 is refused
     with that threshold in the message, Q = 2.40 is bistable."""

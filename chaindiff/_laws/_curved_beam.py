@@ -32,21 +32,28 @@ class StrainWarning(UserWarning):
     its material's allowable strain (`CurvedBeam.strain_check`)."""
 
 
-def _segment(e_nodes, eps):
-    """The segment of the sorted nodes `e_nodes` that holds `eps` (the last of a kink's
-    two nodes at one e starts the segment after it), and the fraction of the way."""
-    k = e_nodes.shape[0]
-    i = jnp.clip(jnp.searchsorted(e_nodes, eps, side="right", method="compare_all") - 1, 0, k - 2)
-    a, b = e_nodes[i], e_nodes[i + 1]
-    h = jnp.where(b > a, b - a, 1.0)
-    return i, (eps - a) / h
+def _nodes_up_to(eps, below: int, above: int, lo, hi):
+    """How many of a path's evenly spaced nodes are at or below `eps` (mm, any
+    shape): the `below` nodes lo k / below (k = 1 ... below, lo < 0: the tension side,
+    none where `below` is 0) and the `above` + 1 nodes hi j / above (j = 0 ... above).
+    Arithmetic, not a search: a node's own e may round to either side of it, which
+    moves `eps` to the neighbouring segment's end, where the interpolant is the same."""
+    count = jnp.clip(jnp.floor(eps * above / hi).astype(int) + 1, 0, above + 1)
+    if below:
+        r = jnp.maximum(jnp.ceil(eps * below / lo).astype(int), 1)
+        count = count + jnp.clip(below - r + 1, 0, below)
+    return count
 
 
-def _evaluate(e_nodes, f, df, eps):
-    """The interpolant and its slope at `eps` (any shape), extended by its end
-    tangents past the nodes."""
+def _evaluate(e_nodes, f, df, eps, count):
+    """The interpolant on the sorted nodes `e_nodes` and its slope at `eps` (any
+    shape), extended by its end tangents past the nodes; `count`: how many nodes are
+    at or below `eps` (its segment starts at the last of them: the second of a kink's
+    two nodes at one e starts the segment after it)."""
     eps = jnp.asarray(eps, dtype=f.dtype)
-    i, u = _segment(e_nodes, eps)
+    i = jnp.clip(count - 1, 0, e_nodes.shape[0] - 2)
+    a, b = e_nodes[i], e_nodes[i + 1]
+    u = (eps - a) / jnp.where(b > a, b - a, 1.0)
     value, slope = hermite(e_nodes[i], e_nodes[i + 1], f[i], f[i + 1], df[i], df[i + 1], jnp.clip(u, 0.0, 1.0))
     below, above = eps < e_nodes[0], eps > e_nodes[-1]
     value = jnp.where(
@@ -91,6 +98,7 @@ class CurvedBeam(AbstractLaw):
     branch1: tuple
     geometry: BeamGeometry
     strains: tuple
+    kinks: Float[Array, " 4"]
     segments: int = eqx.field(static=True, default=SEGMENTS)
     stroke: tuple = eqx.field(static=True, default=STROKE)
     material: Material | None = eqx.field(static=True, default=None)
@@ -128,6 +136,7 @@ class CurvedBeam(AbstractLaw):
             curve.phase1,
             geometry,
             curve.strain,
+            jnp.where(curve.kinked, jnp.repeat(curve.kinks, 2), curve.e[0]),
             segments,
             tuple(stroke),
             material,
@@ -197,23 +206,38 @@ class CurvedBeam(AbstractLaw):
             spec["segments"] = self.segments
         return spec
 
+    def _counts(self, eps):
+        """How many nodes of the path, of `branch0` and of `branch1` are at or below
+        `eps` (`_evaluate`): the path's are `beam_curve`'s evenly spaced grids in
+        tension and over the stroke (`branch0` both, `branch1` the stroke's), and its
+        four kink nodes (`kinks`), counted without a search."""
+        eps = jnp.asarray(eps, dtype=self.f.dtype)
+        above = self.branch1[0].shape[0] - 1
+        below = self.branch0[0].shape[0] - 1 - above
+        lo, hi = (x * self.geometry.apex for x in self.stroke)
+        grid = _nodes_up_to(eps, 0, above, lo, hi)
+        both = _nodes_up_to(eps, below, above, lo, hi)
+        kinks = jnp.sum(self.kinks <= eps[..., None], axis=-1)
+        return both + kinks, both, grid
+
     def force(self, eps):
-        return _evaluate(self.e, self.f, self.df, eps)[0]
+        return _evaluate(self.e, self.f, self.df, eps, self._counts(eps)[0])[0]
 
     def stiffness(self, eps):
-        return _evaluate(self.e, self.f, self.df, eps)[1]
+        return _evaluate(self.e, self.f, self.df, eps, self._counts(eps)[0])[1]
+
+    def _branches(self, eps, branch):
+        path, both, grid = self._counts(eps)
+        own = _evaluate(self.e, self.f, self.df, eps, path)
+        b0 = _evaluate(*self.branch0, eps, both)
+        b1 = _evaluate(*self.branch1, eps, grid)
+        return [jnp.where(branch == 0, x, jnp.where(branch == 2, y, z)) for x, y, z in zip(b0, b1, own)]
 
     def branch_force(self, eps, branch):
-        own = self.force(eps)
-        b0 = _evaluate(*self.branch0, eps)[0]
-        b1 = _evaluate(*self.branch1, eps)[0]
-        return jnp.where(branch == 0, b0, jnp.where(branch == 2, b1, own))
+        return self._branches(eps, branch)[0]
 
     def branch_stiffness(self, eps, branch):
-        own = self.stiffness(eps)
-        b0 = _evaluate(*self.branch0, eps)[1]
-        b1 = _evaluate(*self.branch1, eps)[1]
-        return jnp.where(branch == 0, b0, jnp.where(branch == 2, b1, own))
+        return self._branches(eps, branch)[1]
 
     def extrema(self):
         start = jnp.argmax(self.e >= 0)

@@ -135,8 +135,9 @@ class LawStack(eqx.Module):
         """`(n, 2)`: per element, where its law turns over in compression (below 0) and
         past eps_min (mm, concrete; -inf / inf where it does not)."""
         out = np.tile([-np.inf, np.inf], (self.n, 1))
-        for i in range(self.n):
-            law = self.law(i)
-            if hasattr(law, "turnover_points"):
-                out[i] = law.turnover_points()
+        for laws, idx in zip(self.stacks, self.index):
+            if hasattr(type(laws), "turnover_points"):  # a law that can say (numpy: no dispatch per leaf)
+                host = jax.device_get(laws)
+                for k, i in enumerate(idx):
+                    out[i] = jax.tree.map(lambda x, k=k: x[k], host).turnover_points()
         return out
