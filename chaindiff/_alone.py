@@ -592,19 +592,23 @@ def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
     a winner that snaps alone up to the critical rate, the commonest such edge, is
     then found in one round (docs/development.md)."""
     a, b = np.array(a, float), np.array(b, float)
-    x0, x1 = np.log(a), np.log(b)
+    x0, x1 = np.log(a), np.log(b)  # a bracket may run either way (`alone_around`'s lower sides run down)
     k = x0.size
     stiff = np.zeros(k, bool) if stiff is None else np.asarray(stiff, bool)
     toward = np.zeros(k, int) if toward is None else np.asarray(toward, int)
-    while np.any(x1 - x0 > RESOLUTION):
-        active = x1 - x0 > RESOLUTION
+    while np.any(np.abs(x1 - x0) > RESOLUTION):
+        width = x1 - x0
+        active = np.abs(width) > RESOLUTION
         parts = np.ones(k, int)
         for group, room in ((active & stiff, stiff_room), (active & ~stiff, BATCH * in_process_threads())):
             if group.any():
-                need = np.ceil((x1 - x0)[group] / RESOLUTION).astype(int)
+                need = np.ceil(np.abs(width[group]) / RESOLUTION).astype(int)
                 parts[group] = np.minimum(_parts(int(group.sum()), room), need)
-        inner = [_points(x0[i], x1[i], parts[i] - 1, toward[i]) for i in range(k)]
-        rows = np.repeat(np.arange(k), [p.size for p in inner])
+        inner = [
+            x0[i] + width[i] * _fractions(parts[i] - 1, toward[i], RESOLUTION / abs(width[i])) if active[i] else []
+            for i in range(k)
+        ]
+        rows = np.repeat(np.arange(k), [len(p) for p in inner])
         ok = np.asarray(alone(rows, np.exp(np.concatenate(inner))), bool)
         for i in np.flatnonzero(active):
             mine = rows == i
@@ -619,20 +623,17 @@ def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
     return np.where(x0 == np.log(a), a, np.exp(x0)), np.where(x1 == np.log(b), b, np.exp(x1))
 
 
-def _points(x0: float, x1: float, count: int, toward: int) -> np.ndarray:
-    """`count` points (log |v|) strictly inside [`x0`, `x1`], sorted: evenly spaced,
-    or, `toward` an end (`_narrow`: +1 `x1`, -1 `x0`), half of them geometrically
-    toward it, the nearest `RESOLUTION` / 2 from it."""
-    width = x1 - x0
-    if count < 1:
-        return np.zeros(0)
-    if toward == 0 or count < 4 or width <= RESOLUTION:
-        return x0 + width * np.arange(1, count + 1) / (count + 1)
+def _fractions(count: int, toward: int, resolution: float) -> np.ndarray:
+    """`count` points strictly inside a bracket of `_narrow`, as fractions of the way
+    from its `a` to its `b` (in log |v|), increasing: evenly spaced, or, `toward` an
+    end (+1 `b`, -1 `a`), half of them geometrically toward it, the nearest half
+    `resolution` (`RESOLUTION` as a fraction of the bracket) from it."""
+    if toward == 0 or count < 4 or resolution >= 1:
+        return np.arange(1, count + 1) / (count + 1)
     even, steep = count - count // 2, count // 2
-    gaps = width * (RESOLUTION / 2 / width) ** (np.arange(1, steep + 1) / steep)  # from the end: down to RESOLUTION / 2
-    x = np.concatenate([x0 + width * np.arange(1, even + 1) / (even + 1), x1 - gaps if toward > 0 else x0 + gaps])
-    x = np.unique(x)
-    return x[(x > x0) & (x < x1)]
+    gaps = (resolution / 2) ** (np.arange(1, steep + 1) / steep)  # from the end: down to resolution / 2
+    s = np.unique(np.concatenate([np.arange(1, even + 1) / (even + 1), 1 - gaps if toward > 0 else gaps]))
+    return s[(s > 0) & (s < 1)]
 
 
 def _parts(brackets: int, room: int) -> int:

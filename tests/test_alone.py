@@ -349,6 +349,13 @@ def test_narrowing_a_bracket_with_several_changes_claims_no_rate_that_is_not_alo
     for toward in (0, -1):  # the thin band is found first where the points crowd toward a
         lo, hi = _narrow(np.array([1.0]), np.array([3.0]), np.array([False]), alone, toward=np.array([toward]))
         assert lo[0] <= 2.0 <= hi[0] and np.log(hi[0] / lo[0]) <= RESOLUTION * (1 + 1e-6)
+    # a bracket may run down (`alone_around`'s side below a stage's rate), toward a
+    # critical rate or not
+    for toward in (0, 1):
+        lo, hi = _narrow(
+            np.array([2.0]), np.array([1.0]), np.array([True]), lambda r, v: v > 1.5, toward=np.array([toward])
+        )
+        assert hi[0] <= 1.5 <= lo[0] and np.log(lo[0] / hi[0]) <= RESOLUTION * (1 + 1e-6)
     # from an alone end, the run from it ends at its first change
     lo, hi = _narrow(np.array([2.5]), np.array([4.0]), np.array([True]), lambda r, v: (v < 3.0) | (v > 3.5))
     assert lo[0] <= 3.0 <= hi[0]
