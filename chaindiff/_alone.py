@@ -71,13 +71,14 @@ FAILED_MARGIN = -1.0  # the margin of a stage whose winner never entered its new
 
 # Rates tried in each winning interval, log-spaced strictly inside it (and its ends
 # that are not critical rates). Each change between a rate where the winner snaps
-# alone and one where it does not is then narrowed to RESOLUTION of |v| (`_narrow`),
-# each round in at least SECTIONS parts. Stages
+# alone and one where it does not is then narrowed to RESOLUTION of |v| (`_narrow`;
+# the critical rates themselves are verified to 1e-6 relative, `_critical`), each
+# round in at least SECTIONS parts. Stages
 # are solved BATCH at a time (the critical-rate search's sweeps' shape); a snap that
 # fails as a stiff stage does with the explicit method, IMPLICIT_BATCH at a time.
 SAMPLES = 17
 SIDE = 8  # rates tried between a plan stage's rate and each end of its interval (`alone_around`)
-SECTIONS, RESOLUTION = 8, 1e-7
+SECTIONS, RESOLUTION = 8, 1e-6
 BATCH, IMPLICIT_BATCH = 64, 8
 
 
@@ -412,8 +413,9 @@ def _alone_in(entry: Entry, elements) -> np.ndarray:
 class Alone:
     """Where the winner `element` (1-based) of a winning interval snaps alone: the
     signed sub-ranges `rates` (mm/s, by increasing |v|; empty: nowhere) and, where it
-    does not everywhere, `note`: what happens at the signed rate `note_at` (mm/s), the
-    middle (in log |v|) of the widest part of the interval where it does not."""
+    does not everywhere, `note`: what happens at the signed rate `note_at` (mm/s), in
+    the widest part of the interval where it does not: of the rates tried there, the
+    nearest to its middle in log |v| (or the middle, where none was tried)."""
 
     element: int
     rates: list[tuple[float, float]]
@@ -431,7 +433,8 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
     there); an end of the searched range is tried as it is (below the lowest swept
     rate, where `critical_rates` takes the winner as the one found there, the lowest
     swept rate stands for it). Each stage runs until the first candidate has entered
-    its new phase (`_Stages.alone`), all of them batched (the module docstring)."""
+    its new phase (`_Stages.alone`), all of them batched (the module docstring). A
+    note is told from a stage already run where one was run in its gap (`Alone`)."""
     d = Direction.of(result.direction)
     y0 = start_state(chain, d, initial)
     phases = start_phases(chain, d, initial, y0)
@@ -454,20 +457,24 @@ def snaps_alone(chain: Chain, result: CriticalRates, initial=None, solver: Solve
         elements.append(iv.element - 1)
     stages = _Stages(chain, solver, sweep_speeds(chain, lo, hi, result.swept) if result.swept else None, one_start=True)
     stages.stiff_edge = result.stiff_below  # the search's sweep found its stages stiff up to there
-    ok, edges = _tried(stages, y0, phases, d, np.stack(grids), np.asarray(elements), critical, result.crossings)
+    ok, edges, seen = _tried(stages, y0, phases, d, np.stack(grids), np.asarray(elements), critical, result.crossings)
     ranges = [_runs(grids[k], ok[k], {j: e for (r, j), e in edges.items() if r == k}) for k in range(len(grids))]
-    # what happens where a winner does not snap alone: at the middle of its widest gap
-    gaps = [_widest_gap(grids[k][0], grids[k][-1], ranges[k]) for k in range(len(grids))]
-    shown = [k for k, g in enumerate(gaps) if g is not None]
-    notes = _notes(stages, y0, phases, d, [gaps[k] for k in shown], [elements[k] for k in shown])
-    notes = dict(zip(shown, notes))
+    # what happens where a winner does not snap alone: at the rate tried in its widest
+    # gap nearest the gap's middle (`_Seen.nearest`), or, where none was, at the middle
+    gaps = {k: g for k in range(len(grids)) if (g := _widest_gap(grids[k][0], grids[k][-1], ranges[k]))}
+    at = {k: seen.nearest(k, *g) for k, g in gaps.items()}
+    solve = [k for k, got in at.items() if got is None]
+    if solve:
+        speeds = np.array([np.sqrt(gaps[k][0] * gaps[k][1]) for k in solve])
+        entry = stages.begin_alone(y0, phases, speeds, d).result()
+        at |= {k: (float(speeds[i]), _row(entry, i)) for i, k in enumerate(solve)}
+    notes = {k: _note(phases, speed, entry, elements[k]) for k, (speed, entry) in at.items()}
     out = []
     for k, iv in enumerate(result.intervals):
         signed = [(d * x, d * y) for x, y in ranges[k]]
         if signed and abs(iv.rates[0]) < floor and ranges[k][0][0] == floor:
             signed[0] = (iv.rates[0], signed[0][1])  # alone from the lowest swept rate down
-        at = None if gaps[k] is None else d * gaps[k]
-        out.append(Alone(iv.element, signed, notes.get(k, ""), at))
+        out.append(Alone(iv.element, signed, notes.get(k, ""), d * at[k][0] if k in at else None))
     return out
 
 
@@ -504,8 +511,10 @@ def _tried(stages: _Stages, y0, phases, d: int, grid: np.ndarray, elements: np.n
     Every rate in one batched solve (a critical rate is not tried: two candidates
     cross at once there, never alone). The changes between rates already solved are
     narrowed while the stiff stages go on (the slowest: they neighbour each other and
-    the slow end of the lowest intervals only), then the changes next to those."""
+    the slow end of the lowest intervals only), then the changes next to those.
+    `seen` (`_Seen`): every stage tried where its winner did not snap alone."""
     speeds, element = grid.ravel(), np.repeat(elements, grid.shape[1])
+    seen = _Seen()
     tried = ~np.isin(speeds, list(critical))
     pending = stages.begin_alone(y0, phases, speeds[tried], d, _known(crossings, speeds[tried]))
     known = np.ones(speeds.size, bool)
@@ -522,22 +531,23 @@ def _tried(stages: _Stages, y0, phases, d: int, grid: np.ndarray, elements: np.n
         a, b, a_ok = grid[rows, cols], grid[rows, cols + 1], ok[rows, cols]
         stiff = a <= stages.stiff_edge  # (a part of) the bracket is solved implicitly
         toward = np.isin(b, list(critical)).astype(int) - np.isin(a, list(critical))
-        a, b = _narrow(
-            a,
-            b,
-            a_ok,
-            lambda k, v: stages.alone(y0, phases, v, elements[rows][k], d),
-            stiff,
-            stages.implicit_size,
-            toward,
-        )
+
+        def alone(k, v):
+            entry = stages.begin_alone(y0, phases, v, d).result()
+            ok = _alone_in(entry, elements[rows][k])
+            seen.add(rows[k], v, entry, ok)
+            return ok
+
+        a, b = _narrow(a, b, a_ok, alone, stiff, stages.implicit_size, toward)
         return {(r, c): (x if flag else y) for r, c, x, y, flag in zip(rows, cols, a, b, a_ok)}
 
     ok = verdicts(pending.entry)
     edges = narrowed(ok, [(r, c) for r, c in _changes(ok) if known[r, c] and known[r, c + 1]])
-    ok = verdicts(pending.result())
+    entry = pending.result()
+    ok = verdicts(entry)
+    seen.add(np.repeat(np.arange(grid.shape[0]), grid.shape[1])[tried], speeds[tried], entry, ok.ravel()[tried])
     edges |= narrowed(ok, [c for c in _changes(ok) if c not in edges])
-    return ok, edges
+    return ok, edges, seen
 
 
 def _changes(ok: np.ndarray) -> list[tuple[int, int]]:
@@ -602,8 +612,7 @@ def _narrow(a, b, a_ok, alone, stiff=None, stiff_room: int = 0, toward=None):
         parts = np.ones(k, int)
         for group, room in ((active & stiff, stiff_room), (active & ~stiff, BATCH * in_process_threads())):
             if group.any():
-                need = np.ceil(np.abs(width[group]) / RESOLUTION).astype(int)
-                parts[group] = np.minimum(_parts(int(group.sum()), room), need)
+                parts[group] = _parts(np.ceil(np.abs(width[group]) / RESOLUTION).astype(int), room)
         inner = [
             x0[i] + width[i] * _fractions(parts[i] - 1, toward[i], RESOLUTION / abs(width[i])) if active[i] else []
             for i in range(k)
@@ -627,8 +636,9 @@ def _fractions(count: int, toward: int, resolution: float) -> np.ndarray:
     """`count` points strictly inside a bracket of `_narrow`, as fractions of the way
     from its `a` to its `b` (in log |v|), increasing: evenly spaced, or, `toward` an
     end (+1 `b`, -1 `a`), half of them geometrically toward it, the nearest half
-    `resolution` (`RESOLUTION` as a fraction of the bracket) from it."""
-    if toward == 0 or count < 4 or resolution >= 1:
+    `resolution` (`RESOLUTION` as a fraction of the bracket) from it, unless evenly
+    spaced points are that close already (a last round)."""
+    if toward == 0 or count < 4 or resolution * (count + 1) >= 1:  # even points reach it
         return np.arange(1, count + 1) / (count + 1)
     even, steep = count - count // 2, count // 2
     gaps = (resolution / 2) ** (np.arange(1, steep + 1) / steep)  # from the end: down to resolution / 2
@@ -636,11 +646,18 @@ def _fractions(count: int, toward: int, resolution: float) -> np.ndarray:
     return s[(s > 0) & (s < 1)]
 
 
-def _parts(brackets: int, room: int) -> int:
-    """The parts each of `brackets` brackets is split into by one round of `_narrow`:
-    their inner points fill `room` (the batches that run at once: a batch costs as
-    much padded as full), and never fewer than `SECTIONS`."""
-    return max(SECTIONS, room // brackets + 1)
+def _parts(need: np.ndarray, room: int) -> np.ndarray:
+    """The parts each bracket is split into by one round of `_narrow`, `need[i]` (int
+    `(k,)`) to reach `RESOLUTION`: their inner points fill `room` (the batches that run
+    at once: a batch costs as much padded as full). Each gets its need where all fit;
+    else the brackets that need least get theirs and the rest share what is left
+    evenly, never fewer than `SECTIONS` parts (or their need): a last round ends
+    every bracket it can."""
+    parts, left = np.empty(need.size, int), room
+    for count, i in enumerate(np.argsort(need, kind="stable")):
+        parts[i] = min(need[i], max(SECTIONS, left // (need.size - count) + 1))
+        left -= parts[i] - 1
+    return parts
 
 
 def _runs(grid, ok, edges) -> list[tuple[float, float]]:
@@ -657,13 +674,47 @@ def _runs(grid, ok, edges) -> list[tuple[float, float]]:
     return out
 
 
-def _widest_gap(a: float, b: float, ranges) -> float | None:
-    """The middle (in log |v|) of the widest part of [a, b] outside `ranges`, or None
-    where they cover it (up to the narrowing's precision, 1e-6 relative)."""
+def _widest_gap(a: float, b: float, ranges) -> tuple[float, float] | None:
+    """The widest part (lo, hi) of [a, b] outside `ranges` (in log |v|), or None where
+    they cover it (up to the narrowing's precision, `RESOLUTION`)."""
     bounds = [a] + [x for r in ranges for x in r] + [b]
     gaps = [(np.log(bounds[i + 1] / bounds[i]), i) for i in range(0, len(bounds), 2)]
     width, i = max(gaps)
-    return float(np.sqrt(bounds[i] * bounds[i + 1])) if width > 1e-6 else None
+    return (float(bounds[i]), float(bounds[i + 1])) if width > RESOLUTION * (1 + 1e-9) else None
+
+
+class _Seen:
+    """The stages `_tried` ran where the winner did not snap alone: the interval (row)
+    of each, its rate (|v|, mm/s) and its `Entry`, for the notes."""
+
+    def __init__(self):
+        self.rows, self.speeds, self.entries = [], [], []
+
+    def add(self, rows, speeds, entry: Entry, ok):
+        """Stages of `rows` at `speeds` (numpy `(m,)`), how they ended (`entry`) and
+        whether each winner snapped alone (`ok`, bool `(m,)`): those that did not are kept."""
+        keep = ~np.asarray(ok, bool)
+        self.rows.append(np.asarray(rows)[keep])
+        self.speeds.append(np.asarray(speeds, float)[keep])
+        self.entries.append(Entry(*(np.asarray(x)[keep] for x in entry)))
+
+    def nearest(self, row: int, lo: float, hi: float):
+        """The stage of `row` tried strictly inside (lo, hi) (|v|) nearest its middle
+        in log |v|: `(speed, entry)` (one member's `Entry`), or None where none was."""
+        if not self.rows:
+            return None
+        rows, speeds = np.concatenate(self.rows), np.concatenate(self.speeds)
+        inside = np.flatnonzero((rows == row) & (speeds > min(lo, hi)) & (speeds < max(lo, hi)))
+        if inside.size == 0:
+            return None
+        j = inside[np.argmin(np.abs(np.log(speeds[inside] / np.sqrt(lo * hi))))]
+        entries = Entry(*(np.concatenate(x) for x in zip(*self.entries)))
+        return float(speeds[j]), _row(entries, j)
+
+
+def _row(entry: Entry, i: int) -> Entry:
+    """Member `i` of the `Entry` of a batch (numpy)."""
+    return Entry(*(np.asarray(x)[i] for x in entry))
 
 
 def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solver: Solver = Solver()) -> list:
@@ -708,41 +759,28 @@ def alone_around(chain: Chain, starts: list[Handoff], stages: list, motor, solve
     return [tuple(sorted((st.direction * edge[j], st.direction * edge[j + k]), key=abs)) for j, st in enumerate(stages)]
 
 
-def _notes(stages: _Stages, y0, phases, direction, speeds, winners) -> list[str]:
-    """What happens at each of `speeds` (|v|, mm/s) where the winner `winners[k]`
-    (0-based) of the stage from `y0` does not snap alone: the stage is run until the
-    first candidate has entered its new phase (one stage a note, all in one batch), and
-    which one it is tells overtaking (another element gets there first; the winner
+def _note(phases, speed: float, entry: Entry, winner: int) -> str:
+    """What happens at `speed` (|v|, mm/s) where the winner `winner` (0-based) of the
+    stage from phases `phases` `(n,)` does not snap alone, from `entry` (that stage's,
+    run until the first candidate has entered its new phase, `_Stages.alone`): which
+    candidate that is tells overtaking (another element gets there first; the winner
     turns back or is still snapping) from a cascade (the winner first, another element
     snapped too or still in its spinodal region)."""
-    if not speeds:
-        return []
-    entry = stages.begin_alone(y0, phases, np.asarray(speeds, float), direction).result()
-    done = entry.code == result_code("event_occurred")
-    out = []
-    for k, (speed, w) in enumerate(zip(speeds, winners)):
-        at = f"at |v| = {speed:.6g} mm/s"
-        if not done[k]:
-            out.append(f"{at} no candidate entered its new phase: {message(int(entry.code[k]))}")
-            continue
-        j, final = int(entry.element[k]), entry.phases[k]
-        state = state_string(final)
-        if j != w:
-            winner = "turns back" if final[w] == phases[w] else f"is in phase {PHASE_LABELS[int(final[w])]}"
-            out.append(
-                f"{at} element {j + 1} overtakes element {w + 1}, which {winner}, and snaps instead (-> {state})"
-            )
-            continue
-        moved = [i for i in range(len(phases)) if i != w and final[i] != phases[i]]
-        snapping = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] == "s"]
-        snapped = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] != "s"]
-        said = ([f"{', '.join(snapped)} snapped too"] if snapped else []) + (
-            [_still_snapping(snapping)] if snapping else []
-        )
-        out.append(
-            f"{at} when element {w + 1} has snapped, " + "; ".join(said or ["another element moved"]) + f" ({state})"
-        )
-    return out
+    at, w = f"at |v| = {speed:.6g} mm/s", winner
+    if int(entry.code) != result_code("event_occurred"):
+        return f"{at} no candidate entered its new phase: {message(int(entry.code))}"
+    j, final = int(entry.element), entry.phases
+    state = state_string(final)
+    if j != w:
+        winner = "turns back" if final[w] == phases[w] else f"is in phase {PHASE_LABELS[int(final[w])]}"
+        return f"{at} element {j + 1} overtakes element {w + 1}, which {winner}, and snaps instead (-> {state})"
+    moved = [i for i in range(len(phases)) if i != w and final[i] != phases[i]]
+    snapping = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] == "s"]
+    snapped = [f"element {i + 1}" for i in moved if PHASE_LABELS[int(final[i])] != "s"]
+    said = ([f"{', '.join(snapped)} snapped too"] if snapped else []) + (
+        [_still_snapping(snapping)] if snapping else []
+    )
+    return f"{at} when element {w + 1} has snapped, " + "; ".join(said or ["another element moved"]) + f" ({state})"
 
 
 def _still_snapping(elements: list[str]) -> str:

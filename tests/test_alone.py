@@ -59,8 +59,13 @@ def check(chain, direction, rates):
     result = cd.critical_rates(chain, direction, rates=rates)
     alone = cd.snaps_alone(chain, result)
     assert [a.element for a in alone] == [iv.element for iv in result.intervals]
-    # on the chains tested, every winner has a band where it does not snap alone
+    # on the chains tested, every winner has a band where it does not snap alone, and
+    # its note is told at a rate there: inside its interval, outside every range
     assert all(a.note and a.note_at for a in alone)
+    for a, iv in zip(alone, result.intervals):
+        v = abs(a.note_at)
+        assert min(map(abs, iv.rates)) < v < max(map(abs, iv.rates))
+        assert not any(abs(x) <= v <= abs(y) for x, y in a.rates)
     got = [(v, e, want, alone_in_simulation(chain, v, e)) for v, e, want in probes(result, alone)]
     wrong = [(v, e, want) for v, e, want, seen in got if seen != want]
     assert not wrong, f"snaps_alone disagrees with simulate at (rate, element, alone): {wrong}"
@@ -89,7 +94,7 @@ def test_going_on_from_the_searchs_crossings_gives_the_same_ranges():
     """`snaps_alone` samples an interval at the search's swept rates where it holds
     enough of them, and goes on from their crossings (`CriticalRates.crossings`);
     without them it samples log-spaced rates and solves each stage whole. The same
-    ranges either way, to the narrowing's precision (`RESOLUTION` of |v|, 1e-7: two
+    ranges either way, to the narrowing's precision (`RESOLUTION` of |v|, 1e-6: two
     edges each narrowed to it may differ by twice that), and the same notes."""
     import dataclasses
 
@@ -101,7 +106,7 @@ def test_going_on_from_the_searchs_crossings_gives_the_same_ranges():
     assert [a.element for a in went_on] == [a.element for a in fresh]
     for a, b in zip(went_on, fresh):
         assert len(a.rates) == len(b.rates)
-        np.testing.assert_allclose(np.array(a.rates, float), np.array(b.rates, float), rtol=2e-7)
+        np.testing.assert_allclose(np.array(a.rates, float), np.array(b.rates, float), rtol=2e-6)
         assert (a.note == "") == (b.note == "")
 
 
@@ -288,6 +293,27 @@ def test_a_long_chain_alone_ranges_and_notes_match_simulations():
             assert first == a.element and a.note.endswith(f"({state})")
 
 
+def test_a_note_is_told_from_the_stage_tried_nearest_the_middle_of_its_gap():
+    """`_Seen.nearest`: of the stages tried where the winner did not snap alone, the
+    one of that interval strictly inside the gap and nearest its middle in log |v|;
+    None where none was tried there (the note's stage is then solved at the middle)."""
+    from chaindiff._alone import Entry, _Seen
+
+    def entry(m):
+        return Entry(
+            np.arange(m) * 1.0, np.zeros(m, int), np.zeros((m, 2), int), np.zeros((m, 3)), np.zeros(m), np.arange(m)
+        )
+
+    seen = _Seen()
+    seen.add(np.array([0, 0, 0, 1]), np.array([1.0, 3.0, 8.0, 2.0]), entry(4), np.array([False, False, False, True]))
+    seen.add(np.array([0]), np.array([5.0]), entry(1), np.array([False]))
+    speed, got = seen.nearest(0, 1.0, 16.0)  # middle 4.0: 5.0 is nearer in log (0.22) than 3.0 (0.29)
+    assert speed == 5.0 and got.margin == 0.0
+    assert seen.nearest(0, 2.0, 4.0)[0] == 3.0
+    assert seen.nearest(0, 1.0, 3.0) is None  # its ends only (strictly inside)
+    assert seen.nearest(1, 1.0, 4.0) is None  # row 1's stage at 2.0 snapped alone
+
+
 def test_narrowing_fills_each_round_with_what_runs_at_once():
     """`_narrow` against a known edge (alone below it): every bracket ends around its
     edge, `RESOLUTION` wide in log |v|; the stiff brackets share one implicit batch a
@@ -309,8 +335,8 @@ def test_narrowing_fills_each_round_with_what_runs_at_once():
     assert np.all((lo < edge) & (edge <= hi))
     np.testing.assert_array_less(np.log(hi / lo), RESOLUTION * (1 + 1e-6))
     assert all(s <= 32 for s, _ in rounds) and all(e <= BATCH * in_process_threads() for _, e in rounds)
-    # 9 parts a round: 9^6 < log(1.2 / 0.9) / RESOLUTION = 2.9e6 < 9^7
-    assert sum(1 for s, _ in rounds if s) == 7
+    # 9 parts a round: 9^5 < log(1.2 / 0.9) / RESOLUTION = 2.9e5 < 9^6
+    assert sum(1 for s, _ in rounds if s) == 6
 
 
 def test_narrowing_toward_a_critical_rate_finds_an_edge_there_in_one_round():
