@@ -703,13 +703,15 @@ class _Seen:
         in log |v|: `(speed, entry)` (one member's `Entry`), or None where none was."""
         if not self.rows:
             return None
-        rows, speeds = np.concatenate(self.rows), np.concatenate(self.speeds)
+        if len(self.rows) > 1:  # the batches as one, once
+            self.rows, self.speeds = [np.concatenate(self.rows)], [np.concatenate(self.speeds)]
+            self.entries = [Entry(*(np.concatenate(x) for x in zip(*self.entries)))]
+        rows, speeds = self.rows[0], self.speeds[0]
         inside = np.flatnonzero((rows == row) & (speeds > min(lo, hi)) & (speeds < max(lo, hi)))
         if inside.size == 0:
             return None
         j = inside[np.argmin(np.abs(np.log(speeds[inside] / np.sqrt(lo * hi))))]
-        entries = Entry(*(np.concatenate(x) for x in zip(*self.entries)))
-        return float(speeds[j]), _row(entries, j)
+        return float(speeds[j]), _row(self.entries[0], j)
 
 
 def _row(entry: Entry, i: int) -> Entry:
