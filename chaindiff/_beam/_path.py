@@ -18,7 +18,9 @@ one, found on up to four branches:
   (`_rod.deflated`), from it moved a little along the unstable mode, and continued up
   and down.
 A profile without that symmetry has no pitchfork: its symmetric-from-rest branch is
-stable over the whole stroke, and is the path.
+stable over the whole stroke, and is the path. Close to symmetric (an imperfect
+pitchfork) it turns sharply: a node one step cannot reach on it is retried in
+substeps (`_substeps`), and its turning points are solved as nodes (`_turn`).
 
 Each kink is where the softest eigenvalue of the symmetric branch crosses zero
 (`_rod.softest`), located on the cubic Hermite interpolant of that eigenvalue between
@@ -43,6 +45,7 @@ from ._rod import apply, bands, converged, deflated, equilibrium, factor, softes
 
 SEGMENTS = 200  # half-beam segments (error about 1e-4 of f_max: docs/beams.md)
 NODES = 72  # nodes of the path over the stroke
+SUBSTEPS = 8  # continuation steps a node is retried in where one lands off the stable path (`_substeps`)
 STROKE = (-0.25, 2.25)  # the stroke, in units of the apex (tension to about 10 f_max: docs/beams.md)
 
 
@@ -51,6 +54,9 @@ class BeamCurve(eqx.Module):
     one e): the force `f` (N, the element's: every beam) and its slope `df` (N/mm) on
     either side. `ok`: every node an equilibrium, stable under displacement control.
     `kinked`: whether the path has the two kinks of a pitchfork, at `kinks` (mm).
+    `turn_nodes`: the e of the four nodes inserted in the grid's (mm): each kink
+    twice, or on a smooth path each turning point (`_turn`) twice; the lowest node
+    where there is none.
     `phase0`, `phase1`: the symmetric branches from rest (with the tension nodes
     below it) and from the inverted arch (over the grid above e = 0), `(e, f, df)`:
     the smooth extensions of the law's two stable branches (`AbstractLaw.branch_force`). `strain`: `(e, total, bending,
@@ -64,6 +70,7 @@ class BeamCurve(eqx.Module):
     ok: Bool[Array, ""]
     kinked: Bool[Array, ""]
     kinks: Float[Array, " 2"]
+    turn_nodes: Float[Array, " 4"]
     phase0: tuple
     phase1: tuple
     strain: tuple
@@ -85,17 +92,24 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
     is unstable or not converged. A node not solved repeats the last solved one's state
     and continues its force along its tangent (so that a branch's nodes stay a smooth
     extension of it), marked not converged and unstable."""
-    n = rod.n
     window = jnp.ones(es.shape, bool) if window is None else window
 
     def tangent(z, e):
-        _, parts = bands(z, rod, e)
-        return apply(factor(parts), jnp.zeros(n + 2, z.dtype).at[n + 1].set(1.0)), parts
+        return _tangent(rod, z, e)
 
     def solve(carry, e):
         z, e_prev, dz, _, _ = carry
+        z_prev = z
         z = equilibrium(rod, e, jax.lax.stop_gradient(z + dz * (e - e_prev)))
         t, parts = tangent(z, e)
+        if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_substeps`)
+
+            def again():
+                z_sub = equilibrium(rod, e, _substeps(rod, z_prev, e_prev, dz, e, tangent))
+                return (z_sub, *tangent(z_sub, e))
+
+            stable = converged(z, rod, e) & (unstable_modes(parts) == 0)
+            z, t, parts = jax.lax.cond(stable, lambda: (z, t, parts), again)
         lam, x = softest(jax.lax.stop_gradient(parts), probe)
         x = jax.lax.stop_gradient(x)
         lam, dlam = jax.jvp(lambda z, e: _rayleigh(z, rod, e, x), (z, e), (t, jnp.ones_like(e)))
@@ -121,6 +135,89 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
     carry = (z0, es[0], jax.lax.stop_gradient(t0), zero, zero)
     _, out = jax.lax.scan(step, (carry, jnp.asarray(True)), (es, window))
     return out
+
+
+def _tangent(rod: Rod, z, e):
+    """dz/de (mm^-1) along the path at the equilibrium `z` at `e` (mm), and the
+    Jacobian's parts (`_rod.bands`)."""
+    n = rod.n
+    _, parts = bands(z, rod, e)
+    return apply(factor(parts), jnp.zeros(n + 2, z.dtype).at[n + 1].set(1.0)), parts
+
+
+def _turn(rod: Rod, z, e_a, e_b, beams: int):
+    """The turning point of a smooth path (its slope df/de = 0) between the nodes at
+    `e_a` and `e_b` (mm), where the slope changes sign, continued from the
+    equilibrium `z` at `e_a`: (e, f), mm and N, differentiable in the geometry.
+
+    An imperfect pitchfork (a profile close to mirror-symmetric) turns more sharply
+    than the grid resolves, so the nodes' cubic interpolant would cut the corner (e_max
+    3 % and f_max 1 % off at 72 nodes for a profile 0.2 um off symmetric). The turn is
+    found as a node: `SUBSTEPS` continuation steps from `z` to find the sub-interval
+    where the slope changes sign, regula falsi (Illinois) in it, then one Newton step
+    in e whose derivative is the implicit function theorem's (the slope's sensitivity
+    over its derivative in e, the latter held constant); the force's derivative there
+    is its partial one, since df/de = 0."""
+    fixed, z, e_a, e_b = jax.lax.stop_gradient((rod, z, e_a, e_b))  # the search has no derivatives
+
+    def slope(e, guess):
+        z = equilibrium(fixed, e, guess)
+        t, _ = _tangent(fixed, z, e)
+        return _force(t, beams), z, t
+
+    def march(c, k):
+        z, e0, t = c
+        e1 = e_a + (e_b - e_a) * (k + 1) / SUBSTEPS
+        g, z, t = slope(e1, z + t * (e1 - e0))
+        return (z, e1, t), (g, z, t, e1)
+
+    g0, _, t0 = slope(e_a, z)
+    _, (gs, zs, ts, es) = jax.lax.scan(march, (z, e_a, t0), jnp.arange(SUBSTEPS))
+    gs = jnp.concatenate([g0[None], gs])
+    zs, ts, es = (jnp.concatenate([a[None], b]) for a, b in ((z, zs), (t0, ts), (e_a, es)))
+    k = jnp.argmax(gs[:-1] * gs[1:] <= 0)
+    z_k, t_k = zs[k], ts[k]
+
+    def falsi(_, c):
+        lo, hi, g_lo, g_hi, kept_lo = c
+        e = jnp.clip((lo * g_hi - hi * g_lo) / jnp.where(g_hi != g_lo, g_hi - g_lo, 1.0), lo, hi)
+        g = slope(e, z_k + t_k * (e - es[k]))[0]
+        to_hi = g * g_hi > 0  # e replaces the end of its sign; the other end is kept
+        lo, g_lo, hi, g_hi = (
+            jnp.where(to_hi, lo, e),
+            jnp.where(to_hi, g_lo, g),
+            jnp.where(to_hi, e, hi),
+            jnp.where(to_hi, g, g_hi),
+        )
+        g_lo = jnp.where(to_hi & kept_lo, g_lo / 2, g_lo)  # Illinois: an end kept twice is halved
+        g_hi = jnp.where(~to_hi & ~kept_lo, g_hi / 2, g_hi)
+        return lo, hi, g_lo, g_hi, to_hi
+
+    lo, hi, g_lo, g_hi, _ = jax.lax.fori_loop(0, 12, falsi, (es[k], es[k + 1], gs[k], gs[k + 1], jnp.asarray(False)))
+    e_sg = jax.lax.stop_gradient(jnp.where(jnp.abs(g_lo) < jnp.abs(g_hi), lo, hi))
+    guess = z_k + t_k * (e_sg - es[k])
+    _, curvature = jax.jvp(lambda e: slope(e, guess)[0], (e_sg,), (jnp.ones_like(e_sg),))
+    z_turn = equilibrium(rod, e_sg, guess)
+    g = _force(_tangent(rod, z_turn, e_sg)[0], beams)
+    return e_sg - g / curvature, _force(z_turn, beams)
+
+
+def _substeps(rod: Rod, z, e_prev, dz, e, tangent):
+    """A guess for the node at `e` (mm) of a branch followed while it is stable,
+    where one continuation step from the equilibrium `z` at `e_prev` (tangent `dz`)
+    landed on no stable equilibrium: the end of `SUBSTEPS` smaller steps from `z`. A
+    sharp turn of the path (an imperfect pitchfork's) is so followed where one step
+    lands on the unstable branch beyond it; at a real kink the node stays unstable.
+    No derivatives: the node is solved again from it (`equilibrium`'s implicit ones)."""
+    z, dz, e_prev, e = (jax.lax.stop_gradient(x) for x in (z, dz, e_prev, e))
+
+    def step(k, c):
+        z, e0, dz = c
+        e1 = e_prev + (e - e_prev) * (k + 1) / SUBSTEPS
+        z = equilibrium(rod, e1, z + dz * (e1 - e0))
+        return z, e1, tangent(z, e1)[0]
+
+    return jax.lax.fori_loop(0, SUBSTEPS, step, (z, e_prev, dz))[0]
 
 
 def _rayleigh(z, rod: Rod, e, x):
@@ -227,11 +324,24 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         return 2 * (snap[1][i] - f0) / (grid[i] - e0) - snap[2][i]
 
     t1, t2 = snap_slope(e1, f1, b1), snap_slope(e2, f2, a2)
-    # nodes: tension (below 0), the grid, and each kink twice (left side, right side)
+    # a smooth path's turning points (its first maximum, then minimum), solved (`_turn`)
     first = (down[-1], tension[1][-1], tension[2][-1])
-    kink_e = jnp.where(kinked, jnp.stack([e1, e1, e2, e2]), first[0])
-    kink_f = jnp.where(kinked, jnp.stack([f1, f1, f2, f2]), first[1])
-    kink_d = jnp.where(kinked, jnp.stack([s1, t1, t2, s2]), first[2])
+    rise = (up[2][:-1] > 0) & (up[2][1:] <= 0)
+    ia = jnp.argmax(rise)
+    fall = (jnp.arange(m_hi) > ia) & (up[2][:-1] < 0) & (up[2][1:] >= 0)
+    ib = jnp.argmax(fall)
+    has = ~kinked & jnp.stack([jnp.any(rise), jnp.any(rise) & jnp.any(fall)])
+
+    def turns():
+        return [_turn(rod, up[0][i], grid[i], grid[i + 1], beams) for i in (ia, ib)]
+
+    (e3, f3), (e4, f4) = jax.lax.cond(kinked, lambda: [first[:2], first[:2]], turns)
+    has = jnp.repeat(has, 2)
+    # nodes: tension (below 0), the grid, and each kink twice (left side, right side),
+    # or a smooth path's turning points twice (slope 0); unused, the lowest node
+    kink_e = jnp.where(kinked, jnp.stack([e1, e1, e2, e2]), jnp.where(has, jnp.stack([e3, e3, e4, e4]), first[0]))
+    kink_f = jnp.where(kinked, jnp.stack([f1, f1, f2, f2]), jnp.where(has, jnp.stack([f3, f3, f4, f4]), first[1]))
+    kink_d = jnp.where(kinked, jnp.stack([s1, t1, t2, s2]), jnp.where(has, 0.0, first[2]))
     e_all = jnp.concatenate([down[:0:-1], grid, kink_e])
     f_all = jnp.concatenate([tension[1][:0:-1], f, kink_f])
     d_all = jnp.concatenate([tension[2][:0:-1], df, kink_d])
@@ -243,6 +353,7 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         ok=ok & (~kinked | ((k1 >= 1) & (j > k1) & (j <= m_hi))),
         kinked=kinked,
         kinks=jnp.stack([e1, e2]),
+        turn_nodes=kink_e,
         phase0=tuple(
             jnp.concatenate([t[:0:-1], u]) for t, u in zip((down, tension[1], tension[2]), (grid, up[1], up[2]))
         ),

@@ -14,12 +14,9 @@ after every step; a step whose beam is not a bistable beam the rod model can fol
 is undone and the step size halved. The fit runs the rod at the law's own 200
 segments, so that every step is checked on the law a scene then loads.
 
-Why symmetric profiles: a profile close to mirror-symmetric but not exactly (an
-imperfect pitchfork, where the path from rest turns sharply near where a symmetric
-one kinks) is where `_path.beam_curve`'s fixed grid of nodes can land on the wrong
-branch: one such geometry (span 118.6, apex 3.558, a five-value profile 0.41-0.49 mm)
-was followed eagerly and failed jitted, its first kink at 0.696 and 0.724 mm. A
-mirror-symmetric profile has the exact pitchfork the path handles (docs/beams.md).
+Why symmetric profiles: half the free values. A profile close to mirror-symmetric
+but not exactly (an imperfect pitchfork) is followed too (`_path._substeps`,
+`_path._turn`; docs/beams.md, "Imperfect pitchforks").
 """
 
 from __future__ import annotations

@@ -88,8 +88,9 @@ class CurvedBeam(AbstractLaw):
     """The force law of a double curved beam element (`BeamGeometry`), computed by
     the rod model over its stroke: nodes `e` (mm), forces `f` (N) and slopes `df`
     (N/mm) of the path, and of the two symmetric branches that extend its stable ones
-    (`branch0`, `branch1`: `(e, f, df)`), and the e of the path's four kink nodes
-    (`kink_nodes`: each kink twice; the lowest node, where it has none) by which a
+    (`branch0`, `branch1`: `(e, f, df)`), and the e of the path's four nodes off
+    its grids (`turn_nodes`: each kink twice, or each turning point of a smooth path
+    twice; the lowest node, where it has none) by which a
     force finds its segment (`_counts`). Build it with `CurvedBeam.of(geometry)`;
     every array is differentiable in the geometry."""
 
@@ -100,7 +101,7 @@ class CurvedBeam(AbstractLaw):
     branch1: tuple
     geometry: BeamGeometry
     strains: tuple
-    kink_nodes: Float[Array, " 4"]
+    turn_nodes: Float[Array, " 4"]
     segments: int = eqx.field(static=True, default=SEGMENTS)
     stroke: tuple = eqx.field(static=True, default=STROKE)
     material: Material | None = eqx.field(static=True, default=None)
@@ -138,7 +139,7 @@ class CurvedBeam(AbstractLaw):
             curve.phase1,
             geometry,
             curve.strain,
-            jnp.where(curve.kinked, jnp.repeat(curve.kinks, 2), curve.e[0]),
+            curve.turn_nodes,
             segments,
             tuple(stroke),
             material,
@@ -212,15 +213,15 @@ class CurvedBeam(AbstractLaw):
         """How many nodes of the path, of `branch0` and of `branch1` are at or below
         `eps` (`_evaluate`): the path's are `beam_curve`'s evenly spaced grids in
         tension and over the stroke (`branch0` both, `branch1` the stroke's), and its
-        four kink nodes (`kink_nodes`), counted without a search."""
+        four nodes off them (`turn_nodes`), counted without a search."""
         eps = jnp.asarray(eps, dtype=self.f.dtype)
         above = self.branch1[0].shape[0] - 1
         below = self.branch0[0].shape[0] - 1 - above
         lo, hi = (x * self.geometry.apex for x in self.stroke)
         grid = _nodes_up_to(eps, 0, above, lo, hi)
         both = _nodes_up_to(eps, below, above, lo, hi)
-        kinks = jnp.sum(self.kink_nodes <= eps[..., None], axis=-1)
-        return both + kinks, both, grid
+        turns = jnp.sum(self.turn_nodes <= eps[..., None], axis=-1)
+        return both + turns, both, grid
 
     def force(self, eps):
         return _evaluate(self.e, self.f, self.df, eps, self._counts(eps)[0])[0]
