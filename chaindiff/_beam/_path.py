@@ -97,18 +97,19 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
     def tangent(z, e):
         return _tangent(rod, z, e)
 
-    def solve(carry, e):
+    def solve(carry, e, live):
         z, e_prev, dz, _, _ = carry
         z_prev = z
         z = equilibrium(rod, e, jax.lax.stop_gradient(z + dz * (e - e_prev)))
         t, parts = tangent(z, e)
         if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_substeps`)
+            stable = converged(z, rod, e) & (unstable_modes(parts) == 0)
+            z_sub = _substeps(rod, z_prev, e_prev, dz, e, live & ~stable, z)
 
             def again():
-                z_sub = equilibrium(rod, e, _substeps(rod, z_prev, e_prev, dz, e, tangent))
-                return (z_sub, *tangent(z_sub, e))
+                z_again = equilibrium(rod, e, z_sub)
+                return (z_again, *tangent(z_again, e))
 
-            stable = converged(z, rod, e) & (unstable_modes(parts) == 0)
             z, t, parts = jax.lax.cond(stable, lambda: (z, t, parts), again)
         lam, x = softest(jax.lax.stop_gradient(parts), probe)
         x = jax.lax.stop_gradient(x)
@@ -116,7 +117,8 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
         node = (z, _force(z, beams), _force(t, beams), converged(z, rod, e), unstable_modes(parts), lam, dlam)
         return (z, e, jax.lax.stop_gradient(t), node[1], node[2]), node
 
-    def skip(carry, e):
+    def skip(carry, e, live):
+        del live
         z, e_prev, dz, f, df = carry
         node = (z, f + df * (e - e_prev), df, jnp.asarray(False), jnp.asarray(1), jnp.zeros_like(f), jnp.zeros_like(f))
         return carry, node
@@ -124,7 +126,8 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
     def step(state, item):
         carry, alive = state
         e, inside = item
-        carry, node = jax.lax.cond(alive & inside, solve, skip, carry, e)
+        live = alive & inside  # under vmap both sides run: `live` keeps a dead node from substeps
+        carry, node = jax.lax.cond(live, solve, skip, carry, e, live)
         if while_stable:
             alive = alive & ~(inside & ~(node[3] & (node[4] == 0)))
         return (carry, alive), node
@@ -202,22 +205,29 @@ def _turn(rod: Rod, z, e_a, e_b, beams: int):
     return e_sg - g / curvature, _force(z_turn, beams)
 
 
-def _substeps(rod: Rod, z, e_prev, dz, e, tangent):
+def _substeps(rod: Rod, z, e_prev, dz, e, needed, z_one):
     """A guess for the node at `e` (mm) of a branch followed while it is stable,
     where one continuation step from the equilibrium `z` at `e_prev` (tangent `dz`)
-    landed on no stable equilibrium: the end of `SUBSTEPS` smaller steps from `z`. A
-    sharp turn of the path (an imperfect pitchfork's) is so followed where one step
-    lands on the unstable branch beyond it; at a real kink the node stays unstable.
-    No derivatives: the node is solved again from it (`equilibrium`'s implicit ones)."""
-    z, dz, e_prev, e = (jax.lax.stop_gradient(x) for x in (z, dz, e_prev, e))
+    landed on no stable equilibrium (`needed`): the end of `SUBSTEPS` smaller steps
+    from `z`; where not needed, `z_one` (that step's end). A sharp turn of the path
+    (an imperfect pitchfork's) is so followed where one step lands on the unstable
+    branch beyond it; at a real kink the node stays unstable. A while loop, so that
+    under `vmap` the substeps cost only at nodes where some member needs them (a
+    `cond` would run them at every node). No derivatives: the node is solved again
+    from it (`equilibrium`'s implicit ones)."""
+    fixed, z, dz, e_prev, e, z_one = jax.lax.stop_gradient((rod, z, dz, e_prev, e, z_one))
 
-    def step(k, c):
-        z, e0, dz = c
+    def more(c):
+        return needed & (c[0] < SUBSTEPS)
+
+    def step(c):
+        k, z, e0, dz = c
         e1 = e_prev + (e - e_prev) * (k + 1) / SUBSTEPS
-        z = equilibrium(rod, e1, z + dz * (e1 - e0))
-        return z, e1, tangent(z, e1)[0]
+        z = equilibrium(fixed, e1, z + dz * (e1 - e0))
+        return k + 1, z, e1, _tangent(fixed, z, e1)[0]
 
-    return jax.lax.fori_loop(0, SUBSTEPS, step, (z, e_prev, dz))[0]
+    _, z_sub, _, _ = jax.lax.while_loop(more, step, (0, z, e_prev, dz))
+    return jnp.where(needed, z_sub, z_one)
 
 
 def _rayleigh(z, rod: Rod, e, x):
