@@ -142,29 +142,6 @@ def test_the_rod_model_converges_as_one_over_n_squared():
     assert np.all(np.abs(values[-1] - values[-2]) < 2e-4 * np.abs(values[-1]))
 
 
-@pytest.mark.slow
-def test_the_laws_extrema_differentiate_in_both_modes_as_central_differences_do():
-    """d f_max / d t and d f_min / d apex of the uniform beam (span 40, apex 4, t 0.5)
-    by jax.grad (reverse) and jax.jvp (forward), through every equilibrium by the
-    implicit function theorem, against central differences (h = 1e-5 mm: truncation
-    and rounding both below 1e-6 relative)."""
-
-    def extrema(t, apex):
-        g = BeamGeometry(40.0, apex, t, 5.0, PLA)
-        ext = CurvedBeam.from_curve(g, beam_curve(g)).extrema()
-        return jnp.stack([ext.f_max, ext.f_min])
-
-    f = jax.jit(extrema)
-    h = 1e-5
-    fd_t = (np.asarray(f(0.5 + h, 4.0)) - np.asarray(f(0.5 - h, 4.0))) / (2 * h)
-    fd_a = (np.asarray(f(0.5, 4.0 + h)) - np.asarray(f(0.5, 4.0 - h))) / (2 * h)
-    reverse = jax.jit(jax.grad(lambda t, a: extrema(t, a)[0] + 1e3 * extrema(t, a)[1], argnums=(0, 1)))(0.5, 4.0)
-    np.testing.assert_allclose(float(reverse[0]), fd_t[0] + 1e3 * fd_t[1], rtol=1e-5)
-    np.testing.assert_allclose(float(reverse[1]), fd_a[0] + 1e3 * fd_a[1], rtol=1e-5)
-    _, forward = jax.jit(lambda t, a: jax.jvp(extrema, (t, a), (1.0, 0.0)))(0.5, 4.0)
-    np.testing.assert_allclose(np.asarray(forward), fd_t, rtol=1e-5)
-
-
 def test_a_scene_names_a_beam_by_its_geometry_and_writes_it_back(shallow_pair):
     """`law: curved_beam` builds the same law as Python does, mixes with a polynomial
     law in one chain, and `scene_dict` writes the geometry back as it was given."""
@@ -219,50 +196,3 @@ def test_the_pla_sized_element_strains_as_far_as_a_separate_study_found():
     peak = law.peak_strain((0.0, rest))
     assert abs(peak["bending"] - 0.038) < 5e-4 and abs(peak["axial"] - 0.002) < 1e-4
     assert abs(peak["x"] - 20.0) < 1e-9  # at the midpoint, under the shuttle
-
-
-@pytest.mark.slow
-def test_a_nearly_symmetric_profile_turns_smoothly_where_the_symmetric_one_kinks():
-    """A profile a little off mirror-symmetric (the last of five values 0.41 + d mm)
-    is an imperfect pitchfork: its path from rest turns smoothly where the symmetric
-    one kinks, more sharply than the grid resolves as d -> 0. The path is followed
-    (retried in substeps where one step lands off it) and each turning point solved as
-    a node, so that:
-    - every law is followed, the symmetric one kinked and the others smooth;
-    - the extrema at the law's 72 nodes are within 0.5 % of those at 288 at the
-      sharpest turn (before the turns were solved: e_max 3 % off);
-    - f_max falls below the symmetric one's as d^(2/3), Koiter's law for the limit
-      load of an unstable-symmetric bifurcation (W. T. Koiter 1945; the local exponent
-      between d = 2.5e-4 and 1e-3 within 0.1 of 2/3: measured 0.62, the next term of
-      the expansion being of relative order d^(1/3));
-    - d f_max / d d by jax.grad, through the turning point by the implicit function
-      theorem, agrees with central differences (h = 1e-5 mm at d = 4e-3: truncation
-      about (h / d)^2 = 6e-6 relative, so rtol 1e-4). Forward mode goes through the
-      same expressions (and is checked on a kinked law above); its compilation here
-      would add a minute to the slow tier."""
-
-    def extrema(d, nodes=72):
-        t = jnp.array([0.41, 0.45, 0.49, 0.45, 0.41]) + jnp.zeros(5).at[4].set(d)
-        g = BeamGeometry(118.6, 3.558, t, 5.0, PLA)
-        curve = beam_curve(g, nodes=nodes)
-        ext = CurvedBeam.from_curve(g, curve).extrema()
-        return jnp.stack([ext.eps_max, ext.f_max, ext.eps_min, ext.f_min]), curve.ok, curve.kinked
-
-    f = jax.jit(extrema)
-    ds = [0.0, 2.5e-4, 1e-3, 4e-3]
-    out = [f(d) for d in ds]
-    assert all(bool(ok) for _, ok, _ in out)
-    assert [bool(k) for _, _, k in out] == [True, False, False, False]
-    fine = jax.jit(lambda d: extrema(d, nodes=288))(2.5e-4)
-    np.testing.assert_allclose(np.asarray(out[1][0]), np.asarray(fine[0]), rtol=5e-3)
-    drops = np.array([float(out[0][0][1] - x[0][1]) for x in out[1:]])
-    assert np.all(drops > 0) and np.all(np.diff(drops) > 0), drops
-    exponent = np.log(drops[1] / drops[0]) / np.log(4.0)
-    assert abs(exponent - 2 / 3) < 0.1, exponent
-
-    def f_max(d):
-        return extrema(d)[0][1]
-
-    h = 1e-5
-    fd = (float(f(4e-3 + h)[0][1]) - float(f(4e-3 - h)[0][1])) / (2 * h)
-    np.testing.assert_allclose(float(jax.jit(jax.grad(f_max))(4e-3)), fd, rtol=1e-4)

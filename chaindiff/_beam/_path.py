@@ -20,7 +20,7 @@ one, found on up to four branches:
 A profile without that symmetry has no pitchfork: its symmetric-from-rest branch is
 stable over the whole stroke, and is the path. Close to symmetric (an imperfect
 pitchfork) it turns sharply: a node one step cannot reach on it is retried in
-substeps (`_substeps`), and its turning points are solved as nodes (`_turn`).
+substeps (`_advance`), and its turning points are solved as nodes (`_turn`).
 
 Each kink is where the softest eigenvalue of the symmetric branch crosses zero
 (`_rod.softest`), located on the cubic Hermite interpolant of that eigenvalue between
@@ -41,11 +41,24 @@ from jaxtyping import Array, Bool, Float
 
 from .._laws._base import _law_root
 from ._geometry import BeamGeometry, Rod, discretise
-from ._rod import apply, bands, converged, deflated, equilibrium, factor, softest, strain, unstable_modes
+from ._rod import (
+    apply,
+    bands,
+    converged,
+    deflated,
+    equilibrium,
+    factor,
+    implicit,
+    newton,
+    softest,
+    strain,
+    unstable_modes,
+)
 
 SEGMENTS = 200  # half-beam segments (error about 1e-4 of f_max: docs/beams.md)
 NODES = 72  # nodes of the path over the stroke
-SUBSTEPS = 8  # continuation steps a node is retried in where one lands off the stable path (`_substeps`)
+SUBSTEPS = 8  # continuation steps a node is retried in where one lands off the stable path (`_advance`)
+FALSI = 12  # regula falsi steps on a turning point's slope (`_turn`)
 STROKE = (-0.25, 2.25)  # the stroke, in units of the apex (tension to about 10 f_max: docs/beams.md)
 
 
@@ -99,22 +112,18 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
 
     def solve(carry, e, live):
         z, e_prev, dz, _, _ = carry
-        z_prev = z
-        z = equilibrium(rod, e, jax.lax.stop_gradient(z + dz * (e - e_prev)))
-        t, parts = tangent(z, e)
-        if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_substeps`)
-            stable = converged(z, rod, e) & (unstable_modes(parts) == 0)
-            z_sub = _substeps(rod, z_prev, e_prev, dz, e, live & ~stable, z)
-
-            def again():
-                z_again = equilibrium(rod, e, z_sub)
-                return (z_again, *tangent(z_again, e))
-
-            z, t, parts = jax.lax.cond(stable, lambda: (z, t, parts), again)
+        if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_advance`)
+            z, ok, modes = _advance(rod, z, e_prev, dz, e, live)
+            z = implicit(rod, e, z)
+            t, parts = tangent(z, e)
+        else:
+            z = equilibrium(rod, e, jax.lax.stop_gradient(z + dz * (e - e_prev)), live)
+            t, parts = tangent(z, e)
+            ok, modes = converged(z, rod, e), unstable_modes(parts)
         lam, x = softest(jax.lax.stop_gradient(parts), probe)
         x = jax.lax.stop_gradient(x)
         lam, dlam = jax.jvp(lambda z, e: _rayleigh(z, rod, e, x), (z, e), (t, jnp.ones_like(e)))
-        node = (z, _force(z, beams), _force(t, beams), converged(z, rod, e), unstable_modes(parts), lam, dlam)
+        node = (z, _force(z, beams), _force(t, beams), ok, modes, lam, dlam)
         return (z, e, jax.lax.stop_gradient(t), node[1], node[2]), node
 
     def skip(carry, e, live):
@@ -156,78 +165,94 @@ def _turn(rod: Rod, z, e_a, e_b, beams: int):
     An imperfect pitchfork (a profile close to mirror-symmetric) turns more sharply
     than the grid resolves, so the nodes' cubic interpolant would cut the corner (e_max
     3 % and f_max 1 % off at 72 nodes for a profile 0.2 um off symmetric). The turn is
-    found as a node: `SUBSTEPS` continuation steps from `z` to find the sub-interval
-    where the slope changes sign, regula falsi (Illinois) in it, then one Newton step
-    in e whose derivative is the implicit function theorem's (the slope's sensitivity
-    over its derivative in e, the latter held constant); the force's derivative there
-    is its partial one, since df/de = 0."""
+    found as a node, in one loop of trial solves without derivatives (`_rod.newton`):
+    `SUBSTEPS` continuation steps from `z` to find the sub-interval where the slope
+    changes sign, then regula falsi (Illinois) in it. Then one Newton step in e whose
+    derivative is the implicit function theorem's (the slope's sensitivity over its
+    derivative in e, the latter held constant), from the equilibrium kept there
+    (`_rod.implicit`); the force's derivative there is its partial one, since df/de =
+    0. (`beam_curve` maps it over a path's two turns: one loop compiled.)"""
     fixed, z, e_a, e_b = jax.lax.stop_gradient((rod, z, e_a, e_b))  # the search has no derivatives
 
-    def slope(e, guess):
-        z = equilibrium(fixed, e, guess)
-        t, _ = _tangent(fixed, z, e)
-        return _force(t, beams), z, t
+    def slope(z, e):
+        return _force(_tangent(fixed, z, e)[0], beams)
 
-    def march(c, k):
-        z, e0, t = c
-        e1 = e_a + (e_b - e_a) * (k + 1) / SUBSTEPS
-        g, z, t = slope(e1, z + t * (e1 - e0))
-        return (z, e1, t), (g, z, t, e1)
+    t_a = _tangent(fixed, z, e_a)[0]
+    g_a = _force(t_a, beams)
 
-    g0, _, t0 = slope(e_a, z)
-    _, (gs, zs, ts, es) = jax.lax.scan(march, (z, e_a, t0), jnp.arange(SUBSTEPS))
-    gs = jnp.concatenate([g0[None], gs])
-    zs, ts, es = (jnp.concatenate([a[None], b]) for a, b in ((z, zs), (t0, ts), (e_a, es)))
-    k = jnp.argmax(gs[:-1] * gs[1:] <= 0)
-    z_k, t_k = zs[k], ts[k]
+    def trial(k, c):
+        # k < SUBSTEPS: the march, from the last node along its tangent; then regula
+        # falsi in [lo, hi] (ends' slopes g_lo, g_hi; equilibria z_lo, z_hi), from z_lo
+        z, e0, t, found, lo, hi, g_lo, g_hi, z_lo, z_hi, t_lo, kept_lo = c
+        march = k < SUBSTEPS
+        e_falsi = jnp.clip((lo * g_hi - hi * g_lo) / jnp.where(g_hi != g_lo, g_hi - g_lo, 1.0), lo, hi)
+        e1 = jnp.where(march, e_a + (e_b - e_a) * (k + 1) / SUBSTEPS, e_falsi)
+        z1 = newton(fixed, e1, jnp.where(march, z + t * (e1 - e0), z_lo + t_lo * (e1 - lo)))
+        t1 = _tangent(fixed, z1, e1)[0]
+        g = _force(t1, beams)
+        # marching: the first sign change sets the bracket (its low end the last node)
+        first = march & ~found & (g * g_lo <= 0)
+        bracket = (e1, g, z1)
+        hi, g_hi, z_hi = (jnp.where(first, a, b) for a, b in zip(bracket, (hi, g_hi, z_hi)))
+        on = march & ~found & ~first  # still before the sign change: the low end moves on
+        lo, g_lo, z_lo, t_lo = (jnp.where(on, a, b) for a, b in zip((e1, g, z1, t1), (lo, g_lo, z_lo, t_lo)))
+        found = found | first
+        # regula falsi: e1 replaces the end of its sign; an end kept twice is halved
+        to_hi = g * g_hi > 0
+        falsi = ~march
+        lo2, g_lo2, z_lo2, t_lo2 = (jnp.where(to_hi, a, b) for a, b in zip((lo, g_lo, z_lo, t_lo), (e1, g, z1, t1)))
+        hi2, g_hi2, z_hi2 = (jnp.where(to_hi, a, b) for a, b in zip((e1, g, z1), (hi, g_hi, z_hi)))
+        g_lo2 = jnp.where(to_hi & kept_lo, g_lo2 / 2, g_lo2)
+        g_hi2 = jnp.where(~to_hi & ~kept_lo, g_hi2 / 2, g_hi2)
+        pick = lambda a, b: jnp.where(falsi, a, b)  # noqa: E731
+        lo, g_lo, z_lo, t_lo = pick(lo2, lo), pick(g_lo2, g_lo), pick(z_lo2, z_lo), pick(t_lo2, t_lo)
+        hi, g_hi, z_hi = pick(hi2, hi), pick(g_hi2, g_hi), pick(z_hi2, z_hi)
+        kept_lo = jnp.where(falsi, to_hi, kept_lo)
+        return z1, e1, t1, found, lo, hi, g_lo, g_hi, z_lo, z_hi, t_lo, kept_lo
 
-    def falsi(_, c):
-        lo, hi, g_lo, g_hi, kept_lo = c
-        e = jnp.clip((lo * g_hi - hi * g_lo) / jnp.where(g_hi != g_lo, g_hi - g_lo, 1.0), lo, hi)
-        g = slope(e, z_k + t_k * (e - es[k]))[0]
-        to_hi = g * g_hi > 0  # e replaces the end of its sign; the other end is kept
-        lo, g_lo, hi, g_hi = (
-            jnp.where(to_hi, lo, e),
-            jnp.where(to_hi, g_lo, g),
-            jnp.where(to_hi, e, hi),
-            jnp.where(to_hi, g, g_hi),
-        )
-        g_lo = jnp.where(to_hi & kept_lo, g_lo / 2, g_lo)  # Illinois: an end kept twice is halved
-        g_hi = jnp.where(~to_hi & ~kept_lo, g_hi / 2, g_hi)
-        return lo, hi, g_lo, g_hi, to_hi
-
-    lo, hi, g_lo, g_hi, _ = jax.lax.fori_loop(0, 12, falsi, (es[k], es[k + 1], gs[k], gs[k + 1], jnp.asarray(False)))
-    e_sg = jax.lax.stop_gradient(jnp.where(jnp.abs(g_lo) < jnp.abs(g_hi), lo, hi))
-    guess = z_k + t_k * (e_sg - es[k])
-    _, curvature = jax.jvp(lambda e: slope(e, guess)[0], (e_sg,), (jnp.ones_like(e_sg),))
-    z_turn = equilibrium(rod, e_sg, guess)
+    start = (z, e_a, t_a, jnp.asarray(False), e_a, e_b, g_a, g_a, z, z, t_a, jnp.asarray(False))
+    c = jax.lax.fori_loop(0, SUBSTEPS + FALSI, trial, start)
+    lo, hi, g_lo, g_hi, z_lo, z_hi = c[4:10]
+    nearer = jnp.abs(g_lo) < jnp.abs(g_hi)
+    e_sg = jnp.where(nearer, lo, hi)
+    z_sg = jnp.where(nearer, z_lo, z_hi)
+    _, curvature = jax.jvp(lambda e: slope(implicit(fixed, e, z_sg), e), (e_sg,), (jnp.ones_like(e_sg),))
+    z_turn = implicit(rod, e_sg, z_sg)
     g = _force(_tangent(rod, z_turn, e_sg)[0], beams)
     return e_sg - g / curvature, _force(z_turn, beams)
 
 
-def _substeps(rod: Rod, z, e_prev, dz, e, needed, z_one):
-    """A guess for the node at `e` (mm) of a branch followed while it is stable,
-    where one continuation step from the equilibrium `z` at `e_prev` (tangent `dz`)
-    landed on no stable equilibrium (`needed`): the end of `SUBSTEPS` smaller steps
-    from `z`; where not needed, `z_one` (that step's end). A sharp turn of the path
-    (an imperfect pitchfork's) is so followed where one step lands on the unstable
-    branch beyond it; at a real kink the node stays unstable. A while loop, so that
-    under `vmap` the substeps cost only at nodes where some member needs them (a
-    `cond` would run them at every node). No derivatives: the node is solved again
-    from it (`equilibrium`'s implicit ones)."""
-    fixed, z, dz, e_prev, e, z_one = jax.lax.stop_gradient((rod, z, dz, e_prev, e, z_one))
+def _advance(rod: Rod, z, e_prev, dz, e, live):
+    """The next node at `e` (mm) of a branch followed while it is stable, without
+    derivatives (`_rod.newton`; `implicit` gives them): one continuation step from the
+    equilibrium `z` at `e_prev` along its tangent `dz`, or, where that lands on no
+    stable equilibrium at a `live` node, the end of `SUBSTEPS` smaller steps from `z`;
+    with whether it converged and its unstable modes (`_rod.unstable_modes`).
+    A sharp turn of the path (an imperfect pitchfork's) is so followed where one step
+    lands on the unstable branch beyond it; at a real kink the node stays unstable.
+    One while loop: under `vmap` the substeps cost only at nodes where some member
+    needs them (a `cond` would run them at every node), and one trial solve is
+    compiled."""
+    fixed, z, dz, e_prev, e = jax.lax.stop_gradient((rod, z, dz, e_prev, e))
 
     def more(c):
-        return needed & (c[0] < SUBSTEPS)
+        k, steps, _, _, _, ok, modes = c
+        return (k < steps) | ((steps == 1) & live & ~(ok & (modes == 0)))  # a failed single step: again in SUBSTEPS
 
     def step(c):
-        k, z, e0, dz = c
-        e1 = e_prev + (e - e_prev) * (k + 1) / SUBSTEPS
-        z = equilibrium(fixed, e1, z + dz * (e1 - e0))
-        return k + 1, z, e1, _tangent(fixed, z, e1)[0]
+        k, steps, z, e0, dz, _, _ = c
+        retry = k >= steps  # the single step landed off the stable path: start again from the node
+        k, steps = jnp.where(retry, 0, k), jnp.where(retry, SUBSTEPS, steps)
+        z0, e0, dz0 = (jnp.where(retry, a, b) for a, b in zip((z_prev, e_prev, dz_prev), (z, e0, dz)))
+        e1 = e_prev + (e - e_prev) * (k + 1) / steps
+        z1 = newton(fixed, e1, z0 + dz0 * (e1 - e0), live)
+        dz1, parts = _tangent(fixed, z1, e1)
+        return k + 1, steps, z1, e1, dz1, converged(z1, fixed, e1), unstable_modes(parts)
 
-    _, z_sub, _, _ = jax.lax.while_loop(more, step, (0, z, e_prev, dz))
-    return jnp.where(needed, z_sub, z_one)
+    z_prev, dz_prev = z, dz
+    start = (jnp.where(live, 0, 1), 1, z, e_prev, dz, jnp.asarray(True), jnp.asarray(0))  # a dead node: no step
+    _, _, z, _, _, ok, modes = jax.lax.while_loop(more, step, start)
+    return z, ok, modes
 
 
 def _rayleigh(z, rod: Rod, e, x):
@@ -342,10 +367,11 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     ib = jnp.argmax(fall)
     has = ~kinked & jnp.stack([jnp.any(rise), jnp.any(rise) & jnp.any(fall)])
 
-    def turns():
-        return [_turn(rod, up[0][i], grid[i], grid[i + 1], beams) for i in (ia, ib)]
+    def turns():  # both in one mapped loop
+        i = jnp.stack([ia, ib])
+        return jax.vmap(lambda z, a, b: _turn(rod, z, a, b, beams))(up[0][i], grid[i], grid[i + 1])
 
-    (e3, f3), (e4, f4) = jax.lax.cond(kinked, lambda: [first[:2], first[:2]], turns)
+    (e3, e4), (f3, f4) = jax.lax.cond(kinked, lambda: (jnp.full(2, first[0]), jnp.full(2, first[1])), turns)
     has = jnp.repeat(has, 2)
     # nodes: tension (below 0), the grid, and each kink twice (left side, right side),
     # or a smooth path's turning points twice (slope 0); unused, the lowest node

@@ -15,7 +15,10 @@ Jacobian-vector products (`bands`) and solved by elimination on the tridiagonal 
 (`factor`, `apply`: LAPACK's gtsv and a 2 x 2 Schur complement), O(n) a Newton step.
 
 `equilibrium` is Newton's method from a guess, differentiable in the rod and e by the
-implicit function theorem (`jax.custom_jvp`: forward and reverse mode).
+implicit function theorem (`implicit`, a `jax.custom_jvp`: forward and reverse mode);
+`newton` the same search without derivatives, for the path's trial solves, whose one
+kept equilibrium `implicit` then carries the derivatives of (one derivative rule
+compiled, not one a call site).
 
 Stability under displacement control: the equilibrium is stable where the stiffness
 in the angles with the ends held, A - B D^-1 B^T (A the angle block, B the borders, D
@@ -95,7 +98,12 @@ def apply(fac, r):
     return jnp.concatenate([y - a_inv_b @ corner, corner])
 
 
-def _newton(rod: Rod, e, guess):
+def newton(rod: Rod, e, guess, active=True):
+    """Newton's method from `guess` at the push `e` (mm), without derivatives: where a
+    search tries many equilibria, `implicit` gives the one it keeps its derivatives.
+    Where not `active` (traced bool), no step: under `vmap` a member whose result is
+    not used (a `cond`'s other side, which `vmap` runs) then keeps no loop going."""
+    rod, e, guess = jax.lax.stop_gradient((rod, e, guess))
     n = rod.n
 
     def more(c):
@@ -107,23 +115,31 @@ def _newton(rod: Rod, e, guess):
         dz = -apply(factor(parts), f)
         return z + dz, k + 1, jnp.max(jnp.abs(dz[:n]))
 
-    z, _, _ = jax.lax.while_loop(more, step, (guess, 0, jnp.asarray(jnp.inf, guess.dtype)))
+    start = jnp.where(active, 0, NEWTON_STEPS)
+    z, _, _ = jax.lax.while_loop(more, step, (guess, start, jnp.asarray(jnp.inf, guess.dtype)))
     return z
 
 
-@jax.custom_jvp
-def equilibrium(rod: Rod, e, guess):
+def equilibrium(rod: Rod, e, guess, active=True):
     """The equilibrium `z` `(n + 2,)` nearest `guess` (Newton's method) at the push
     `e` (mm); its derivatives in `rod` and `e` by the implicit function theorem (the
-    guess has none). `converged` says whether it is one."""
-    return _newton(rod, e, jax.lax.stop_gradient(guess))
+    guess has none). `converged` says whether it is one; `active` as `newton`'s."""
+    return implicit(rod, e, newton(rod, e, guess, active))
 
 
-@equilibrium.defjvp
-def _equilibrium_jvp(primals, tangents):
-    rod, e, guess = primals
+@jax.custom_jvp
+def implicit(rod: Rod, e, z):
+    """The equilibrium `z` (found without derivatives: `newton`) with its derivatives
+    in `rod` and `e` by the implicit function theorem: dz = -J^-1 (dr/drod drod +
+    dr/de de), J the residual's Jacobian at `z`."""
+    return jax.lax.stop_gradient(z)
+
+
+@implicit.defjvp
+def _implicit_jvp(primals, tangents):
+    rod, e, z = primals
     d_rod, d_e, _ = tangents
-    z = _newton(rod, e, guess)
+    z = jax.lax.stop_gradient(z)
     _, parts = bands(z, rod, e)
     _, dr = jax.jvp(lambda r, x: residual(z, r, x), (rod, e), (d_rod, d_e))
     return z, -apply(factor(parts), dr)
