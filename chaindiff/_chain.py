@@ -211,6 +211,16 @@ class Chain(eqx.Module):
         """The bistable law of element `i` (0-based), unstacked."""
         return self.laws.law(i)
 
+    def with_law(self, i: int, law: AbstractLaw) -> Chain:
+        """This chain with element `i`'s bistable law (0-based, as `law`) replaced by
+        `law`, of the same class and shapes (for a curved beam: the same segments and
+        nodes). Traceable and differentiable in `law`: `Chain(...)` itself is not
+        (it checks its laws with concrete values), so a function of a law's
+        parameters builds the chain once and replaces the law inside, as in
+        `chain.with_law(0, CurvedBeam.from_curve(g, beam_curve(g)))` (docs/beams.md,
+        "Derivatives of a chain's results")."""
+        return eqx.tree_at(lambda c: c.laws, self, self.laws.with_law(i, law))
+
     # -- per-element quantities -------------------------------------------------------
 
     def bistable_force(self, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:

@@ -2,6 +2,7 @@
 closed form (EOM2), and effects that exist only when asked for."""
 
 import diffrax as dfx
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -154,3 +155,20 @@ def test_a_folding_element_starts_on_the_branch_its_elongation_selects():
         np.testing.assert_allclose(y[2], z, rtol=1e-12)
         assert cd.state_string(np.asarray(chain.phases(y))) == state
         np.testing.assert_allclose(chain.elongations(y), [e, 0.0], atol=1e-12)
+
+
+def test_a_law_replaced_inside_a_chain_is_the_chain_built_with_it():
+    """`Chain.with_law` (0-based, as `Chain.law`) gives the chain `Chain(...)` builds
+    with the new law (forces equal to the last bit, a lower degree padded), under `jit`
+    with the law traced, and refuses a law of another class."""
+    laws = [cd.Polynomial([0.0, 0.6, -0.158, -0.00185, 0.00174]), cd.Trilinear(0.5, 1.0, 3.0, -0.5)]
+    chain = cd.Chain(laws, 0.015)
+    new = cd.Polynomial([0.0, 0.7, -0.2, 0.01])
+    expected = cd.Chain([new, laws[1]], 0.015)
+    p = jnp.array([0.8, 2.0])
+    np.testing.assert_array_equal(chain.with_law(0, new).bistable_force(p), expected.bistable_force(p))
+    traced = jax.jit(lambda c: chain.with_law(0, eqx.tree_at(lambda law: law.coeffs, new, c)).bistable_force(p))
+    scaled = traced(new.coeffs)
+    np.testing.assert_array_equal(scaled, expected.bistable_force(p))
+    with pytest.raises(TypeError, match="Trilinear"):
+        chain.with_law(1, new)

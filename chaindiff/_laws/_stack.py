@@ -72,6 +72,26 @@ class LawStack(eqx.Module):
                 return jax.tree.map(lambda x, k=k: x[k], laws)
         raise IndexError(i)
 
+    def with_law(self, i: int, law: AbstractLaw) -> LawStack:
+        """This stack with element `i`'s law (0-based) replaced by `law`, of the same
+        class and shapes (a polynomial of no higher degree is padded). Traceable: the
+        law may be traced, and derivatives flow through it (a design in geometry
+        rebuilds a beam's law each step)."""
+        for k, (laws, idx) in enumerate(zip(self.stacks, self.index)):
+            if i in idx:
+                if type(law) is not type(laws):
+                    raise TypeError(
+                        f"element {i} (0-based) has a {type(laws).__name__} law, not a {type(law).__name__}"
+                    )
+                if hasattr(law, "coeffs"):
+                    law = eqx.tree_at(
+                        lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, laws.coeffs.shape[-1] - law.coeffs.shape[-1]))
+                    )
+                j = idx.index(i)
+                new = jax.tree.map(lambda x, y, j=j: x.at[j].set(y), laws, law)
+                return eqx.tree_at(lambda s, k=k: s.stacks[k], self, new)
+        raise IndexError(i)
+
     def _gather(self, method: str, p: Float[Array, " n"], branch=None) -> Float[Array, " n"]:
         """Law method `method` of each element at its own `p[i]` (with `branch`, the
         method `branch_<method>` on the given branches), in element order."""
