@@ -194,6 +194,9 @@ ALL_PATHS = [p for p in _paths(minimal()) if p]
 @example(path=("chain", "elements", 1, "coeffs", 2), junk=6.2559721093208594e305, delete=False)
 # and, once the parsed laws' extrema were checked: F(0) = 9e15 N left f_min == f_max in floating point
 @example(path=("chain", "elements", 1, "coeffs", 0), junk=9007199254740992.0, delete=False)
+# and: a_3 = -1.5e8 put eps_max at 3.7e-5 and eps_min at 6.3e10 mm, inside one cell of
+# the extrema's grid, where the law's own extrema gave f_max = -6e-13
+@example(path=("chain", "elements", 1, "coeffs", 3), junk=-146546121.0, delete=False)
 def test_mutated_scenes_either_parse_or_raise_scene_error(path, junk, delete):
     data = copy.deepcopy(minimal())
     node = data

@@ -183,7 +183,9 @@ def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:
 
     Raises `LawError` saying which critical point is missing if the law is not
     bistable: eps_max and eps_min must be the first two positive roots of F', with
-    F'' < 0 at the first and F'' > 0 at the second, and f_max > 0.
+    F'' < 0 at the first and F'' > 0 at the second, eps_max beyond the first point of
+    the grid `Polynomial.extrema` brackets them on (eps_min / eps_max <= 255.5), and
+    f_max > 0.
     """
     coeffs = np.asarray(coeffs, dtype=float)
     if not np.all(np.isfinite(coeffs)):
@@ -224,6 +226,12 @@ def polynomial_critical_points(coeffs: np.ndarray) -> tuple[float, float]:
         raise LawError(
             f"polynomial law is not bistable: the critical point after eps_max is at "
             f"eps = {eps_min:.6g} but is not a force minimum (F'' <= 0 there), so eps_min is missing"
+        )
+    if eps_min > (_GRID - 1) / 2 * eps_max:  # closer to 0 than the first point of `extrema`'s grid
+        raise LawError(
+            f"polynomial law: eps_min / eps_max = {eps_min / eps_max:.3g} is beyond {(_GRID - 1) / 2:g}: "
+            f"eps_max = {eps_max:.6g} mm lies inside the first cell of the grid the extrema are "
+            f"bracketed on ({_GRID} points over [0, 2 eps_min]); use coefficients of similar scale"
         )
     f_max, f_min = P.polyval(eps_max, coeffs), P.polyval(eps_min, coeffs)
     if f_max <= 0:
