@@ -112,13 +112,13 @@ def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable:
 
     def solve(carry, e, live):
         z, e_prev, dz, _, _ = carry
-        if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_advance`)
+        if while_stable:  # a node it cannot take in one step, in SUBSTEPS (`_advance`), counted there
             z, ok, modes = _advance(rod, z, e_prev, dz, e, live)
             z = implicit(rod, e, z)
-            t, parts = tangent(z, e)
         else:
             z = equilibrium(rod, e, jax.lax.stop_gradient(z + dz * (e - e_prev)), live)
-            t, parts = tangent(z, e)
+        t, parts = tangent(z, e)
+        if not while_stable:
             ok, modes = converged(z, rod, e), unstable_modes(parts)
         lam, x = softest(jax.lax.stop_gradient(parts), probe)
         x = jax.lax.stop_gradient(x)

@@ -15,7 +15,7 @@ is undone and the step size halved. The fit runs the rod at the law's own 200
 segments, so that every step is checked on the law a scene then loads.
 
 Why symmetric profiles: half the free values. A profile close to mirror-symmetric
-but not exactly (an imperfect pitchfork) is followed too (`_path._substeps`,
+but not exactly (an imperfect pitchfork) is followed too (`_path._advance`,
 `_path._turn`; docs/beams.md, "Imperfect pitchforks").
 """
 

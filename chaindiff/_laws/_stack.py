@@ -24,10 +24,13 @@ def stack(laws: Sequence[AbstractLaw]) -> AbstractLaw:
     """Stack laws of one class along a new leading axis (padding polynomial degrees)."""
     if hasattr(laws[0], "coeffs"):
         width = max(law.coeffs.shape[-1] for law in laws)
-        laws = [
-            eqx.tree_at(lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, width - law.coeffs.shape[-1]))) for law in laws
-        ]
+        laws = [_padded(law, width) for law in laws]
     return jax.tree.map(lambda *xs: jnp.stack(xs), *laws)
+
+
+def _padded(law: AbstractLaw, width: int) -> AbstractLaw:
+    """A polynomial law with its coefficients padded with zeros to `width`."""
+    return eqx.tree_at(lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, width - law.coeffs.shape[-1])))
 
 
 class LawStack(eqx.Module):
@@ -84,9 +87,7 @@ class LawStack(eqx.Module):
                         f"element {i} (0-based) has a {type(laws).__name__} law, not a {type(law).__name__}"
                     )
                 if hasattr(law, "coeffs"):
-                    law = eqx.tree_at(
-                        lambda x: x.coeffs, law, jnp.pad(law.coeffs, (0, laws.coeffs.shape[-1] - law.coeffs.shape[-1]))
-                    )
+                    law = _padded(law, laws.coeffs.shape[-1])
                 j = idx.index(i)
                 new = jax.tree.map(lambda x, y, j=j: x.at[j].set(y), laws, law)
                 return eqx.tree_at(lambda s, k=k: s.stacks[k], self, new)
