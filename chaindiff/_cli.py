@@ -121,10 +121,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     laws.add_argument("--export", metavar="DIR", help="write each curved-beam element's outline (DXF) and solid (STL)")
 
-    des = command("design", "tune the polynomial laws until the scene's design targets hold", out=None)
+    des = command(
+        "design", "tune the polynomial laws or the beams' geometry until the scene's design targets hold", out=None
+    )
     des.add_argument("--out", required=True, help="the designed scene file to write (report and figures beside it)")
     des.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     des.add_argument("--steps", type=int, help="override design.steps")
+    des.add_argument(
+        "--export", metavar="DIR", help="a design in geometry: write each designed beam's outline (DXF) and solid (STL)"
+    )
     _workers_option(
         des,
         "the verification's atlases (whole-cycle goals)",

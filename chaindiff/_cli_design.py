@@ -67,6 +67,8 @@ def _design(args, scene, initial) -> int:
         "loss": str(save(plot_loss(result.history), Path(f"{stem}.loss.png"))),
         "checkpoint": str(checkpoint),
     }
+    if spec.in_geometry:
+        files.update(_beam_files(scene, result, stem, args.export))
     doc = {"scene": scene.name, **result.to_dict(seconds), "files": files}
     report = Path(f"{stem}.report.json")
     _write_text(report, json.dumps(_stamped(args, doc), indent=1))
@@ -76,6 +78,42 @@ def _design(args, scene, initial) -> int:
     else:
         _design_text(result, doc, seconds)
     return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _beam_files(scene, result, stem: Path, export) -> dict:
+    """A design in geometry: the designed beams' figure (shapes and laws) and, with
+    `--export DIR`, their print files."""
+    from ._commands_laws import element_files
+    from ._plots import save
+    from ._plots_beams import plot_law_summaries
+
+    summaries, shapes, exported = element_files(result.chain, Path(export) if export else None)
+    figure = plot_law_summaries(summaries, shapes, title=f"{scene.name}: the designed beams")
+    files = {"beams": str(save(figure, Path(f"{stem}.beams.png")))}
+    for name, paths in exported.items():
+        files[f"{name}.dxf"], files[f"{name}.stl"] = paths["dxf"], paths["stl"]
+    return files
+
+
+def beam_table(beams: list[dict]) -> list[str]:
+    """The designed beams as text lines: one per element, dimensions in mm."""
+    lines = ["  designed beams (mm; strain over the cycles' elongations, against the material's allowable):"]
+    for b in beams:
+        t = b["thickness"]
+        t = f"{t:.3f}" if isinstance(t, float) else "[" + ", ".join(f"{x:.3f}" for x in t) + "]"
+        strain = f"{100 * b['strain']:.2f} %" + (
+            f" of {100 * b['allowable_strain']:.2f} %" if b["allowable_strain"] is not None else ""
+        )
+        bad = f"  BREAKS: {'; '.join(b['printable'])}" if b["printable"] else ""
+        bad += f"  (at a bound: {'; '.join(b['at_bounds'])})" if b["at_bounds"] and not b["printable"] else ""
+        material = b["material"] or f"E = {b['modulus']:g} MPa"
+        lines.append(
+            f"    element {b['element']}: span {b['span']:.2f}, apex {b['apex']:.3f}, thickness {t}, width "
+            f"{b['width']:.3f}, {b['beams']} beams of {material}; "
+            f"f_max {b['f_max']:.4f} N at {b['eps_max']:.3f}, f_min {b['f_min']:.4f} N at {b['eps_min']:.3f}; "
+            f"strain {strain}{bad}"
+        )
+    return lines
 
 
 def _design_text(result, doc: dict, seconds: float) -> None:
@@ -122,6 +160,8 @@ def _design_text(result, doc: dict, seconds: float) -> None:
                 for c in checked
             )
         )
+    if "beams" in result.verification:
+        print("\n".join(beam_table(result.verification["beams"])))
     for name, path in doc["files"].items():
         print(f"wrote {path}  ({name})")
 

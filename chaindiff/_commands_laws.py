@@ -9,17 +9,15 @@ from pathlib import Path
 from ._cli_io import _out_dir, _print_json, _stamped, _write_text
 
 
-def _laws(args, scene, initial) -> int:
+def element_files(chain, export: Path | None):
+    """Every element's law summary, each curved beam's shapes at rest, e_max and e_min
+    (for `plot_law_summaries`), and where `export` names a folder, each beam's print
+    files written there (`export_element`): `(summaries, shapes, exported)`."""
     from ._beam._export import export_element
     from ._beam._shape import beam_shape
     from ._laws import CurvedBeam, law_summary
-    from ._plots import save
-    from ._plots_beams import plot_law_summaries
 
-    del initial
-    chain = scene.chain
     summaries, shapes, exported = [], {}, {}
-    export = Path(args.export) if args.export else None
     for i in range(chain.n):
         law = chain.law(i)
         s = law_summary(law)
@@ -31,6 +29,15 @@ def _laws(args, scene, initial) -> int:
             ]
             if export is not None:
                 exported[f"element{i + 1}"] = export_element(law.geometry, export, f"element{i + 1}", stroke=law.stroke)
+    return summaries, shapes, exported
+
+
+def _laws(args, scene, initial) -> int:
+    from ._plots import save
+    from ._plots_beams import plot_law_summaries
+
+    del initial
+    summaries, shapes, exported = element_files(scene.chain, Path(args.export) if args.export else None)
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
     figure = save(plot_law_summaries(summaries, shapes, title=f"{scene.name}: force laws"), out / "laws.png")

@@ -42,7 +42,7 @@ import yaml
 from ._chain import Chain
 from ._design._spec import DesignSpec, parse_design
 from ._errors import LawError, SceneError
-from ._laws import AbstractLaw, FitReport, Polynomial
+from ._laws import AbstractLaw, CurvedBeam, FitReport, Polynomial
 from ._mechanism import ThreeLink
 from ._scene_elements import _chain
 from ._scene_sections import _critical, _input, _mechanism, _motor, _solver
@@ -123,7 +123,8 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     spec = None
     if "design" in top:
         poly = [i + 1 for i, law in enumerate(laws) if isinstance(law, Polynomial)]
-        spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping)
+        beams = [i + 1 for i, law in enumerate(laws) if isinstance(law, CurvedBeam)]
+        spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping, beams)
     mechanism = _mechanism(top["mechanism"]) if "mechanism" in top else None
     return Scene(
         chain, rate, schedule, duration, initial, solver, rates, motor, name, source, laws, spec, mechanism, ramp, fits,

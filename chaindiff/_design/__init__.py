@@ -17,11 +17,14 @@ One concept per module:
 - `_loop`: the step (`step`, state -> state, a few compiled calls) and the loop around it (`run`);
 - `_report`: what a step reports (`Report`), its history record and progress line;
 - `_verify`: the independent verification of the result (`evaluate`);
-- `_robust`: fabrication and motor error, and the Monte-Carlo check.
+- `_robust`: fabrication and motor error, and the Monte-Carlo check;
+- `_geometry`: a design in geometry (`vary: geometry`): the beams' dimensions as
+  parameters, their laws linearised where each step starts, and the designed beams'
+  table.
 
     problem = DesignProblem(chain, spec, solver)
     state, reason, met = run(problem, callback=lambda state, report: print(float(report.loss)))
-    chain = problem.chain_of(state.u)
+    chain = problem.linearised(state.u).chain_of(state.u)
 
 or all of it, with the verification before and after, in `design(chain, spec)`.
 """
@@ -175,9 +178,15 @@ def design(
         return callback(state, report) if callback is not None else None
 
     state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
+    problem = problem.linearised(state.u)  # a design in geometry: its beams' laws where the run ended
     log(f"stopped: {reason}")
     ahead.join()
-    designed, atlas, atlas_s, best = trusted_where_checked(problem, _loop.chain_at(problem, state.u)), None, 0.0, None
+    designed, atlas, atlas_s, best = (
+        trusted_where_checked(problem, _loop.chain_at(problem, state.u)),
+        None,
+        0.0,
+        None,
+    )
     while spec.handoffs is not None:
         log("atlas of the designed chain (stages from moving handoffs) ...")
         t_atlas = time.perf_counter()
@@ -204,6 +213,7 @@ def design(
             f"interval {narrow['width'] if narrow else 0:.2f} mm/s), up to step {step_limit(problem)} ..."
         )
         state, reason, met = run(problem, state, step_limit(problem), callback=each, checkpoint=checkpoint)
+        problem = problem.linearised(state.u)
         log(f"stopped: {reason}")
         designed, atlas = trusted_where_checked(problem, _loop.chain_at(problem, state.u)), None
     if best is not None and best[2] is not state:

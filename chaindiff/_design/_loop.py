@@ -208,6 +208,9 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     gaps_found = jnp.all(found | (problem.pairs.stage >= 0))
     met = margins_ok & gaps_found & (jnp.all(jnp.stack(critical) == 0.0) if critical else True)
     met = met & rest_states_kept(problem, problem.chain_of(u).extrema())
+    for name in ("printer", "strain"):  # a design in geometry: within what a printer and a material allow
+        if name in terms:
+            met = met & (terms[name] == 0.0)
     clean_worst = jnp.min(jnp.where(clean_use, clean, jnp.inf), initial=jnp.inf)
     clean_worst = jnp.where(jnp.isfinite(clean_worst), clean_worst, jnp.nan)
     if problem.stages:
@@ -230,7 +233,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     shift = jnp.einsum("ptd,td->p", root_du, updates)
     predicted = jnp.where(found & (jnp.abs(shift) <= PREDICTED * safe_roots), safe_roots + shift, roots)
     new = DesignState(
-        optax.apply_updates(u, updates),
+        jnp.clip(optax.apply_updates(u, updates), problem.box[0], problem.box[1]),  # within the printer's bounds
         opt_state,
         state.step + 1,
         jnp.where(found | (status == SQUEEZED), predicted, jnp.nan),
@@ -301,6 +304,7 @@ def run(
     try:
         while state.steps_taken < steps:
             try:
+                problem = problem.linearised(state.u)  # a design in geometry: its beams' laws at u
                 new, report = step(problem, state)
             except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
                 raise DesignError(f"{_not_finite(state)}: {_runtime_message(err)}") from None

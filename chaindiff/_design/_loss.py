@@ -49,7 +49,7 @@ from .._alone import FAILED_MARGIN, alone_margin  # a failed solve's margin: a c
 from .._chain import Chain
 from .._stage import stage_margin
 from ._goals import CLEAN_AT, Members
-from ._problem import DesignProblem
+from ._problem import PRINT_INSIDE, DesignProblem
 from ._robust import perturbed, perturbed_extrema
 
 GRID = 48  # points per branch for the stiffness constraints
@@ -79,6 +79,7 @@ LEAST_COMPRESSION = 2.0  # ... and at least 2 eps_max below zero (the range chec
 STIFFENING = 0.8  # in compression the stiffness stays at least 0.8 of its value at zero (by hand)
 REST_INSIDE = 1.5  # the rest-state hinge asks f_max >= 1.5 delta and f_min <= -1.5 delta; the goal is delta
 REST_WEIGHT = 10.0  # weight of the rest-state term, per delta^2 (by hand)
+STRAIN_INSIDE = 0.95  # the largest strain asked 5 % under the allowable strain (by hand)
 
 
 class Observed(NamedTuple):
@@ -317,7 +318,7 @@ def trusted_where_checked(problem: DesignProblem, chain: Chain) -> Chain:
     (`checked_range`, `Polynomial.trusted`): a solve that takes a designed element
     outside it stops and names the element and its elongation, as for a law fitted to
     data that end there."""
-    if not problem.spec.constraints.bistable:
+    if not problem.spec.constraints.bistable or problem.spec.in_geometry:
         return chain
     lo, hi = (np.asarray(x) for x in checked_range(problem, chain))
     trusted = np.array(chain.laws[problem.stack].trusted)
@@ -331,7 +332,9 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
     ext = chain.extrema()
     terms = {"regularization": c.regularization * jnp.sum(u**2)}
     tuned = jnp.asarray(problem.tuned)
-    if c.bistable:
+    if problem.spec.in_geometry:
+        terms.update(printer_terms(problem, chain, u))
+    elif c.bistable:
         laws = chain.laws[problem.stack]
         lo, _ = checked_range(problem, chain, ext)
         pen = 0.0
@@ -375,6 +378,37 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
         delta = REST_INSIDE * problem.rest_margin
         short = jax.nn.relu(delta - ext.f_max[tuned]) ** 2 + jax.nn.relu(ext.f_min[tuned] + delta) ** 2
         terms["rest_states"] = REST_WEIGHT * jnp.sum(short) / problem.rest_margin**2
+    return terms
+
+
+def printer_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float[Array, ""]]:
+    """A design in geometry: the printer's bounds (`Printer`) on the dimensions it
+    moves, asked `PRINT_INSIDE` inside (zero once the step's projection onto them,
+    `DesignProblem.box`, has put u there: for a start outside them), and the largest strain of every tuned beam from
+    rest to its second stable state, asked `STRAIN_INSIDE` under its material's
+    allowable strain; squared relative shortfalls, `BOUNDS_WEIGHT` each."""
+    pr = problem.spec.printer
+    p = problem.theta0 * (1 + u)
+    names = problem.parameter_names
+    column = lambda key: [k for k, x in enumerate(names) if x.split("[")[0] == key]  # noqa: E731
+    pen = jnp.asarray(0.0, u.dtype)
+    if t := column("thickness"):
+        pen = pen + jnp.sum(jax.nn.relu(PRINT_INSIDE * pr.min_thickness - p[:, t]) ** 2) / pr.min_thickness**2
+    for key, bound in (("span", pr.max_span), ("width", pr.max_width)):
+        if (k := column(key)) and np.isfinite(bound):
+            pen = pen + jnp.sum(jax.nn.relu(p[:, k] - bound / PRINT_INSIDE) ** 2) / bound**2
+    terms = {"printer": BOUNDS_WEIGHT * pen}
+    laws = chain.laws[problem.stack]
+    allowed = None if laws.material is None else laws.material.allowable_strain
+    if pr.strain and allowed is not None and np.isfinite(allowed):
+        strain = jnp.asarray(0.0, u.dtype)
+        for r in problem.rows:
+            law = jax.tree.map(lambda x, r=r: x[r], laws)
+            e, total = law.strains[0], law.strains[1]
+            rest = jax.lax.stop_gradient(law.rest_phase1())
+            peak = jnp.max(jnp.where((e >= 0) & (e <= rest), total, 0.0))
+            strain = strain + jax.nn.relu(peak - STRAIN_INSIDE * allowed) ** 2 / allowed**2
+        terms["strain"] = BOUNDS_WEIGHT * strain
     return terms
 
 

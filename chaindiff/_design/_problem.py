@@ -2,7 +2,9 @@
 laid out as arrays, so that one compiled update serves every step of a run and every
 run of the same shape.
 
-Parameters u, one row of d numbers per tuned element (a_0 = F(0) stays):
+Parameters u, one row of d numbers per tuned element. A design in geometry
+(`vary: geometry`) moves the tuned curved beams' dimensions, p = p_0 (1 + u)
+(`_geometry`); a design of laws moves polynomial coefficients (a_0 = F(0) stays):
 
 - basis "monomial": the relative change of each coefficient a_1 ... a_d,
   theta = theta_0 + scale * u with scale = |theta_0| (or a floor);
@@ -41,9 +43,10 @@ from jaxtyping import Array, Float, Int
 from .._chain import Chain
 from .._direction import Direction
 from .._errors import ChainDiffError
-from .._laws import Polynomial
+from .._laws import CurvedBeam, Polynomial
 from .._solver import Solver
 from .._start import stage_candidates, start_phases
+from ._geometry import BeamLinearisation, labels, linearise, parameters, with_tuned
 from ._goals import CLEAN_AT, Cascades, CycleStage, Members, Pairs, cascades, concat, cycle_stages, pair_mask
 from ._robust import fabrication_errors
 from ._spec import DesignSpec, sample_rates
@@ -143,6 +146,9 @@ class DesignProblem(eqx.Module):
     handoffs: tuple[CycleStage, ...] = eqx.field(static=True)  # the stages from moving handoffs (the last stages)
     rounds: int = eqx.field(static=True)  # the rounds of `design.handoffs` that added them
     contraction_rest: bool = eqx.field(static=True)  # some member starts at the default contraction start
+    beams: BeamLinearisation | None  # a design in geometry: the tuned beams' laws, linearised (`_geometry`)
+    box: Float[Array, "2 t d"]  # the box u is kept in after every step (a design in geometry: the printer's bounds)
+    parameter_names: tuple[str, ...] = eqx.field(static=True)  # what each column of u moves
 
     def __init__(
         self,
@@ -152,11 +158,13 @@ class DesignProblem(eqx.Module):
         handoffs: tuple[CycleStage, ...] = (),
         rounds: int = 0,
     ):
-        poly = [k for k, laws in enumerate(chain.laws) if isinstance(laws, Polynomial)]
-        if len(poly) != 1:
-            raise DesignError("design tunes polynomial elements: the chain has none")
-        stack = poly[0]
-        if spec.degree is not None:
+        kind = CurvedBeam if spec.in_geometry else Polynomial
+        found = [k for k, laws in enumerate(chain.laws) if isinstance(laws, kind)]
+        if len(found) != 1:
+            what = "curved-beam" if spec.in_geometry else "polynomial"
+            raise DesignError(f"design tunes {what} elements: the chain has none")
+        stack = found[0]
+        if spec.degree is not None and not spec.in_geometry:
             chain = raise_degree(chain, stack, spec.degree)
         self.chain0, self.spec, self.stack = chain, spec, stack
         self.scene_solver, self.solver = solver, loop_solver(solver, spec.rtol)
@@ -164,15 +172,27 @@ class DesignProblem(eqx.Module):
         index = chain.law_index[stack]
         self.tuned = tuple(i - 1 for i in spec.tune)
         self.rows = tuple(index.index(i) for i in self.tuned)
-        coeffs = np.asarray(chain.laws[stack].coeffs)
-        theta0 = coeffs[list(self.rows), 1:]
         ext0 = jax.tree.map(np.asarray, chain.extrema())
         extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
-        if spec.basis == "bernstein":
+        self.beams, self.parameter_names = None, ()
+        if spec.in_geometry:
+            laws = [chain.laws.law(i) for i in self.tuned]
+            names = {tuple(labels(law, spec.geometry)) for law in laws}
+            if len(names) != 1:
+                raise DesignError(
+                    "vary: geometry moves elements of one layout: give every tuned beam a thickness profile "
+                    "of the same length"
+                )
+            self.parameter_names = names.pop()
+            theta0 = np.stack([parameters(law, spec.geometry) for law in laws])
+            basis = np.stack([np.diag(x) for x in theta0])
+        elif spec.basis == "bernstein":
+            theta0 = np.asarray(chain.laws[stack].coeffs)[list(self.rows), 1:]
             d = theta0.shape[1]
             span = spec.constraints.working_range * extrema0[2]
             basis = np.stack([f * bernstein_to_monomial(d, x) for f, x in zip(extrema0[1], span)])
         else:
+            theta0 = np.asarray(chain.laws[stack].coeffs)[list(self.rows), 1:]
             # Scale of each coefficient: its own size, or for a zero (padded)
             # coefficient the size of the one below divided by eps_min, so that every
             # term of F changes by a comparable force for a unit change of u.
@@ -181,6 +201,9 @@ class DesignProblem(eqx.Module):
                 scale[:, k] = np.where(scale[:, k] > 0, scale[:, k], scale[:, k - 1] / extrema0[2])
             basis = np.stack([np.diag(s) for s in np.maximum(scale, SCALE_FLOOR)])
         self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
+        self.box = jnp.asarray(_box(theta0, self.parameter_names, spec))
+        if spec.in_geometry:
+            self.beams = self._linearisation(jnp.zeros_like(self.theta0))
         self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
         if handoffs and not spec.cycles:
             raise DesignError("stages from moving handoffs belong to a whole-cycle goal (cycles: all)")
@@ -284,8 +307,32 @@ class DesignProblem(eqx.Module):
         """The optax optimizer of `spec` (the same object for the same settings)."""
         return optimizer(self.spec.optimizer, self.spec.learning_rate)
 
+    def _linearisation(self, u) -> BeamLinearisation:
+        lin, ok = linearise(self.chain0.laws[self.stack], self.rows, self.theta0, u, self.spec.geometry)
+        bad = np.flatnonzero(~np.asarray(ok))
+        if bad.size:
+            k = int(bad[0])
+            p = np.asarray(self.theta0[k] * (1 + u[k]))
+            dims = ", ".join(f"{name} {x:.4g}" for name, x in zip(self.parameter_names, p))
+            raise DesignError(
+                f"element {self.tuned[k] + 1}: the rod model could not follow its beam over the stroke at {dims} mm "
+                "(the design moved it out of the geometries it can follow; bound it, or start elsewhere)"
+            )
+        return lin
+
+    def linearised(self, u) -> DesignProblem:
+        """The problem with its tuned beams' laws linearised at `u` (`_geometry`): the
+        step taken from u sees the beams' own laws and derivatives there. The problem
+        itself for a design of polynomial laws, whose laws are linear in u."""
+        if self.beams is None:
+            return self
+        return eqx.tree_at(lambda p: p.beams, self, self._linearisation(jnp.asarray(u, self.theta0.dtype)))
+
     def chain_of(self, u: Float[Array, "t d"]) -> Chain:
-        """The chain at parameters `u` (differentiable)."""
+        """The chain at parameters `u` (differentiable; in geometry, the beams'
+        laws linearised where `linearised` last put them: exact there)."""
+        if self.beams is not None:
+            return with_tuned(self.chain0, self.stack, self.rows, self.beams.at(u))
         theta = self.theta0 + jnp.einsum("tk,tkm->tm", u, self.basis)
         coeffs = self.chain0.laws[self.stack].coeffs.at[jnp.asarray(self.rows), 1:].set(theta)
         return eqx.tree_at(lambda c: c.laws[self.stack].coeffs, self.chain0, coeffs)
@@ -294,6 +341,27 @@ class DesignProblem(eqx.Module):
     def shape(self) -> tuple[int, int]:
         """The shape of the parameters u: (tuned elements, coefficients each)."""
         return tuple(self.theta0.shape)
+
+
+PRINT_INSIDE = 1.02  # a design in geometry keeps its dimensions 2 % inside the printer's bounds (by hand)
+
+
+def _box(theta0: np.ndarray, names: tuple[str, ...], spec: DesignSpec) -> np.ndarray:
+    """`(2, t, d)`: the lower and upper bounds of u, which every step projects u onto.
+    Unbounded for a design of laws; in geometry, p = p0 (1 + u) kept `PRINT_INSIDE`
+    inside the printer's bounds (`Printer`): thickness values above min_thickness, span
+    and width below max_span and max_width, and every dimension positive."""
+    lower, upper = np.full_like(theta0, -np.inf), np.full_like(theta0, np.inf)
+    if spec.in_geometry:
+        pr = spec.printer
+        lower[:] = -0.9  # no dimension below a tenth of where it started
+        for k, name in enumerate(names):
+            key = name.split("[")[0]
+            if key == "thickness":
+                lower[:, k] = np.maximum(lower[:, k], PRINT_INSIDE * pr.min_thickness / theta0[:, k] - 1)
+            bound = {"span": pr.max_span, "width": pr.max_width}.get(key, np.inf)
+            upper[:, k] = bound / (PRINT_INSIDE * theta0[:, k]) - 1
+    return np.stack([lower, upper])
 
 
 REST_FRACTION = 0.05  # delta of the rest-state constraint: 5 % of the starting chain's smallest f_max (by hand)

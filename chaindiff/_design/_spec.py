@@ -97,6 +97,26 @@ class Constraints:
 
 
 @dataclass(frozen=True)
+class Printer:
+    """What a printer and a material allow a design in geometry (`vary: geometry`),
+    kept by the loss with a margin (`_loss.PRINT_INSIDE`) and checked by the
+    verification: every thickness value at least `min_thickness` (mm, default 0.4,
+    one nozzle width), the span at most `max_span` and the width at most `max_width`
+    (mm: the print bed and the chain's carts; no bound by default), and, where
+    `strain`, the largest surface strain from rest to the second stable state at most
+    the material's allowable strain."""
+
+    min_thickness: float = 0.4
+    max_span: float = float("inf")
+    max_width: float = float("inf")
+    strain: bool = True
+
+
+# What a design in geometry may move, per tuned element (`DesignSpec.geometry`)
+GEOMETRY = ("apex", "thickness", "span", "width")
+
+
+@dataclass(frozen=True)
 class Robust:
     """Fabrication and motor error the targets must survive: relative error on each
     f_max and f_min (uniform in +-), motor error (mm/s, widens every target interval),
@@ -159,6 +179,14 @@ class DesignSpec:
     basis: str = "monomial"
     degree: int | None = None
     rtol: float = 1e-8
+    vary: str = "laws"
+    geometry: tuple[str, ...] = ("apex", "thickness")
+    printer: Printer = field(default_factory=Printer)
+
+    @property
+    def in_geometry(self) -> bool:
+        """Whether the design moves beams' geometry (`vary: geometry`), not polynomial coefficients."""
+        return self.vary == "geometry"
 
 
 # -- parsing -------------------------------------------------------------------------
@@ -166,8 +194,9 @@ class DesignSpec:
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
     "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree", "rtol",
-    "handoffs",
+    "handoffs", "vary", "geometry", "printer",
 }  # fmt: skip
+_PRINTER_KEYS = {"min_thickness", "max_span", "max_width", "strain"}
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
     "bistable", "ordered", "intermediates", "extrema_tolerance", "bounds", "regularization", "working_range",
@@ -177,21 +206,29 @@ _ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
 _HANDOFF_KEYS = {"rounds", "stages", "steps"}
 
 
-def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float], number, keys, mapping) -> DesignSpec:
-    """Validate a `design` section. `polynomial` lists the 1-based indices of the
-    polynomial elements; `number`, `keys`, `mapping` are the scene parser's primitives."""
+def parse_design(
+    value, n: int, polynomial: list[int], motor: tuple[float, float], number, keys, mapping, beams: list[int] = ()
+) -> DesignSpec:
+    """Validate a `design` section. `polynomial` and `beams` list the 1-based indices
+    of the polynomial and the curved-beam elements; `number`, `keys`, `mapping` are
+    the scene parser's primitives."""
     d = mapping(value, "design")
     keys(d, "design", required=set(), allowed=_DESIGN_KEYS)
-    tune = d.get("tune", polynomial)
-    if not isinstance(tune, list) or not tune or not all(isinstance(i, int) and not isinstance(i, bool) for i in tune):
+    vary = d.get("vary", "laws")
+    if vary not in ("laws", "geometry"):
+        raise SceneError("design.vary", "must be 'laws' (polynomial coefficients) or 'geometry' (curved beams)")
+    tunable, kind = (list(beams), "curved_beam") if vary == "geometry" else (polynomial, "polynomial")
+    tune = d.get("tune", tunable)
+    if not tune:
+        raise SceneError("design.tune", f"no {kind} element to tune" + _beam_hint(vary, polynomial))
+    if not isinstance(tune, list) or not all(isinstance(i, int) and not isinstance(i, bool) for i in tune):
         raise SceneError("design.tune", "must be a non-empty list of element numbers (1-based)")
     for i in tune:
         if not 1 <= i <= n:
             raise SceneError("design.tune", f"element {i} does not exist (1..{n})")
-        if i not in polynomial:
-            raise SceneError("design.tune", f"element {i} is not polynomial; only polynomial coefficients are tuned")
-    if not tune:
-        raise SceneError("design.tune", "no polynomial element to tune")
+        if i not in tunable:
+            what = "its geometry is tuned" if vary == "geometry" else "only polynomial coefficients are tuned"
+            raise SceneError("design.tune", f"element {i} is not {kind}; {what}" + _beam_hint(vary, polynomial))
     targets = []
     for k, t in enumerate(d.get("targets", []) or []):
         p = f"design.targets[{k}]"
@@ -255,11 +292,54 @@ def parse_design(value, n: int, polynomial: list[int], motor: tuple[float, float
         kw["degree"] = x
     constraints = _constraints(d.get("constraints"), d.get("intermediates"), number, keys, mapping)
     robust = _robust(d["robust"], number, keys, mapping) if "robust" in d else None
+    if vary == "geometry":
+        kw.update(_geometry(d, number, keys, mapping))
+        for name in ("basis", "degree"):
+            if name in d:
+                raise SceneError(f"design.{name}", "belongs to a design of polynomial laws, not vary: geometry")
+        if robust is not None:
+            raise SceneError(
+                "design.robust",
+                "fabrication error in mm (thickness, apex) is not modelled yet for vary: geometry; "
+                "design it nominally, or as polynomial laws with robust: {f_max, f_min}",
+            )
+    elif "geometry" in d or "printer" in d:
+        raise SceneError("design.geometry" if "geometry" in d else "design.printer", "needs vary: geometry")
     if "handoffs" in d:
         if cycles != "all":
             raise SceneError("design.handoffs", "needs cycles: all (stages from an atlas's moving handoffs)")
         kw["handoffs"] = _handoffs(d["handoffs"], keys, mapping)
     return DesignSpec(tuple(tune), tuple(targets), cycles == "all", motor, constraints=constraints, robust=robust, **kw)
+
+
+def _beam_hint(vary: str, polynomial) -> str:
+    return " (design.vary: laws tunes polynomial laws)" if vary == "geometry" and polynomial else ""
+
+
+def _geometry(d: dict, number, keys, mapping) -> dict:
+    """`vary: geometry`'s own keys: which dimensions move (`geometry`) and what the
+    printer allows (`printer`)."""
+    out: dict = {"vary": "geometry"}
+    if "geometry" in d:
+        g = d["geometry"]
+        if not isinstance(g, list) or not g or any(x not in GEOMETRY for x in g) or len(set(g)) != len(g):
+            raise SceneError("design.geometry", f"must be a list of distinct names from {', '.join(GEOMETRY)}")
+        out["geometry"] = tuple(x for x in GEOMETRY if x in g)
+    p = {} if d.get("printer") is None else mapping(d["printer"], "design.printer")
+    keys(p, "design.printer", required=set(), allowed=_PRINTER_KEYS)
+    kw = {}
+    for name in ("min_thickness", "max_span", "max_width"):
+        if name in p:
+            x = number(p[name], f"design.printer.{name}")
+            if not x > 0:
+                raise SceneError(f"design.printer.{name}", "must be a positive length (mm)")
+            kw[name] = x
+    if "strain" in p:
+        if not isinstance(p["strain"], bool):
+            raise SceneError("design.printer.strain", "must be true or false")
+        kw["strain"] = p["strain"]
+    out["printer"] = Printer(**kw)
+    return out
 
 
 def _handoffs(value, keys, mapping) -> Handoffs:

@@ -103,10 +103,16 @@ def evaluate(
     if safety:
         log("checking that the chain is safe to use: complete cycles over the motor range, critical rates ...")
         out["safety"] = safe_to_use(chain, spec.motor, solver, rates, spec.constraints.rest_states)
+    if spec.in_geometry:
+        from ._geometry import designed_beams
+
+        seen = (out.get("safety") or {}).get("elongations")
+        out["beams"] = designed_beams(chain, spec, seen)
     out["met"] = (
         all(t["met"] for t in out["targets"])
         and out.get("atlas", {}).get("met", True)
         and out.get("safety", {}).get("met", True)
+        and not any(b["printable"] for b in out.get("beams", []) if b["element"] in spec.tune)
     )
     return out
 

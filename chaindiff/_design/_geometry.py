@@ -1,0 +1,217 @@
+"""A design in geometry (`vary: geometry`, docs/design.md, "Designing in geometry"):
+how the parameters u move the tuned elements' curved beams, and the beams' laws
+linearised in u at the point a step is taken from.
+
+Parameters u, one row per tuned element: the relative change of each dimension the
+design moves (`DesignSpec.geometry`, in the order of `GEOMETRY`): p = p_0 (1 + u),
+with p = [apex, thickness values (clamp to midpoint), span, width] (mm), those named.
+
+The laws are not recomputed inside the design step's compiled programs: a beam's law
+is a whole path of rod equilibria (`beam_curve`), and tracing it into every solve,
+every forward-mode tangent and the loss's reverse pass would compile for many
+minutes. Instead each step starts from `linearised(u)`: the laws at u and their
+derivatives in u (forward mode through every equilibrium by the implicit function
+theorem, one program for all tuned elements), so that inside the step the laws are
+L(u') = L(u) + dL/du (u' - u). At u' = u, where the step evaluates them, they and
+their derivatives are the beams' own, exactly: the step's loss and gradient are those
+of the beam model. Only the optimizer's step then moves u, and the next step starts
+from the laws recomputed there.
+
+Units: mm, N, MPa.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._beam._geometry import BeamGeometry
+from .._beam._path import NODES, beam_curve
+from .._chain import Chain
+from .._laws import CurvedBeam
+from .._programs import program
+from ._spec import GEOMETRY, DesignSpec
+
+
+def parameters(law: CurvedBeam, names: tuple[str, ...]) -> np.ndarray:
+    """The dimensions `names` (mm) of one beam law, in `GEOMETRY` order: `(d,)`."""
+    g = law.geometry
+    values = {
+        "apex": [float(g.apex)],
+        "thickness": [float(x) for x in np.asarray(g.thickness)],
+        "span": [float(g.span)],
+        "width": [float(g.width)],
+    }
+    return np.asarray([x for name in GEOMETRY if name in names for x in values[name]])
+
+
+def labels(law: CurvedBeam, names: tuple[str, ...]) -> list[str]:
+    """The names of `parameters`' entries ("thickness[2]" for a profile's third value)."""
+    k = int(np.asarray(law.geometry.thickness).shape[0])
+    out = []
+    for name in GEOMETRY:
+        if name in names:
+            out += [f"thickness[{j}]" for j in range(k)] if name == "thickness" and k > 1 else [name]
+    return out
+
+
+def geometry_at(base: BeamGeometry, p, names: tuple[str, ...]) -> BeamGeometry:
+    """`base` with the dimensions `names` set to `p` (`parameters`' layout; traceable)."""
+    k = base.thickness.shape[0]
+    at, fields = 0, {}
+    for name in GEOMETRY:
+        if name in names:
+            size = k if name == "thickness" else 1
+            fields[name] = p[at : at + size] if name == "thickness" else p[at]
+            at += size
+    return BeamGeometry(
+        fields.get("span", base.span),
+        fields.get("apex", base.apex),
+        fields.get("thickness", base.thickness),
+        fields.get("width", base.width),
+        base.modulus,
+        base.beams,
+    )
+
+
+@program
+def _laws_and_tangents(template: CurvedBeam, geometries: BeamGeometry, p, names: tuple[str, ...]):
+    """The laws of the beams `geometries` (stacked, `(t,)`) with the dimensions
+    `names` at `p` `(t, d)`, and their derivatives in p: `(laws, tangents, ok)`, the
+    tangents' leaves `(t, d, ...)`. `template` carries the laws' static settings."""
+
+    def law_of(g, p):
+        g = geometry_at(g, p, names)
+        curve = beam_curve(g, template.segments, NODES, template.stroke)
+        law = CurvedBeam.from_curve(g, curve, template.segments, template.stroke, template.material)
+        return law, curve.ok
+
+    def one(g, p):
+        (law, ok), (d_law, _) = jax.vmap(lambda t: jax.jvp(lambda q: law_of(g, q), (p,), (t,)), out_axes=(None, 0))(
+            jnp.eye(p.shape[0], dtype=p.dtype)
+        )
+        return law, d_law, ok
+
+    # one element after the other: the path's loops under vmap run every member until
+    # the slowest is done, and its conds take both sides (two elements of demo 5:
+    # 397 ms by lax.map, 1332 ms by vmap, 2-core CPU; docs/development.md)
+    return jax.lax.map(lambda a: one(*a), (geometries, p))
+
+
+def _floats(tree):
+    return eqx.filter(tree, eqx.is_inexact_array)
+
+
+class BeamLinearisation(eqx.Module):
+    """The tuned beams' laws at `u_ref` (`laws`: a `CurvedBeam` stack of the tuned
+    rows) and their derivatives in u (`tangents`: the same structure, leaves
+    `(t, d, ...)`), by `linearise`."""
+
+    laws: CurvedBeam
+    tangents: CurvedBeam  # its inexact arrays only (`eqx.filter`)
+    u_ref: jax.Array
+
+    def at(self, u) -> CurvedBeam:
+        """The laws linearised at `u_ref`, at `u` (exact at `u_ref`; traceable)."""
+        du = u - self.u_ref
+        moved = jax.tree.map(
+            lambda x, dx: x + jnp.einsum("td...,td->t...", dx, du),
+            _floats(self.laws),
+            self.tangents,
+        )
+        return eqx.combine(moved, self.laws)
+
+
+def linearise(stack: CurvedBeam, rows: tuple[int, ...], p0, u, names: tuple[str, ...]):
+    """`BeamLinearisation` of the beams at `rows` of `stack` at parameters u `(t, d)`
+    (p = p0 (1 + u)), and which of them the rod model followed over the whole stroke
+    (`(t,)` bools)."""
+    r = jnp.asarray(rows)
+    tuned = jax.tree.map(lambda x: x[r], stack)
+    p = p0 * (1 + u)
+    laws, d_laws, ok = _laws_and_tangents(jax.tree.map(lambda x: x[0], stack), tuned.geometry, p, names)
+    # dL/du = dL/dp p0 (p = p0 (1 + u), per dimension)
+    tangents = jax.tree.map(lambda dx: dx * p0.reshape(p0.shape + (1,) * (dx.ndim - 2)), _floats(d_laws))
+    return BeamLinearisation(laws, tangents, u), ok
+
+
+def with_tuned(chain: Chain, stack: int, rows: tuple[int, ...], laws: CurvedBeam) -> Chain:
+    """`chain` with the rows `rows` of its law stack `stack` replaced by `laws`."""
+    r = jnp.asarray(rows)
+    new = jax.tree.map(lambda old, x: old.at[r].set(x), _floats(chain.laws[stack]), _floats(laws))
+    return eqx.tree_at(lambda c: c.laws[stack], chain, eqx.combine(new, chain.laws[stack]))
+
+
+def designed_beams(chain: Chain, spec: DesignSpec, visited=None) -> list[dict]:
+    """Every curved-beam element of `chain` as a maker needs it: its dimensions (mm),
+    material, predicted extrema (mm, N), its largest strain (a fraction) over the
+    elongations its cycles visit (`visited[i]`: [lo, hi] mm, as the safety check saw
+    them; else from rest to its second stable state, the part every cycle visits) and
+    where that range is (`strain_range`), what of the printer's bounds it breaks
+    (`printable`: empty when none) and which it sits at (`at_bounds`)."""
+    out = []
+    for i in range(chain.n):
+        law = chain.laws.law(i)
+        if not isinstance(law, CurvedBeam):
+            continue
+        g, ext = law.geometry, law.extrema()
+        t = [float(x) for x in np.asarray(g.thickness)]
+        within = tuple(visited[i]) if visited else (0.0, float(law.rest_phase1()))
+        peak = law.peak_strain(within)
+        row = {
+            "element": i + 1,
+            "span": float(g.span),
+            "apex": float(g.apex),
+            "thickness": t[0] if len(t) == 1 else t,
+            "width": float(g.width),
+            "beams": g.beams,
+            "material": None if law.material is None else law.material.name,
+            "modulus": float(g.modulus),
+            **{k: float(getattr(ext, k)) for k in ("eps_max", "f_max", "eps_min", "f_min")},
+            "strain": peak["total"],
+            "strain_range": [float(x) for x in within],
+            "allowable_strain": None if law.material is None else float(law.material.allowable_strain),
+        }
+        row["printable"] = printable(row, spec)
+        row["at_bounds"] = at_bounds(row, spec)
+        out.append(row)
+    return out
+
+
+AT_BOUND = 1.05  # a dimension within 5 % of a printer bound (or a strain within 5 % of the allowable) sits at it
+
+
+def at_bounds(row: dict, spec: DesignSpec) -> list[str]:
+    """Which printer bounds one designed beam (`designed_beams`' row) sits at, within
+    `AT_BOUND`: the bounds that bind where a goal is not met."""
+    pr, out = spec.printer, []
+    t = np.atleast_1d(row["thickness"])
+    if np.min(t) <= AT_BOUND * pr.min_thickness:
+        out.append(f"thickness {np.min(t):.4g} mm at min_thickness {pr.min_thickness:g} mm")
+    if row["span"] * AT_BOUND >= pr.max_span:
+        out.append(f"span {row['span']:.4g} mm at max_span {pr.max_span:g} mm")
+    if row["width"] * AT_BOUND >= pr.max_width:
+        out.append(f"width {row['width']:.4g} mm at max_width {pr.max_width:g} mm")
+    allowed = row["allowable_strain"]
+    if pr.strain and allowed is not None and np.isfinite(allowed) and row["strain"] * AT_BOUND >= allowed:
+        out.append(f"strain {100 * row['strain']:.3g} % at the allowable {100 * allowed:.3g} %")
+    return out
+
+
+def printable(row: dict, spec: DesignSpec) -> list[str]:
+    """What of the printer's bounds (`Printer`) and the material's strain one
+    designed beam (`designed_beams`' row) breaks: sentences, empty when it keeps them."""
+    pr, out = spec.printer, []
+    t = np.atleast_1d(row["thickness"])
+    if np.min(t) < pr.min_thickness:
+        out.append(f"thickness {np.min(t):.4g} mm is below min_thickness {pr.min_thickness:g} mm")
+    if row["span"] > pr.max_span:
+        out.append(f"span {row['span']:.4g} mm is above max_span {pr.max_span:g} mm")
+    if row["width"] > pr.max_width:
+        out.append(f"width {row['width']:.4g} mm is above max_width {pr.max_width:g} mm")
+    allowed = row["allowable_strain"]
+    if pr.strain and allowed is not None and np.isfinite(allowed) and row["strain"] > allowed:
+        out.append(f"largest strain {100 * row['strain']:.3g} % is above the allowable {100 * allowed:.3g} %")
+    return out
