@@ -66,7 +66,8 @@ def _unbuilt(g):
 
 @pytest.mark.slow  # about 3 min on 2 cores: compiles a beam law's forward-mode derivatives
 def test_linearised_beam_laws_move_as_laws_recomputed_from_scratch():
-    """Two profiled PLA beams (configs/paper_pair_beams_design.yaml's): the laws a step
+    """Two profiled PLA beams (configs/paper_pair_beams_design.yaml's element 2, at its
+    start and as demo 5 designed it): the laws a step
     sees, L(u) + dL/du du (`BeamLinearisation`), with dL/du by forward mode through
     every rod equilibrium (implicit function theorem), against central differences
     of the laws rebuilt from their geometry (`CurvedBeam.of`) at u +- h e_k, for every
@@ -74,11 +75,17 @@ def test_linearised_beam_laws_move_as_laws_recomputed_from_scratch():
     spinodal region, and the four extrema.
 
     h = 1e-5 (relative): the laws are solved to about 1e-10 of f_max, so the
-    differences are good to about 1e-5 relative, their truncation (h^2) far below;
-    rtol 1e-4 of each quantity's scale, atol 1e-6 of it."""
+    differences are good to about 1e-5 of each quantity's scale, their truncation (h^2)
+    far below; rtol 1e-4, atol 1e-5 of the scale (measured: at most 9e-5 relative, on
+    f_max in the clamp's thickness). Not element 1's start: there its path changes
+    kind: a law recomputed at thickness[0] (1 - 1e-5) follows another snap path, its
+    force at e = 1.5 mm 3e-6 N off the line through the other two (central difference
+    0.206 N, one-sided on the + side and the tangent 0.057 N, per unit of u): the law
+    jumps in the geometry there, and the tangent is that of the side the path is on
+    (docs/design.md, "Designing in geometry")."""
     pla = MATERIALS["PLA"]
     geoms = [
-        BeamGeometry(80.0, 3.0, [0.45, 0.42, 0.45], 1.7, 3500.0),
+        BeamGeometry(80.0, 3.291, [0.470, 0.615, 0.511], 1.839, 3500.0),
         BeamGeometry(80.0, 3.0, [0.50, 0.46, 0.50], 2.2, 3500.0),
     ]
     names = ("apex", "thickness", "width")
@@ -113,7 +120,9 @@ def test_linearised_beam_laws_move_as_laws_recomputed_from_scratch():
             )
 
         fd = (rebuilt(+1) - rebuilt(-1)) / (2 * h)
-        np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=1e-4, atol=1e-6 * scale)
+        tangent, fd = np.asarray(tangent), np.asarray(fd)
+        error = np.abs(tangent - fd)
+        assert np.all(error <= 1e-4 * np.abs(fd) + 1e-5 * scale), (names[0] if k == 0 else k, error.max())
 
 
 def test_the_box_keeps_the_printers_bounds_two_percent_inside():
