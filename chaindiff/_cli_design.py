@@ -26,6 +26,8 @@ def _design(args, scene, initial) -> int:
         if args.steps < 1:
             raise _UsageError("--steps must be a positive integer")
         spec = dataclasses.replace(spec, steps=args.steps)
+    if args.export and not spec.in_geometry:
+        raise _UsageError("--export writes designed beams: it needs design.vary: geometry")
     out = Path(args.out)
     if out.suffix not in (".yaml", ".yml"):
         raise _UsageError("--out must name a .yaml file (the designed scene)")

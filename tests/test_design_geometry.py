@@ -3,6 +3,8 @@ its scene keys, and the derivatives its steps follow, from the beams' dimensions
 through every rod equilibrium to the laws the chain solves with, against central
 differences of laws recomputed from scratch."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -139,3 +141,40 @@ def test_the_box_keeps_the_printers_bounds_two_percent_inside():
     np.testing.assert_allclose(upper[0], [np.inf, np.inf, 90.0 / (1.02 * 80.0) - 1, np.inf])
     laws = _box(theta0, (), DesignSpec((1,), ()))
     assert np.all(np.isneginf(laws[0])) and np.all(np.isposinf(laws[1]))
+
+
+def test_export_is_refused_for_a_design_of_polynomial_laws(tmp_path, capsys):
+    """`design --export` writes designed beams: on demo 1 (polynomial laws) it is a
+    usage error, exit 2, before any solve."""
+    from chaindiff._cli import main
+
+    code = main(
+        [
+            "design",
+            str(Path(__file__).resolve().parents[1] / "configs" / "paper_two_element_poly_design.yaml"),
+            "--out",
+            str(tmp_path / "d.yaml"),
+            "--export",
+            str(tmp_path / "print"),
+        ]
+    )
+    assert code == 2
+    assert "needs design.vary: geometry" in capsys.readouterr().err
+    assert not (tmp_path / "print").exists()
+
+
+def test_a_designed_beam_names_the_bounds_it_breaks_and_sits_at():
+    """`printable` and `at_bounds` on a hand-made row: thickness 0.41 keeps 0.4 but sits
+    within 5 % of it; span 81 breaks 80; width 9.6 sits within 5 % of 10; strain 1.5 %
+    breaks PLA's 1.43 %, and with `strain: false` is not checked."""
+    from chaindiff._design._geometry import at_bounds, printable
+    from chaindiff._design._spec import DesignSpec, Printer
+
+    row = {"thickness": [0.5, 0.41], "span": 81.0, "width": 9.6, "strain": 0.015, "allowable_strain": 50 / 3500}
+    spec = DesignSpec((1,), (), vary="geometry", printer=Printer(max_span=80.0, max_width=10.0))
+    broken = printable(row, spec)
+    assert [x.split()[0] for x in broken] == ["span", "largest"]
+    assert "81 mm is above max_span 80 mm" in broken[0] and "1.5 % is above the allowable 1.43 %" in broken[1]
+    assert [x.split()[0] for x in at_bounds(row, spec)] == ["thickness", "span", "width", "largest"]
+    quiet = DesignSpec((1,), (), vary="geometry", printer=Printer(max_span=80.0, max_width=10.0, strain=False))
+    assert [x.split()[0] for x in printable(row, quiet)] == ["span"]

@@ -183,35 +183,35 @@ def designed_beams(chain: Chain, spec: DesignSpec, visited=None) -> list[dict]:
 AT_BOUND = 1.05  # a dimension within 5 % of a printer bound (or a strain within 5 % of the allowable) sits at it
 
 
-def at_bounds(row: dict, spec: DesignSpec) -> list[str]:
-    """Which printer bounds one designed beam (`designed_beams`' row) sits at, within
-    `AT_BOUND`: the bounds that bind where a goal is not met."""
-    pr, out = spec.printer, []
-    t = np.atleast_1d(row["thickness"])
-    if np.min(t) <= AT_BOUND * pr.min_thickness:
-        out.append(f"thickness {np.min(t):.4g} mm at min_thickness {pr.min_thickness:g} mm")
-    if row["span"] * AT_BOUND >= pr.max_span:
-        out.append(f"span {row['span']:.4g} mm at max_span {pr.max_span:g} mm")
-    if row["width"] * AT_BOUND >= pr.max_width:
-        out.append(f"width {row['width']:.4g} mm at max_width {pr.max_width:g} mm")
-    allowed = row["allowable_strain"]
-    if pr.strain and allowed is not None and np.isfinite(allowed) and row["strain"] * AT_BOUND >= allowed:
-        out.append(f"strain {100 * row['strain']:.3g} % at the allowable {100 * allowed:.3g} %")
-    return out
-
-
 def printable(row: dict, spec: DesignSpec) -> list[str]:
     """What of the printer's bounds (`Printer`) and the material's strain one
     designed beam (`designed_beams`' row) breaks: sentences, empty when it keeps them."""
+    return _bounds(row, spec, 1.0, "is below", "is above")
+
+
+def at_bounds(row: dict, spec: DesignSpec) -> list[str]:
+    """Which printer bounds one designed beam (`designed_beams`' row) sits at, within
+    `AT_BOUND`: the bounds that bind where a goal is not met."""
+    return _bounds(row, spec, AT_BOUND, "at", "at")
+
+
+def _bounds(row: dict, spec: DesignSpec, slack: float, below: str, above: str) -> list[str]:
+    """Each printer bound (and the allowable strain) that `row` is past when every
+    bound is moved `slack` towards it (1: the bounds it breaks), as a sentence."""
     pr, out = spec.printer, []
-    t = np.atleast_1d(row["thickness"])
-    if np.min(t) < pr.min_thickness:
-        out.append(f"thickness {np.min(t):.4g} mm is below min_thickness {pr.min_thickness:g} mm")
-    if row["span"] > pr.max_span:
-        out.append(f"span {row['span']:.4g} mm is above max_span {pr.max_span:g} mm")
-    if row["width"] > pr.max_width:
-        out.append(f"width {row['width']:.4g} mm is above max_width {pr.max_width:g} mm")
+    t = float(np.min(np.atleast_1d(row["thickness"])))
+    if t < slack * pr.min_thickness:
+        out.append(f"thickness {t:.4g} mm {below} min_thickness {pr.min_thickness:g} mm")
     allowed = row["allowable_strain"]
-    if pr.strain and allowed is not None and np.isfinite(allowed) and row["strain"] > allowed:
-        out.append(f"largest strain {100 * row['strain']:.3g} % is above the allowable {100 * allowed:.3g} %")
+    strain = allowed if pr.strain and allowed is not None and np.isfinite(allowed) else np.inf
+    for name, value, bound in (
+        ("span", row["span"], pr.max_span),
+        ("width", row["width"], pr.max_width),
+        ("largest strain", row["strain"], strain),
+    ):
+        if value * slack > bound:
+            if name == "largest strain":
+                out.append(f"{name} {100 * value:.3g} % {above} the allowable {100 * bound:.3g} %")
+            else:
+                out.append(f"{name} {value:.4g} mm {above} max_{name} {bound:g} mm")
     return out

@@ -208,9 +208,11 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     gaps_found = jnp.all(found | (problem.pairs.stage >= 0))
     met = margins_ok & gaps_found & (jnp.all(jnp.stack(critical) == 0.0) if critical else True)
     met = met & rest_states_kept(problem, problem.chain_of(u).extrema())
-    for name in ("printer", "strain"):  # a design in geometry: within what a printer and a material allow
-        if name in terms:
-            met = met & (terms[name] == 0.0)
+    # a design in geometry: within what a printer allows (the box: a start outside it
+    # is projected there by the first step) and under the material's strain
+    met = met & jnp.all((u >= problem.box[0]) & (u <= problem.box[1]))
+    if "strain" in terms:
+        met = met & (terms["strain"] == 0.0)
     clean_worst = jnp.min(jnp.where(clean_use, clean, jnp.inf), initial=jnp.inf)
     clean_worst = jnp.where(jnp.isfinite(clean_worst), clean_worst, jnp.nan)
     if problem.stages:

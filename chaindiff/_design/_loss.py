@@ -49,7 +49,7 @@ from .._alone import FAILED_MARGIN, alone_margin  # a failed solve's margin: a c
 from .._chain import Chain
 from .._stage import stage_margin
 from ._goals import CLEAN_AT, Members
-from ._problem import PRINT_INSIDE, DesignProblem
+from ._problem import DesignProblem
 from ._robust import perturbed, perturbed_extrema
 
 GRID = 48  # points per branch for the stiffness constraints
@@ -333,7 +333,7 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
     terms = {"regularization": c.regularization * jnp.sum(u**2)}
     tuned = jnp.asarray(problem.tuned)
     if problem.spec.in_geometry:
-        terms.update(printer_terms(problem, chain, u))
+        terms.update(strain_terms(problem, chain, u))
     elif c.bistable:
         laws = chain.laws[problem.stack]
         lo, _ = checked_range(problem, chain, ext)
@@ -381,23 +381,13 @@ def constraint_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float
     return terms
 
 
-def printer_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float[Array, ""]]:
-    """A design in geometry: the printer's bounds (`Printer`) on the dimensions it
-    moves, asked `PRINT_INSIDE` inside (zero once the step's projection onto them,
-    `DesignProblem.box`, has put u there: for a start outside them), and the largest strain of every tuned beam from
-    rest to its second stable state, asked `STRAIN_INSIDE` under its material's
-    allowable strain; squared relative shortfalls, `BOUNDS_WEIGHT` each."""
+def strain_terms(problem: DesignProblem, chain: Chain, u) -> dict[str, Float[Array, ""]]:
+    """A design in geometry: the largest strain of every tuned beam from rest to its
+    second stable state, asked `STRAIN_INSIDE` under its material's allowable strain
+    (the squared relative excess, `BOUNDS_WEIGHT` each). The printer's bounds on the
+    dimensions are no term: every step projects u onto them (`DesignProblem.box`)."""
     pr = problem.spec.printer
-    p = problem.theta0 * (1 + u)
-    names = problem.parameter_names
-    column = lambda key: [k for k, x in enumerate(names) if x.split("[")[0] == key]  # noqa: E731
-    pen = jnp.asarray(0.0, u.dtype)
-    if t := column("thickness"):
-        pen = pen + jnp.sum(jax.nn.relu(PRINT_INSIDE * pr.min_thickness - p[:, t]) ** 2) / pr.min_thickness**2
-    for key, bound in (("span", pr.max_span), ("width", pr.max_width)):
-        if (k := column(key)) and np.isfinite(bound):
-            pen = pen + jnp.sum(jax.nn.relu(p[:, k] - bound / PRINT_INSIDE) ** 2) / bound**2
-    terms = {"printer": BOUNDS_WEIGHT * pen}
+    terms = {}
     laws = chain.laws[problem.stack]
     allowed = None if laws.material is None else laws.material.allowable_strain
     if pr.strain and allowed is not None and np.isfinite(allowed):
