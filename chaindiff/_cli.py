@@ -266,21 +266,16 @@ def _fit_beams(scene, out, files) -> list:
     """The beam closest to each requested element's law (its measured points, where it
     was fitted to some), its figure, and the scene with those beams
     (`<name>_beams.yaml`) beside the report."""
-    from ._laws._beam_fit import fit_beam, start_geometry
+    from ._laws._beam_fit import closest_beams
     from ._plots import save
     from ._plots_beams import plot_beam_fit
     from ._scene_write import scene_dict, write_scene
 
+    _, fits = closest_beams(scene.chain, scene.beam_fits, scene.fits, _say)
     results = []
-    for i, request in sorted(scene.beam_fits.items()):
-        law = scene.chain.law(i)
+    for i, fit in fits.items():
         report = scene.fits.get(i)
-        target = (report.eps, report.force) if report is not None else law
-        start = request.start or start_geometry(
-            target, request.material, request.beams, request.span, request.width, request.profile
-        )
-        _say(f"element {i + 1}: fitting a beam ({', '.join(request.vary)}) ...")
-        fit = fit_beam(target, start, request.vary, request.bounds, request.material, request.steps)
+        target = (report.eps, report.force) if report is not None else scene.chain.law(i)
         figure = save(
             plot_beam_fit(target, fit, title=f"{scene.name}: element {i + 1}"), out / f"beam_element{i + 1}.png"
         )

@@ -41,10 +41,11 @@ def _design(args, scene, initial) -> int:
     if args.workers is None and spec.cycles and len(available_cores()) > 1:
         args.workers = 0  # the atlases of a whole-cycle goal take most of the time
     t0 = time.perf_counter()
+    chain, fits = _start_beams(scene, spec)
     try:
         with _workers(args) as workers:
             result = design(
-                scene.chain, spec, scene.solver, checkpoint, args.resume, _say, rates=scene.rates, workers=workers
+                chain, spec, scene.solver, checkpoint, args.resume, _say, rates=scene.rates, workers=workers
             )
     except KeyboardInterrupt:
         _say(f"interrupted: checkpoint saved to {checkpoint}; continue with --resume")
@@ -72,6 +73,8 @@ def _design(args, scene, initial) -> int:
     if spec.in_geometry:
         files.update(_beam_files(scene, result, stem, args.export))
     doc = {"scene": scene.name, **result.to_dict(seconds), "files": files}
+    if fits:  # how far the beams the design started from are from the laws they replaced
+        doc["start_beams"] = {str(i + 1): fit.to_dict() for i, fit in fits.items()}
     report = Path(f"{stem}.report.json")
     _write_text(report, json.dumps(_stamped(args, doc), indent=1))
     doc["files"]["report"] = str(report)
@@ -80,6 +83,26 @@ def _design(args, scene, initial) -> int:
     else:
         _design_text(result, doc, seconds)
     return 0 if result.verification["met"] else RUN_ERROR
+
+
+def _start_beams(scene, spec):
+    """The chain a design starts from, and the beam fits that made it: in geometry,
+    every tuned element with a polynomial or tri-linear law is replaced by the beam
+    closest to it (its `fit: {beam: ...}`, `closest_beams`), each fit printed with
+    how far it is from the law it replaces."""
+    from ._laws import CurvedBeam
+    from ._laws._beam_fit import closest_beams
+
+    chain = scene.chain
+    if not spec.in_geometry:
+        return chain, {}
+    requests = {i - 1: scene.beam_fits[i - 1] for i in spec.tune if not isinstance(chain.law(i - 1), CurvedBeam)}
+    if not requests:
+        return chain, {}
+    chain, fits = closest_beams(chain, requests, scene.fits, _say)
+    for i, fit in fits.items():
+        _say(f"element {i + 1} starts from the beam closest to its law: {fit.summary()}")
+    return chain, fits
 
 
 def _beam_files(scene, result, stem: Path, export) -> dict:
@@ -145,9 +168,13 @@ def _design_text(result, doc: dict, seconds: float) -> None:
         )
     if "monte_carlo" in result.verification:
         a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
+        m = a["model"]
+        if "f_max" in m:
+            errors = f"f_max/f_min +-{100 * m['f_max']:g}/{100 * m['f_min']:g} %"
+        else:
+            errors = ", ".join(f"{k[:-3]} +-{x:g} mm" for k, x in m.items() if k.endswith("_mm"))
         print(
-            f"  Monte-Carlo ({a['count']} chains, f_max/f_min +-{100 * a['model']['f_max']:g}/"
-            f"{100 * a['model']['f_min']:g} %, motor +-{a['model']['motor']:g} mm/s): P(all targets met) "
+            f"  Monte-Carlo ({a['count']} chains, {errors}, motor +-{m['motor']:g} mm/s): P(all targets met) "
             f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
         )
     if "safety" in result.verification:

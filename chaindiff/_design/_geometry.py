@@ -107,34 +107,77 @@ def _floats(tree):
 class BeamLinearisation(eqx.Module):
     """The tuned beams' laws at `u_ref` (`laws`: a `CurvedBeam` stack of the tuned
     rows) and their derivatives in u (`tangents`: the same structure, leaves
-    `(t, d, ...)`), by `linearise`."""
+    `(t, d, ...)`), by `linearise`; for a robust design also those of every drawn
+    print, the beams at p0 (1 + u_ref + du_k) (`drawn`, `drawn_tangents`: leaves
+    `(K, t, ...)` and `(K, t, d, ...)`; else None)."""
 
     laws: CurvedBeam
     tangents: CurvedBeam  # its inexact arrays only (`eqx.filter`)
     u_ref: jax.Array
+    drawn: CurvedBeam | None = None  # its inexact arrays only, as `tangents`
+    drawn_tangents: CurvedBeam | None = None
 
     def at(self, u) -> CurvedBeam:
         """The laws linearised at `u_ref`, at `u` (exact at `u_ref`; traceable)."""
-        du = u - self.u_ref
-        moved = jax.tree.map(
-            lambda x, dx: x + jnp.einsum("td...,td->t...", dx, du),
-            _floats(self.laws),
-            self.tangents,
-        )
-        return eqx.combine(moved, self.laws)
+        return _moved(self.laws, self.tangents, u - self.u_ref)
+
+    def drawn_at(self, k, u) -> CurvedBeam:
+        """Drawn print `k`'s laws linearised at `u_ref`, at `u`: the beams at
+        p0 (1 + u + du_k), exact at `u_ref` (traceable, `k` too)."""
+        pick = lambda tree: jax.tree.map(lambda x: x[k], tree)  # noqa: E731
+        laws = eqx.combine(pick(self.drawn), eqx.filter(self.laws, eqx.is_inexact_array, inverse=True))
+        return _moved(laws, pick(self.drawn_tangents), u - self.u_ref)
 
 
-def linearise(stack: CurvedBeam, rows: tuple[int, ...], p0, u, names: tuple[str, ...]):
+def _moved(laws: CurvedBeam, tangents: CurvedBeam, du) -> CurvedBeam:
+    """`laws` moved by `du` `(t, d)` along `tangents` (leaves `(t, d, ...)`)."""
+    moved = jax.tree.map(lambda x, dx: x + jnp.einsum("td...,td->t...", dx, du), _floats(laws), tangents)
+    return eqx.combine(moved, laws)
+
+
+def parameter_array(geometry: BeamGeometry, names: tuple[str, ...]):
+    """The dimensions `names` of a stack of beam geometries (`(t,)` leaves), in
+    `parameters`' layout: `(t, d)` (traceable)."""
+    columns = {
+        "apex": geometry.apex[:, None],
+        "thickness": geometry.thickness.reshape(geometry.apex.shape[0], -1),
+        "span": geometry.span[:, None],
+        "width": geometry.width[:, None],
+    }
+    return jnp.concatenate([columns[name] for name in GEOMETRY if name in names], axis=1)
+
+
+def linearise(stack: CurvedBeam, rows: tuple[int, ...], p0, u, names: tuple[str, ...], draws=None):
     """`BeamLinearisation` of the beams at `rows` of `stack` at parameters u `(t, d)`
-    (p = p0 (1 + u)), and which of them the rod model followed over the whole stroke
-    (`(t,)` bools)."""
+    (p = p0 (1 + u)), with those of the drawn prints at u + draws[k] where `draws`
+    `(K, t, d)` is given (one program for all), and which of them the rod model
+    followed over the whole stroke (`(t,)` bools; with draws `(1 + K, t)`, the nominal
+    beams first)."""
     r = jnp.asarray(rows)
     tuned = jax.tree.map(lambda x: x[r], stack)
-    p = p0 * (1 + u)
-    laws, d_laws, ok = _laws_and_tangents(jax.tree.map(lambda x: x[0], stack), tuned.geometry, p, names)
-    # dL/du = dL/dp p0 (p = p0 (1 + u), per dimension)
-    tangents = jax.tree.map(lambda dx: dx * p0.reshape(p0.shape + (1,) * (dx.ndim - 2)), _floats(d_laws))
-    return BeamLinearisation(laws, tangents, u), ok
+    t = len(rows)
+    zero = jnp.zeros((1, *u.shape), u.dtype)
+    shifts = zero if draws is None else jnp.concatenate([zero, jnp.asarray(draws, u.dtype)])
+    count = shifts.shape[0]
+    p = (p0 * (1 + u + shifts)).reshape(count * t, -1)
+    geometries = jax.tree.map(lambda x: jnp.tile(x, (count,) + (1,) * (x.ndim - 1)), tuned.geometry)
+    laws, d_laws, ok = _laws_and_tangents(jax.tree.map(lambda x: x[0], stack), geometries, p, names)
+    # dL/du = dL/dp p0 (p = p0 (1 + u + du_k), per dimension)
+    scale = jnp.tile(p0, (count, 1))
+    d_laws = jax.tree.map(lambda dx: dx * scale.reshape(scale.shape + (1,) * (dx.ndim - 2)), _floats(d_laws))
+    if draws is None:
+        return BeamLinearisation(laws, d_laws, u), ok
+    split = lambda tree, sl: jax.tree.map(lambda x: x[sl], tree)  # noqa: E731
+    per_draw = lambda tree: jax.tree.map(lambda x: x[t:].reshape((count - 1, t) + x.shape[1:]), tree)  # noqa: E731
+    nominal = split(laws, slice(0, t))
+    lin = BeamLinearisation(
+        nominal,
+        split(d_laws, slice(0, t)),
+        u,
+        per_draw(_floats(laws)),
+        per_draw(d_laws),
+    )
+    return lin, ok.reshape(count, t)
 
 
 def with_tuned(chain: Chain, stack: int, rows: tuple[int, ...], laws: CurvedBeam) -> Chain:
@@ -177,6 +220,32 @@ def designed_beams(chain: Chain, spec: DesignSpec, visited=None) -> list[dict]:
         row["printable"] = printable(row, spec)
         row["at_bounds"] = at_bounds(row, spec)
         out.append(row)
+    for a, b, gap in indistinct(out, spec.printer.distinct):
+        for row, other in ((a, b), (b, a)):
+            row["printable"].append(
+                f"differs from element {other['element']} by at most {gap:.3g} mm in every dimension "
+                f"(distinct {spec.printer.distinct:g} mm): the two prints could be mixed up"
+            )
+    return out
+
+
+def dimensions(row: dict) -> np.ndarray:
+    """A designed beam's dimensions (mm: apex, every thickness value, span, width)."""
+    return np.asarray([row["apex"], *np.atleast_1d(row["thickness"]), row["span"], row["width"]], float)
+
+
+def indistinct(rows: list[dict], distinct: float) -> list[tuple[dict, dict, float]]:
+    """The pairs of designed beams (`designed_beams`' rows) whose every dimension
+    differs by less than `distinct` mm, each with its largest difference (mm). Beams
+    of different profile lengths are told apart by their profiles."""
+    out = []
+    for k, a in enumerate(rows):
+        for b in rows[k + 1 :]:
+            da, db = dimensions(a), dimensions(b)
+            if da.shape == db.shape and a["beams"] == b["beams"]:
+                gap = float(np.max(np.abs(da - db)))
+                if gap < distinct:
+                    out.append((a, b, gap))
     return out
 
 

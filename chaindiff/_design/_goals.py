@@ -42,7 +42,7 @@ class Members(eqx.Module):
     initial: Float[Array, "m n"]
     mask: Bool[Array, "m n"]
     element: Int[Array, " m"]
-    delta: Float[Array, "m n 2"] | None = None
+    delta: Float[Array, "m n 2"] | Float[Array, "m t d"] | None = None
 
     @staticmethod
     def of(rows, n: int) -> Members:

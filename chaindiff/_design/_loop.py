@@ -138,7 +138,8 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
     # target margins and root margins, with their tangents, in one batched solve
     samples, pairs = problem.samples, problem.pairs.members
     if samples.delta is not None:
-        pairs = dataclasses.replace(pairs, delta=jnp.zeros((len(pairs), chain.n, 2), u.dtype))
+        none = -jnp.ones(len(pairs), int) if problem.draws is not None else jnp.zeros((len(pairs), chain.n, 2), u.dtype)
+        pairs = dataclasses.replace(pairs, delta=none)  # the nominal chain
     members = concat(samples, pairs) if len(samples) else pairs
     s = len(samples)
     at = jnp.concatenate([problem.sample_speeds, jnp.where(found, roots, 1.0)])

@@ -48,6 +48,7 @@ from jaxtyping import Array, Bool, Float
 from .._alone import FAILED_MARGIN, alone_margin  # a failed solve's margin: a constant, no gradient
 from .._chain import Chain
 from .._stage import stage_margin
+from ._geometry import with_tuned
 from ._goals import CLEAN_AT, Members
 from ._problem import DesignProblem
 from ._robust import perturbed, perturbed_extrema
@@ -113,10 +114,16 @@ def member_starts(problem: DesignProblem, chain: Chain, members: Members):
         return y_ext, y_con
 
     y_nominal = defaults(chain)
+    u = problem.u_of(chain) if problem.draws is not None else None
 
     def one(direction, default, initial, delta):
         c, extrema, (y_ext, y_con) = chain, nominal, y_nominal
-        if delta is not None:
+        if delta is not None and problem.draws is not None:
+            # drawn print `delta` (an index; -1: none) at the chain's u, linearised at its own geometry
+            drawn = with_tuned(chain, problem.stack, problem.rows, problem.beams.drawn_at(delta, u))
+            c = jax.tree.map(lambda a, b: jnp.where(delta >= 0, a, b), drawn, chain)
+            extrema, (y_ext, y_con) = c.extrema(), defaults(c)
+        elif delta is not None:
             c = perturbed(chain, delta, nominal)
             extrema, (y_ext, y_con) = perturbed_extrema(nominal, delta), defaults(c)
         y0 = jnp.where(default, jnp.where(direction > 0, y_ext, y_con), c.state_from_elongations(initial))

@@ -46,9 +46,9 @@ from .._errors import ChainDiffError
 from .._laws import CurvedBeam, Polynomial
 from .._solver import Solver
 from .._start import stage_candidates, start_phases
-from ._geometry import BeamLinearisation, labels, linearise, parameters, with_tuned
+from ._geometry import BeamLinearisation, labels, linearise, parameter_array, parameters, with_tuned
 from ._goals import CLEAN_AT, Cascades, CycleStage, Members, Pairs, cascades, concat, cycle_stages, pair_mask
-from ._robust import fabrication_errors
+from ._robust import dimension_errors, fabrication_errors
 from ._spec import DesignSpec, sample_rates
 
 ATOL_PER_RTOL = 1e-2  # the loop's atol (mm) per unit of its rtol: the default solver's ratio, 1e-13 / 1e-11
@@ -147,6 +147,7 @@ class DesignProblem(eqx.Module):
     rounds: int = eqx.field(static=True)  # the rounds of `design.handoffs` that added them
     contraction_rest: bool = eqx.field(static=True)  # some member starts at the default contraction start
     beams: BeamLinearisation | None  # a design in geometry: the tuned beams' laws, linearised (`_geometry`)
+    draws: Float[Array, "K t d"] | None  # a robust design in geometry: each drawn print's error in u (fixed)
     box: Float[Array, "2 t d"]  # the box u is kept in after every step (a design in geometry: the printer's bounds)
     parameter_names: tuple[str, ...] = eqx.field(static=True)  # what each column of u moves
 
@@ -174,7 +175,7 @@ class DesignProblem(eqx.Module):
         self.rows = tuple(index.index(i) for i in self.tuned)
         ext0 = jax.tree.map(np.asarray, chain.extrema())
         extrema0 = np.stack([ext0.eps_max, ext0.f_max, ext0.eps_min, ext0.f_min])[:, list(self.tuned)]
-        self.beams, self.parameter_names = None, ()
+        self.beams, self.parameter_names, self.draws = None, (), None
         if spec.in_geometry:
             laws = [chain.laws.law(i) for i in self.tuned]
             names = {tuple(labels(law, spec.geometry)) for law in laws}
@@ -203,6 +204,10 @@ class DesignProblem(eqx.Module):
         self.theta0, self.basis, self.extrema0 = (jnp.asarray(x) for x in (theta0, basis, extrema0))
         self.box = jnp.asarray(_box(theta0, self.parameter_names, spec))
         if spec.in_geometry:
+            robust = spec.robust
+            if robust is not None:  # the drawn prints' errors, constants of the run
+                errors = dimension_errors(robust, self.parameter_names, theta0, robust.samples, robust.seed)
+                self.draws = jnp.asarray(errors)
             self.beams = self._linearisation(jnp.zeros_like(self.theta0))
         self.samples, self.sample_speeds, self.sample_target = self._samples(chain, spec)
         if handoffs and not spec.cycles:
@@ -219,8 +224,7 @@ class DesignProblem(eqx.Module):
 
     # -- structure ----------------------------------------------------------------
 
-    @staticmethod
-    def _samples(chain: Chain, spec: DesignSpec):
+    def _samples(self, chain: Chain, spec: DesignSpec):
         """Target margins: `spec.samples` speeds over each target interval (widened by
         the motor error of a robust design), on each drawn chain of a robust design."""
         robust = spec.robust
@@ -239,10 +243,14 @@ class DesignProblem(eqx.Module):
         speeds = jnp.asarray(np.asarray(speeds, float).reshape(-1))
         if robust is not None and rows:
             # fixed draws (constants of the loss): every sample on every drawn chain
-            draws = jnp.asarray(fabrication_errors(robust, chain.n, robust.samples, robust.seed))
+            if robust.in_mm:  # the index of each drawn print (`draws`, `BeamLinearisation.drawn_at`)
+                draws = jnp.arange(robust.samples)
+            else:
+                draws = jnp.asarray(fabrication_errors(robust, chain.n, robust.samples, robust.seed))
             m, d = len(rows), draws.shape[0]
             members = jax.tree.map(lambda x: jnp.repeat(x, d, axis=0), members)
-            members = eqx.tree_at(lambda m: m.delta, members, jnp.tile(draws, (m, 1, 1)), is_leaf=lambda x: x is None)
+            tiled = jnp.tile(draws, (m,) + (1,) * (draws.ndim - 1))
+            members = eqx.tree_at(lambda m: m.delta, members, tiled, is_leaf=lambda x: x is None)
             speeds, owner = jnp.repeat(speeds, d), list(np.repeat(owner, d))
         return members, speeds, tuple(int(k) for k in owner)
 
@@ -308,17 +316,27 @@ class DesignProblem(eqx.Module):
         return optimizer(self.spec.optimizer, self.spec.learning_rate)
 
     def _linearisation(self, u) -> BeamLinearisation:
-        lin, ok = linearise(self.chain0.laws[self.stack], self.rows, self.theta0, u, self.spec.geometry)
-        bad = np.flatnonzero(~np.asarray(ok))
-        if bad.size:
-            k = int(bad[0])
-            p = np.asarray(self.theta0[k] * (1 + u[k]))
+        stack = self.chain0.laws[self.stack]
+        lin, ok = linearise(stack, self.rows, self.theta0, u, self.spec.geometry, self.draws)
+        ok = np.asarray(ok).reshape(-1, len(self.rows))
+        shifts = np.zeros((1, *self.theta0.shape)) if self.draws is None else np.concatenate([0 * u[None], self.draws])
+        for draw, k in zip(*np.nonzero(~ok)):
+            p = np.asarray(self.theta0[k] * (1 + u[k] + shifts[draw, k]))
             dims = ", ".join(f"{name} {x:.4g}" for name, x in zip(self.parameter_names, p))
+            what = f"its drawn print {draw} (design.robust)" if draw else "its beam"
             raise DesignError(
-                f"element {self.tuned[k] + 1}: the rod model could not follow its beam over the stroke at {dims} mm "
+                f"element {self.tuned[k] + 1}: the rod model could not follow {what} over the stroke at {dims} mm "
                 "(the design moved it out of the geometries it can follow; bound it, or start elsewhere)"
             )
         return lin
+
+    def u_of(self, chain: Chain) -> Float[Array, "t d"]:
+        """The parameters u of `chain`'s tuned beams, read off their dimensions
+        (p = p0 (1 + u); traceable: a law linearised in u carries its dimensions
+        linearised, exactly)."""
+        r = jnp.asarray(self.rows)
+        geometry = jax.tree.map(lambda x: x[r], chain.laws[self.stack].geometry)
+        return parameter_array(geometry, self.spec.geometry) / self.theta0 - 1
 
     def linearised(self, u) -> DesignProblem:
         """The problem with its tuned beams' laws linearised at `u` (`_geometry`): the

@@ -99,17 +99,22 @@ class Constraints:
 @dataclass(frozen=True)
 class Printer:
     """What a printer and a material allow a design in geometry (`vary: geometry`),
-    kept by the loss with a margin (`_loss.PRINT_INSIDE`) and checked by the
-    verification: every thickness value at least `min_thickness` (mm, default 0.4,
-    one nozzle width), the span at most `max_span` and the width at most `max_width`
-    (mm: the print bed and the chain's carts; no bound by default), and, where
-    `strain`, the largest surface strain from rest to the second stable state at most
-    the material's allowable strain."""
+    kept by every step (the box `_problem._box`, 2 % inside; the strain a penalty) and
+    checked by the verification: every thickness value at least `min_thickness` (mm,
+    default 0.4, one nozzle width), the span at most `max_span` and the width at most
+    `max_width` (mm: the print bed and the chain's carts; no bound by default), where
+    `strain`, the largest surface strain over the chain's cycles at most the
+    material's allowable strain, and every two curved-beam elements `distinct`: some
+    dimension of theirs (apex, a thickness value, span, width) differs by at least
+    that much (mm, default 0.1: twice a printer's typical +-0.05 mm, so that two prints
+    of different elements differ in a dimension a caliper reads; checked by the
+    verification only)."""
 
     min_thickness: float = 0.4
     max_span: float = float("inf")
     max_width: float = float("inf")
     strain: bool = True
+    distinct: float = 0.1
 
 
 # What a design in geometry may move, per tuned element (`DesignSpec.geometry`)
@@ -119,8 +124,11 @@ GEOMETRY = ("apex", "thickness", "span", "width")
 @dataclass(frozen=True)
 class Robust:
     """Fabrication and motor error the targets must survive: relative error on each
-    f_max and f_min (uniform in +-), motor error (mm/s, widens every target interval),
-    `samples` perturbed chains per step, `mc` chains for the Monte-Carlo check."""
+    f_max and f_min (uniform in +-; polynomial and tri-linear laws), or, in a design in
+    geometry, `tolerances` in mm on the beams' dimensions (`(name, mm)` pairs of
+    `GEOMETRY`; the forces then follow from the rod model); motor error (mm/s, widens
+    every target interval), `samples` perturbed chains per step, `mc` chains for the
+    Monte-Carlo check. Error model: `chaindiff._design._robust`."""
 
     f_max: float = 0.05
     f_min: float = 0.05
@@ -128,6 +136,12 @@ class Robust:
     samples: int = 8
     mc: int = 200
     seed: int = 0
+    tolerances: tuple[tuple[str, float], ...] = ()
+
+    @property
+    def in_mm(self) -> bool:
+        """Whether the fabrication error is in the beams' dimensions (mm), not in forces."""
+        return bool(self.tolerances)
 
 
 @dataclass(frozen=True)
@@ -196,28 +210,38 @@ _DESIGN_KEYS = {
     "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree", "rtol",
     "handoffs", "vary", "geometry", "printer",
 }  # fmt: skip
-_PRINTER_KEYS = {"min_thickness", "max_span", "max_width", "strain"}
+_PRINTER_KEYS = {"min_thickness", "max_span", "max_width", "strain", "distinct"}
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
 _CONSTRAINT_KEYS = {
     "bistable", "ordered", "intermediates", "extrema_tolerance", "bounds", "regularization", "working_range",
     "compression", "reach", "stiffening", "rest_states", "rest_margin",
 }  # fmt: skip
-_ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed"}
+_ROBUST_KEYS = {"f_max", "f_min", "motor", "samples", "mc", "seed", *GEOMETRY}
 _HANDOFF_KEYS = {"rounds", "stages", "steps"}
 
 
 def parse_design(
-    value, n: int, polynomial: list[int], motor: tuple[float, float], number, keys, mapping, beams: list[int] = ()
+    value,
+    n: int,
+    polynomial: list[int],
+    motor: tuple[float, float],
+    number,
+    keys,
+    mapping,
+    beams: list[int] = (),
+    fitted: list[int] = (),
 ) -> DesignSpec:
     """Validate a `design` section. `polynomial` and `beams` list the 1-based indices
-    of the polynomial and the curved-beam elements; `number`, `keys`, `mapping` are
-    the scene parser's primitives."""
+    of the polynomial and the curved-beam elements, `fitted` those of the other
+    elements that ask for the beam closest to their law (`fit: {beam: ...}`: a design
+    in geometry starts them from it); `number`, `keys`, `mapping` are the scene
+    parser's primitives."""
     d = mapping(value, "design")
     keys(d, "design", required=set(), allowed=_DESIGN_KEYS)
     vary = d.get("vary", "laws")
     if vary not in ("laws", "geometry"):
         raise SceneError("design.vary", "must be 'laws' (polynomial coefficients) or 'geometry' (curved beams)")
-    tunable, kind = (list(beams), "curved_beam") if vary == "geometry" else (polynomial, "polynomial")
+    tunable, kind = (sorted([*beams, *fitted]), "curved_beam") if vary == "geometry" else (polynomial, "polynomial")
     tune = d.get("tune", tunable)
     if not tune:
         raise SceneError("design.tune", f"no {kind} element to tune" + _beam_hint(vary, polynomial))
@@ -298,13 +322,12 @@ def parse_design(
             if name in d:
                 raise SceneError(f"design.{name}", "belongs to a design of polynomial laws, not vary: geometry")
         if robust is not None:
-            raise SceneError(
-                "design.robust",
-                "fabrication error in mm (thickness, apex) is not modelled yet for vary: geometry; "
-                "design it nominally, or as polynomial laws with robust: {f_max, f_min}",
-            )
+            _robust_in_mm(d["robust"], robust, kw.get("geometry", DesignSpec.geometry), tune, [*beams, *fitted])
     elif "geometry" in d or "printer" in d:
         raise SceneError("design.geometry" if "geometry" in d else "design.printer", "needs vary: geometry")
+    elif robust is not None and robust.in_mm:
+        name = robust.tolerances[0][0]
+        raise SceneError(f"design.robust.{name}", "a tolerance in mm belongs to vary: geometry (curved beams)")
     if "handoffs" in d:
         if cycles != "all":
             raise SceneError("design.handoffs", "needs cycles: all (stages from an atlas's moving handoffs)")
@@ -313,7 +336,13 @@ def parse_design(
 
 
 def _beam_hint(vary: str, polynomial) -> str:
-    return " (design.vary: laws tunes polynomial laws)" if vary == "geometry" and polynomial else ""
+    if vary != "geometry":
+        return ""
+    return (
+        ": a design in geometry starts a polynomial or tri-linear element from the beam closest to its law, "
+        "so give it fit: {beam: {material: PLA}} (docs/beams.md, 'Beams fitted to a law')"
+        + ("; design.vary: laws tunes the polynomial laws themselves" if polynomial else "")
+    )
 
 
 def _geometry(d: dict, number, keys, mapping) -> dict:
@@ -334,6 +363,11 @@ def _geometry(d: dict, number, keys, mapping) -> dict:
             if not x > 0:
                 raise SceneError(f"design.printer.{name}", "must be a positive length (mm)")
             kw[name] = x
+    if "distinct" in p:
+        x = number(p["distinct"], "design.printer.distinct")
+        if x < 0:
+            raise SceneError("design.printer.distinct", "must be >= 0 (mm; 0 checks nothing)")
+        kw["distinct"] = x
     if "strain" in p:
         if not isinstance(p["strain"], bool):
             raise SceneError("design.printer.strain", "must be true or false")
@@ -422,6 +456,8 @@ def _robust(value, number, keys, mapping) -> Robust:
     keys(r, "design.robust", required=set(), allowed=_ROBUST_KEYS)
     kw = {}
     kw.update(_non_negative(r, "design.robust", ("f_max", "f_min", "motor"), number))
+    mm = _non_negative(r, "design.robust", GEOMETRY, number)
+    kw["tolerances"] = tuple((name, mm[name]) for name in GEOMETRY if name in mm)
     for name in ("samples", "mc", "seed"):
         if name in r:
             x = r[name]
@@ -429,6 +465,34 @@ def _robust(value, number, keys, mapping) -> Robust:
                 raise SceneError(f"design.robust.{name}", "must be a positive integer")
             kw[name] = x
     return Robust(**kw)
+
+
+def _robust_in_mm(given: dict, robust: Robust, geometry, tune, beams) -> None:
+    """Refuse a `robust` section a design in geometry cannot honour: force errors
+    (f_max, f_min: the forces follow from the dimensions), a tolerance on a dimension
+    the design does not move (its derivative is not computed), or a curved beam left
+    untuned (its error would not be drawn)."""
+    for name in ("f_max", "f_min"):
+        if name in given:
+            raise SceneError(
+                f"design.robust.{name}",
+                "is a relative force error of polynomial laws; in geometry give tolerances in mm "
+                "(thickness, apex, span, width), and the forces follow from the rod model",
+            )
+    if not robust.in_mm:
+        raise SceneError("design.robust", "needs a tolerance in mm: thickness, apex, span or width")
+    for name, _ in robust.tolerances:
+        if name not in geometry:
+            raise SceneError(
+                f"design.robust.{name}",
+                f"the design does not move {name} (design.geometry: [{', '.join(geometry)}]); add it there",
+            )
+    left = [i for i in beams if i not in tune]
+    if left:
+        raise SceneError(
+            "design.tune",
+            f"a robust design in geometry draws the error of the tuned beams only: tune element {left[0]} too",
+        )
 
 
 def sample_rates(target: Target, count: int, widen: float = 0.0) -> np.ndarray:

@@ -95,9 +95,11 @@ def evaluate(
         from ._robust import monte_carlo
 
         r = spec.robust
-        log(f"Monte-Carlo check: {r.mc} chains with fabrication and motor error ...")
+        what = "beams drawn within their tolerances (laws recomputed)" if r.in_mm else "chains"
+        log(f"Monte-Carlo check: {r.mc} {what} with fabrication and motor error ...")
         out["monte_carlo"] = monte_carlo(chain, spec.targets, r, solver).as_dict()
-        out["monte_carlo"]["model"] = {"f_max": r.f_max, "f_min": r.f_min, "motor": r.motor}
+        fabrication = {f"{k}_mm": x for k, x in r.tolerances} if r.in_mm else {"f_max": r.f_max, "f_min": r.f_min}
+        out["monte_carlo"]["model"] = {**fabrication, "motor": r.motor}
     ext = jax.tree.map(np.asarray, chain.extrema())
     out["extrema"] = {k: [float(x) for x in getattr(ext, k)] for k in ("eps_max", "f_max", "eps_min", "f_min")}
     if safety:
