@@ -269,9 +269,9 @@ def _fit_beams(scene, out, files) -> list:
     from ._laws._beam_fit import closest_beams
     from ._plots import save
     from ._plots_beams import plot_beam_fit
-    from ._scene_write import scene_dict, write_scene
+    from ._scene_write import scene_dict, with_beams, write_scene
 
-    _, fits = closest_beams(scene.chain, scene.beam_fits, scene.fits, _say)
+    fits = closest_beams(scene.chain, scene.beam_fits, scene.fits, _say)
     results = []
     for i, fit in fits.items():
         report = scene.fits.get(i)
@@ -281,11 +281,7 @@ def _fit_beams(scene, out, files) -> list:
         )
         files[f"beam_element{i + 1}"] = str(figure)
         results.append((i, fit))
-    data = scene_dict(scene)
-    for i, fit in results:
-        old = data["chain"]["elements"][i]
-        kept = {k: old[k] for k in ("series_spring", "series_damping", "material_damping") if k in old}
-        data["chain"]["elements"][i] = fit.law.scene_spec() | kept
+    data = with_beams(scene_dict(scene), fits)
     data["name"] = f"{scene.name}_beams"
     lines = [f"# The beams closest to the laws of {scene.source} (chaindiff fit):"]
     lines += [f"#   element {i + 1}: {fit.summary()}" for i, fit in results]

@@ -90,8 +90,12 @@ def _start_beams(scene, spec):
     every tuned element with a polynomial or tri-linear law is replaced by the beam
     closest to it (its `fit: {beam: ...}`, `closest_beams`), each fit printed with
     how far it is from the law it replaces."""
+    import dataclasses
+
     from ._laws import CurvedBeam
     from ._laws._beam_fit import closest_beams
+    from ._scene import parse_scene
+    from ._scene_write import scene_dict, with_beams
 
     chain = scene.chain
     if not spec.in_geometry:
@@ -99,10 +103,11 @@ def _start_beams(scene, spec):
     requests = {i - 1: scene.beam_fits[i - 1] for i in spec.tune if not isinstance(chain.law(i - 1), CurvedBeam)}
     if not requests:
         return chain, {}
-    chain, fits = closest_beams(chain, requests, scene.fits, _say)
+    fits = closest_beams(chain, requests, scene.fits, _say)
     for i, fit in fits.items():
         _say(f"element {i + 1} starts from the beam closest to its law: {fit.summary()}")
-    return chain, fits
+    data = with_beams(scene_dict(dataclasses.replace(scene, design=None)), fits)
+    return parse_scene(data).chain, fits
 
 
 def _beam_files(scene, result, stem: Path, export) -> dict:

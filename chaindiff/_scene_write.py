@@ -19,6 +19,16 @@ if TYPE_CHECKING:
     from ._scene import Scene
 
 
+def with_beams(data: dict, fits: dict) -> dict:
+    """`data` (`scene_dict`'s) with element `i`'s law replaced by `fits[i]`'s beam
+    (a `BeamFit`, 0-based keys), its series spring and dampers kept."""
+    for i, fit in fits.items():
+        old = data["chain"]["elements"][i]
+        kept = {k: old[k] for k in ("series_spring", "series_damping", "material_damping") if k in old}
+        data["chain"]["elements"][i] = fit.law.scene_spec() | kept
+    return data
+
+
 def scene_dict(
     scene: Scene, chain: Chain | None = None, schedule: Schedule | None = None, duration: float | None = None
 ) -> dict:

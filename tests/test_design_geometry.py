@@ -369,6 +369,6 @@ def test_a_design_in_geometry_of_laws_starts_from_the_beams_their_fits_ask_for()
         g = law.geometry
         assert float(g.span) == 80.0 and np.asarray(g.thickness).shape == (3,)
         assert np.all(np.asarray(g.thickness) >= 0.4) and 1.0 <= float(g.width) <= 10.0
-        np.testing.assert_array_equal(np.asarray(law.f), np.asarray(fit.law.f))
+        np.testing.assert_allclose(np.asarray(law.f), np.asarray(fit.law.f), rtol=0, atol=1e-12)
         assert set(fit.errors) == {"eps_max", "f_max", "eps_min", "f_min"} and np.isfinite(fit.residual)
     assert isinstance(scene.chain.law(0), cd.Polynomial)  # the scene itself is left as it was

@@ -249,12 +249,13 @@ def start_geometry(
     return BeamGeometry(span, apex, [t] * profile if profile > 1 else t, width, material.modulus, beams)
 
 
-def closest_beams(chain, requests: dict, measured: dict | None = None, log=None):
-    """`chain` with the law of every element `i` of `requests` (0-based: a
-    `BeamRequest`, the element's `fit: {beam: {...}}`) replaced by the beam closest to
-    it (`fit_beam`, from the request's start or `start_geometry`), fitted to its
-    measured points where `measured[i]` (a `FitReport`) has them: `(chain, {i: BeamFit})`.
-    What `chaindiff fit` writes, and where a design in geometry of laws starts."""
+def closest_beams(chain, requests: dict, measured: dict | None = None, log=None) -> dict:
+    """The beam closest to the law of every element `i` of `requests` (0-based: a
+    `BeamRequest`, the element's `fit: {beam: {...}}`) of `chain` (`fit_beam`, from
+    the request's start or `start_geometry`), fitted to its measured points where
+    `measured[i]` (a `FitReport`) has them: `{i: BeamFit}`. What `chaindiff fit`
+    writes, and where a design in geometry of laws starts (`_scene_write.with_beams`
+    puts them in a scene)."""
     fits = {}
     for i, request in sorted(requests.items()):
         report = (measured or {}).get(i)
@@ -265,6 +266,4 @@ def closest_beams(chain, requests: dict, measured: dict | None = None, log=None)
         if log is not None:
             log(f"element {i + 1}: fitting a beam ({', '.join(request.vary)}) ...")
         fits[i] = fit_beam(target, start, request.vary, request.bounds, request.material, request.steps)
-    for i, fit in fits.items():
-        chain = chain.with_law(i, fit.law)
-    return chain, fits
+    return fits
