@@ -66,6 +66,17 @@ def _unbuilt(g):
     return Law()
 
 
+def _two_pla_beams():
+    """configs/paper_pair_beams_design.yaml's element 2 as demo 5 designed it and at its
+    start: PLA, the dimensions a design moves, and their laws."""
+    pla = MATERIALS["PLA"]
+    geoms = [
+        BeamGeometry(80.0, 3.291, [0.470, 0.615, 0.511], 1.839, 3500.0),
+        BeamGeometry(80.0, 3.0, [0.50, 0.46, 0.50], 2.2, 3500.0),
+    ]
+    return pla, geoms, ("apex", "thickness", "width"), [CurvedBeam.of(g, material=pla) for g in geoms]
+
+
 @pytest.mark.slow  # about 3 min on 2 cores: compiles a beam law's forward-mode derivatives
 def test_linearised_beam_laws_move_as_laws_recomputed_from_scratch():
     """Two profiled PLA beams (configs/paper_pair_beams_design.yaml's element 2, at its
@@ -85,13 +96,7 @@ def test_linearised_beam_laws_move_as_laws_recomputed_from_scratch():
     0.206 N, one-sided on the + side and the tangent 0.057 N, per unit of u): the law
     jumps in the geometry there, and the tangent is that of the side the path is on
     (docs/design.md, "Designing in geometry")."""
-    pla = MATERIALS["PLA"]
-    geoms = [
-        BeamGeometry(80.0, 3.291, [0.470, 0.615, 0.511], 1.839, 3500.0),
-        BeamGeometry(80.0, 3.0, [0.50, 0.46, 0.50], 2.2, 3500.0),
-    ]
-    names = ("apex", "thickness", "width")
-    laws = [CurvedBeam.of(g, material=pla) for g in geoms]
+    pla, geoms, names, laws = _two_pla_beams()
     p0 = jnp.asarray(np.stack([parameters(law, names) for law in laws]))
     u = jnp.zeros_like(p0)
     lin, ok = linearise(stack(laws), (0, 1), p0, u, names)
@@ -267,13 +272,7 @@ def test_drawn_prints_as_the_loss_sees_them_and_as_the_monte_carlo_recomputes_th
     from chaindiff._design._robust import beam_draws, dimension_errors
     from chaindiff._design._spec import Robust
 
-    pla = MATERIALS["PLA"]
-    geoms = [
-        BeamGeometry(80.0, 3.291, [0.470, 0.615, 0.511], 1.839, 3500.0),
-        BeamGeometry(80.0, 3.0, [0.50, 0.46, 0.50], 2.2, 3500.0),
-    ]
-    names = ("apex", "thickness", "width")
-    laws = [CurvedBeam.of(g, material=pla) for g in geoms]
+    pla, geoms, names, laws = _two_pla_beams()
     chain = cd.Chain(laws, 0.015)
     robust = Robust(tolerances=(("apex", 0.1), ("thickness", 0.03)))
     count, seed = 3, 3
