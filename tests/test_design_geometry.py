@@ -347,7 +347,7 @@ def test_two_beams_within_the_distinct_bound_in_every_dimension_are_named():
 
 @pytest.mark.slow  # about 1 min on 2 cores: two beam fits of a few steps
 def test_a_design_in_geometry_of_laws_starts_from_the_beams_their_fits_ask_for():
-    """configs/paper_pair_poly_beams_design.yaml (the quintic pair, each with
+    """tests/data/paper_pair_poly_beams_design.yaml (the quintic pair, each with
     `fit: {beam: {span: 80, profile: 3, ...}}`), its fits cut to 3 steps: the design
     starts from a chain whose two elements are those fitted beams, made as each
     element's request says (span 80, not the fit's default 60; three thickness
@@ -357,7 +357,7 @@ def test_a_design_in_geometry_of_laws_starts_from_the_beams_their_fits_ask_for()
 
     from chaindiff._cli_design import _start_beams
 
-    scene = cd.load_scene(Path(__file__).resolve().parents[1] / "configs" / "paper_pair_poly_beams_design.yaml")
+    scene = cd.load_scene(Path(__file__).resolve().parent / "data" / "paper_pair_poly_beams_design.yaml")
     fits = {i: dataclasses.replace(r, steps=3) for i, r in scene.beam_fits.items()}
     scene = dataclasses.replace(scene, beam_fits=fits)
     chain, fitted = _start_beams(scene, scene.design)

@@ -76,6 +76,15 @@ def geometry_at(base: BeamGeometry, p, names: tuple[str, ...]) -> BeamGeometry:
     )
 
 
+def law_at(template: CurvedBeam, base: BeamGeometry, p, names: tuple[str, ...]):
+    """The law of `base` with the dimensions `names` at `p` (`parameters`' layout),
+    with `template`'s static settings, and whether the rod model followed its path
+    over the whole stroke: `(law, ok)` (traceable)."""
+    g = geometry_at(base, p, names)
+    curve = beam_curve(g, template.segments, NODES, template.stroke)
+    return CurvedBeam.from_curve(g, curve, template.segments, template.stroke, template.material), curve.ok
+
+
 @program
 def _laws_and_tangents(template: CurvedBeam, geometries: BeamGeometry, p, names: tuple[str, ...]):
     """The laws of the beams `geometries` (stacked, `(t,)`) with the dimensions
@@ -83,10 +92,7 @@ def _laws_and_tangents(template: CurvedBeam, geometries: BeamGeometry, p, names:
     tangents' leaves `(t, d, ...)`. `template` carries the laws' static settings."""
 
     def law_of(g, p):
-        g = geometry_at(g, p, names)
-        curve = beam_curve(g, template.segments, NODES, template.stroke)
-        law = CurvedBeam.from_curve(g, curve, template.segments, template.stroke, template.material)
-        return law, curve.ok
+        return law_at(template, g, p, names)
 
     def one(g, p):
         (law, ok), (d_law, _) = jax.vmap(lambda t: jax.jvp(lambda q: law_of(g, q), (p,), (t,)), out_axes=(None, 0))(

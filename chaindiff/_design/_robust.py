@@ -36,14 +36,13 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._batch import crossings_by_speed
-from .._beam._path import NODES, beam_curve
 from .._chain import Chain
 from .._errors import ChainDiffError
 from .._laws import CurvedBeam, Extrema, Polynomial, Trilinear
 from .._programs import program
 from .._solver import Solver
 from .._start import stage_candidates, start_phases, start_state
-from ._geometry import geometry_at, labels, parameters, with_tuned
+from ._geometry import labels, law_at, parameters, with_tuned
 from ._spec import MIN_SPEED, Robust, Target
 
 
@@ -180,13 +179,7 @@ def _beam_laws(stack: CurvedBeam, p, names: tuple[str, ...]):
     template = jax.tree.map(lambda x: x[0], stack)
     geometries = jax.tree.map(lambda x: jnp.tile(x, (p.shape[0] // t,) + (1,) * (x.ndim - 1)), stack.geometry)
 
-    def one(a):
-        g, q = a
-        g = geometry_at(g, q, names)
-        curve = beam_curve(g, template.segments, NODES, template.stroke)
-        return CurvedBeam.from_curve(g, curve, template.segments, template.stroke, template.material), curve.ok
-
-    return jax.lax.map(one, (geometries, p))
+    return jax.lax.map(lambda a: law_at(template, *a, names), (geometries, p))
 
 
 @program

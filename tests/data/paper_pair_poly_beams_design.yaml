@@ -6,7 +6,9 @@
 # apex, thickness profile and width until the critical rates are Table 1 row 3,
 # 25.59 / -26.30 mm/s within +-0.05, under the printer's bounds and PLA's allowable
 # strain (docs/design.md, "Starting from laws"). Units: mm, N, s.
-#   chaindiff design configs/paper_pair_poly_beams_design.yaml --out results/beams/from_laws.yaml
+# Not a shipped demo: as it stands the design exits 1 (both beams past PLA's allowable
+# strain, one complete cycle failing at 100 mm/s; docs/design.md, "Starting from laws").
+#   chaindiff design tests/data/paper_pair_poly_beams_design.yaml --out results/beams/from_laws.yaml
 name: paper_pair_poly_beams_design
 chain:
   damping: 0.015
