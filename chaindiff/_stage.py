@@ -164,34 +164,18 @@ def branch_codes(mask: Bool[Array, " n"], direction) -> Int[Array, " n"]:
 
 def law_range_message(chain: Chain, p: np.ndarray, rate: float, t: float) -> str:
     """The element whose elongation `p` (mm, per element) is nearest to, or past, the
-    edge of the range where its law is valid, said with its elongation, the rate and
-    the time (s), and what the edge is: where its law turns over, or where the range
-    its measured data cover ends (a fitted law's `Polynomial.trusted`)."""
-    turn = chain.turnover_points()
-    trusted = np.array([np.asarray(getattr(chain.law(i), "trusted", (-np.inf, np.inf))) for i in range(chain.n)])
-    lo, hi = np.maximum(turn[:, 0], trusted[:, 0]), np.minimum(turn[:, 1], trusted[:, 1])
+    edge of the range where its law is valid (`Chain.law_range`, the bounds the solves'
+    guard watches), said with its elongation, the rate and the time (s), and what the
+    edge is (`AbstractLaw.range_message`): where its law turns over, where the range
+    its measured data cover ends (a fitted law's `Polynomial.trusted`), or where the
+    stroke a curved beam's law was computed over ends."""
     ext = jax.tree.map(np.asarray, chain.extrema())
-    width = ext.eps_min - ext.eps_max
-    inside = np.minimum(p - lo, hi - p) / width
+    lo, hi = (np.asarray(x, dtype=float) for x in chain.law_range())
+    inside = np.minimum(p - lo, hi - p) / (ext.eps_min - ext.eps_max)
     i = int(np.argmin(inside))
     low = p[i] - lo[i] < hi[i] - p[i]
     where = f"e = {p[i]:.4g} mm at t = {t:.6g} s (rate {rate:g} mm/s)"
-    if (trusted[i, 0] > turn[i, 0]) if low else (trusted[i, 1] < turn[i, 1]):
-        return (
-            f"element {i + 1} left the range its law is trusted on: {where}, past the "
-            f"{'lower' if low else 'upper'} end of e in [{trusted[i, 0]:.4g}, {trusted[i, 1]:.4g}] mm (the range "
-            "its measured data cover, for a fitted law, or its design checked, for a designed one); beyond it the "
-            "law is an extrapolation: measure or design the element over the range the chain reaches, or keep the "
-            "input within it"
-        )
-    side = "in compression" if low else "past eps_min"
-    edge = turn[i, 0] if low else turn[i, 1]
-    return (
-        f"element {i + 1} left the range where its force law is valid: {where}, "
-        f"where its law turns over {side} (at e = {edge:.4g} mm; beyond it the stiffness "
-        "is negative outside the spinodal branch and the element would run away); the law is not a bistable "
-        "element's there: redesign or refit it over the range the chain reaches, or keep the input within it"
-    )
+    return chain.law(i).range_message(i + 1, where, bool(low), float(lo[i] if low else hi[i]))
 
 
 def stroke_message(chain: Chain, length: float, rate: float, t: float, what: str = "stage") -> str:

@@ -128,6 +128,26 @@ def test_bad_geometry_is_refused_with_its_key(kwargs, key):
         BeamGeometry(**args)
 
 
+def test_a_solve_stopped_at_the_end_of_a_beams_stroke_names_that_beam_and_that_end(shallow_pair):
+    """A chain of a quintic and a beam whose beam reached the end of the stroke its law
+    was computed over (`CurvedBeam.valid_range`, the bounds the solves' guard
+    watches): the message names the beam, not the quintic (which cannot tell where a
+    beam's range ends), and says which end and how to widen it."""
+    import chaindiff as cd
+    from chaindiff._stage import law_range_message
+
+    g, law = shallow_pair
+    spec = {"law": "curved_beam", "span": 100, "apex": 2, "thickness": 0.25, "width": 5, "modulus": PLA}
+    quintic = {"law": "polynomial", "coeffs": [0, 1.2, -0.9, 0.15]}
+    chain = cd.parse_scene({"name": "pair", "chain": {"damping": 0.05, "elements": [quintic, spec]}}).chain
+    top = float(law.e[-1])
+    said = law_range_message(chain, np.array([0.1, top]), 100.0, 0.5)
+    assert said.startswith("element 2 left the range its law was computed over: e = 4.5 mm"), said
+    assert "upper end of its stroke" in said and "2.25 x apex" in said and "`stroke`" in said
+    said = law_range_message(chain, np.array([0.1, float(law.e[0])]), 100.0, 0.5)
+    assert "element 2" in said and "lower end of its stroke" in said and "-0.25 x apex: in compression" in said
+
+
 @pytest.mark.slow
 def test_the_rod_model_converges_as_one_over_n_squared():
     """f_max and f_min of the uniform PLA-sized beam (span 40, apex 4, t 0.5) at 50,

@@ -113,6 +113,19 @@ class AbstractLaw(eqx.Module):
         del extrema
         return jnp.asarray(-NEVER), jnp.asarray(NEVER)
 
+    def range_message(self, element: int, where: str, low: bool, edge: float) -> str:
+        """Why a solve stopped where element `element` (1-based) reached the `low`
+        (compression) or upper edge of `valid_range`, at e = `edge` mm (`where`: its
+        elongation, time and rate, said): what that edge is, and what to do. Here: where
+        the law turns over; laws whose range ends for another reason say so."""
+        side = "in compression" if low else "past eps_min"
+        return (
+            f"element {element} left the range where its force law is valid: {where}, "
+            f"where its law turns over {side} (at e = {edge:.4g} mm; beyond it the stiffness "
+            "is negative outside the spinodal branch and the element would run away); the law is not a bistable "
+            "element's there: redesign or refit it over the range the chain reaches, or keep the input within it"
+        )
+
     def branch_force(self, eps: ArrayLike, branch: Int[Array, ""]) -> Float[Array, "..."]:
         """F on the smooth extension of branch `branch` (0 or 2; -1: the law itself).
         A smooth law is its own extension on every branch."""

@@ -260,6 +260,15 @@ class CurvedBeam(AbstractLaw):
         del extrema
         return self.e[0], self.e[-1]
 
+    def range_message(self, element, where, low, edge):
+        end = self.stroke[0] if low else self.stroke[1]
+        return (
+            f"element {element} left the range its law was computed over: {where}, past the "
+            f"{'lower' if low else 'upper'} end of its stroke (e = {edge:.4g} mm, {end:g} x apex: "
+            f"{'in compression' if low else 'in tension past its second stable state'}); the rod model's curve "
+            "ends there: give the element a wider `stroke` (in units of its apex), or keep the input within it"
+        )
+
     def spinodal_stiffness(self):
         ext = self.extrema()
         inside = (self.e >= float(ext.eps_max)) & (self.e <= float(ext.eps_min))

@@ -134,6 +134,19 @@ class Polynomial(AbstractLaw):
         # intersected with the trusted range (unbounded by default: max(lo, -NEVER) is lo)
         return jnp.maximum(lo, law.trusted[0]), jnp.minimum(hi, law.trusted[1])
 
+    def range_message(self, element, where, low, edge):
+        turn = self.turnover_points()[0 if low else 1]
+        trusted = np.asarray(self.trusted, dtype=float)
+        if not ((trusted[0] > turn) if low else (trusted[1] < turn)):  # the law turns over first
+            return super().range_message(element, where, low, turn)
+        return (
+            f"element {element} left the range its law is trusted on: {where}, past the "
+            f"{'lower' if low else 'upper'} end of e in [{trusted[0]:.4g}, {trusted[1]:.4g}] mm (the range "
+            "its measured data cover, for a fitted law, or its design checked, for a designed one); beyond it the "
+            "law is an extrapolation: measure or design the element over the range the chain reaches, or keep the "
+            "input within it"
+        )
+
     def turnover_points(self) -> tuple[float, float]:
         """Where the law turns over (mm, concrete, from the roots of F'): the last
         critical point below 0 (in compression) and the first past eps_min; -inf / inf
