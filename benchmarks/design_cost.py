@@ -39,6 +39,8 @@ DEMOS = {
     1: "configs/paper_two_element_poly_design.yaml",
     2: "configs/four_element_design.yaml",
     3: "configs/robust_two_element_design.yaml",
+    5: "configs/paper_pair_beams_design.yaml",
+    7: "configs/paper_pair_beams_robust.yaml",
 }
 
 # Runs `chaindiff design` in this process and prints its peak resident set (kB) last.
@@ -176,7 +178,7 @@ def _say(row: dict) -> None:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--demos", default="1,2,3", help="comma-separated demo numbers (1, 2, 3)")
+    parser.add_argument("--demos", default="1,2,3", help="comma-separated demo numbers (1, 2, 3, 5, 7)")
     parser.add_argument(
         "--baseline", type=Path, action="append", default=[], help="a checkout of another commit (repeatable)"
     )

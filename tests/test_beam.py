@@ -128,6 +128,25 @@ def test_bad_geometry_is_refused_with_its_key(kwargs, key):
         BeamGeometry(**args)
 
 
+def test_a_profile_a_hair_off_symmetric_is_followed_as_the_symmetric_one_is():
+    """Demo 5's element 2 as a design step once moved it: thickness [0.4754, 0.4826,
+    0.4755] mm, 1e-4 mm off mirror-symmetric. Its path from rest turns so sharply that
+    the symmetric branch's continuation meets an unstable node (a kink) while the
+    inverted branch's turns through both corners. Such a path was refused ("could not
+    follow"), which stopped a design. It is now the inverted branch's nodes with its
+    corners as kinks (docs/beams.md, "Imperfect pitchforks"). Reference: the exactly
+    symmetric profile (a kinked path, found the usual way), whose extrema differ from
+    the imperfect one's by Koiter's d^(2/3) drop: here within the law's 0.5 %; and the
+    profile reversed along the half beam, which is the same beam."""
+    laws = [
+        CurvedBeam.of(BeamGeometry(80.0, 3.074, t, 2.202, PLA))
+        for t in ([0.4754, 0.4826, 0.4755], [0.47545, 0.4826, 0.47545], [0.4755, 0.4826, 0.4754])
+    ]
+    off, symmetric, reversed_ = (_extrema(law) for law in laws)
+    np.testing.assert_allclose(off, symmetric, rtol=5e-3)
+    np.testing.assert_allclose(off, reversed_, rtol=1e-9)
+
+
 def test_a_solve_stopped_at_the_end_of_a_beams_stroke_names_that_beam_and_that_end(shallow_pair):
     """A chain of a quintic and a beam whose beam reached the end of the stroke its law
     was computed over (`CurvedBeam.valid_range`, the bounds the solves' guard

@@ -35,6 +35,7 @@ def _scene(design, elements=(POLY, POLY)):
         ({"vary": "geometry", "targets": TARGETS}, "design.tune", "no curved_beam element"),
         ({"geometry": ["apex"], "targets": TARGETS}, "design.geometry", "needs vary: geometry"),
         ({"printer": {"min_thickness": 0.4}, "targets": TARGETS}, "design.printer", "needs vary: geometry"),
+        ({"relinearise": 0.02, "targets": TARGETS}, "design.relinearise", "needs vary: geometry"),
     ],
 )
 def test_geometry_keys_are_refused_with_the_key_that_says_why(design, key, words):
@@ -43,6 +44,38 @@ def test_geometry_keys_are_refused_with_the_key_that_says_why(design, key, words
         cd.parse_scene(_scene(design))
     assert err.value.path == key
     assert words in str(err.value)
+
+
+def test_a_state_moves_where_its_beams_are_linearised_only_once_u_has_moved_far():
+    """`DesignState.relinearised(radius)`: u_lin follows u where it is unset (NaN) or
+    any entry of u has moved by more than `radius` from it, and stays otherwise (so
+    that a step from it keeps the laws it has); radius 0 follows every move."""
+    from chaindiff._design._state import DesignState
+
+    def state(u, u_lin):
+        z = jnp.zeros(1)
+        return DesignState(
+            jnp.asarray(u), (), jnp.asarray(0), z, z.astype(int), jnp.zeros((1, 2), bool), False, jnp.asarray(u_lin)
+        )
+
+    u = np.array([[0.01, -0.015], [0.0, 0.0]])
+    np.testing.assert_array_equal(state(u, np.full_like(u, np.nan)).relinearised(0.02).u_lin, u)
+    np.testing.assert_array_equal(state(u, np.zeros_like(u)).relinearised(0.02).u_lin, 0.0)
+    far = u + np.array([[0.0, -0.01], [0.0, 0.0]])  # 0.025 from zero in one entry
+    np.testing.assert_array_equal(state(far, np.zeros_like(u)).relinearised(0.02).u_lin, far)
+    np.testing.assert_array_equal(state(u, np.zeros_like(u)).relinearised(0.0).u_lin, u)
+    np.testing.assert_array_equal(state(u, u).relinearised(0.0).u_lin, u)
+
+
+def test_relinearise_is_a_fraction_of_u_from_zero_to_a_half():
+    beam = {"law": "curved_beam", "span": 80, "apex": 3.0, "thickness": 0.5, "width": 2.0, "material": "PLA"}
+    design = {"vary": "geometry", "targets": TARGETS}
+    for bad in (-0.01, 0.6, "often"):
+        with pytest.raises(cd.SceneError) as err:
+            cd.parse_scene(_scene(design | {"relinearise": bad}, (beam, beam)))
+        assert err.value.path == "design.relinearise"
+    spec = cd.parse_scene(_scene(design | {"relinearise": 0.0}, (beam, beam))).design
+    assert spec.relinearise == 0.0
 
 
 def test_a_parameter_layout_names_every_dimension_in_order():

@@ -312,7 +312,12 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     stable_top = top[3] & (top[4] == 0)
     k1 = jnp.min(jnp.where(stable_up, m_hi + 1, idx))  # the first node the symmetric branch is unstable at
     j = jnp.max(jnp.where(stable_top, -1, idx)) + 1  # the inverted branch is stable from here up
-    kinked = k1 <= m_hi
+    # a profile just off the mirror symmetry: an imperfect pitchfork so sharp that one
+    # branch's continuation turns through it and the other's does not. Where the
+    # inverted branch's was stable all the way down, the path is that branch, smooth
+    smooth_top = (k1 <= m_hi) & (j == 0)
+    kinked = (k1 <= m_hi) & ~smooth_top
+    smooth = jax.tree.map(lambda a, b: jnp.where(smooth_top, a, b), top, up)  # the whole path, where smooth
     # the snap-through branch, from the node after the first kink
     s = jnp.clip(jnp.minimum(k1 + 1, j - 1), 1, m_hi)
     z_s = jax.lax.stop_gradient(up[0][s])
@@ -336,12 +341,14 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     below = ~kinked | (idx < k1)
 
     def path(i):
-        return jnp.where(below, up[i], jnp.where(between, snap[i], top[i]))
+        return jnp.where(below, smooth[i], jnp.where(between, snap[i], top[i]))
 
     f, df = path(1), path(2)
-    z_path = jnp.where((below)[:, None], up[0], jnp.where(between[:, None], snap[0], top[0]))
+    z_path = jnp.where((below)[:, None], smooth[0], jnp.where(between[:, None], snap[0], top[0]))
     strains = jax.vmap(lambda z: strain(z, rod))(jnp.concatenate([tension[0][:0:-1], z_path]))
-    good = jnp.where(below, stable_up, jnp.where(between, snap[3] & (snap[4] == 0), stable_top))
+    good = jnp.where(
+        below, jnp.where(smooth_top, stable_top, stable_up), jnp.where(between, snap[3] & (snap[4] == 0), stable_top)
+    )
     ok = jnp.all(good) & jnp.all(tension[3] & (tension[4] == 0))
     # the kinks, on the symmetric branches' Hermite interpolants
     a1, b1 = jnp.clip(k1 - 1, 0, m_hi - 1), jnp.clip(k1, 1, m_hi)
@@ -359,17 +366,33 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         return 2 * (snap[1][i] - f0) / (grid[i] - e0) - snap[2][i]
 
     t1, t2 = snap_slope(e1, f1, b1), snap_slope(e2, f2, a2)
+    # a path the inverted branch's continuation turned through (`smooth_top`), with the
+    # turns too sharp for the symmetric branch's: its corners as kinks, the first where
+    # the symmetric branch turns unstable (as a kink is found), the second where the
+    # tangents of the nodes either side of the turn back onto the inverted branch meet
+    j2 = jnp.min(jnp.where((idx > k1) & (top[2] > 0), idx, m_hi + 1))
+    a3, b3 = jnp.clip(j2 - 1, 0, m_hi - 1), jnp.clip(j2, 1, m_hi)
+    fa, da, fb, db = top[1][a3], top[2][a3], top[1][b3], top[2][b3]
+    meet = (fb - fa + da * grid[a3] - db * grid[b3]) / jnp.where(da != db, da - db, 1.0)
+    e5 = jnp.clip(meet, grid[a3], grid[b3])
+    f5 = fa + da * (e5 - grid[a3])
+
+    def top_slope(e0, f0, i):  # the quadratic through a corner and the path's node i
+        return 2 * (top[1][i] - f0) / (grid[i] - e0) - top[2][i]
+
+    corners = jnp.stack([e1, e1, e5, e5]), jnp.stack([f1, f1, f5, f5])
+    corner_d = jnp.stack([s1, top_slope(e1, f1, b1), da, top_slope(e5, f5, b3)])
     # a smooth path's turning points (its first maximum, then minimum), solved (`_turn`)
     first = (down[-1], tension[1][-1], tension[2][-1])
-    rise = (up[2][:-1] > 0) & (up[2][1:] <= 0)
+    rise = (smooth[2][:-1] > 0) & (smooth[2][1:] <= 0)
     ia = jnp.argmax(rise)
-    fall = (jnp.arange(m_hi) > ia) & (up[2][:-1] < 0) & (up[2][1:] >= 0)
+    fall = (jnp.arange(m_hi) > ia) & (smooth[2][:-1] < 0) & (smooth[2][1:] >= 0)
     ib = jnp.argmax(fall)
     has = ~kinked & jnp.stack([jnp.any(rise), jnp.any(rise) & jnp.any(fall)])
 
     def turns():  # both in one mapped loop
         i = jnp.stack([ia, ib])
-        return jax.vmap(lambda z, a, b: _turn(rod, z, a, b, beams))(up[0][i], grid[i], grid[i + 1])
+        return jax.vmap(lambda z, a, b: _turn(rod, z, a, b, beams))(smooth[0][i], grid[i], grid[i + 1])
 
     (e3, e4), (f3, f4) = jax.lax.cond(kinked, lambda: (jnp.full(2, first[0]), jnp.full(2, first[1])), turns)
     has = jnp.repeat(has, 2)
@@ -378,6 +401,9 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     kink_e = jnp.where(kinked, jnp.stack([e1, e1, e2, e2]), jnp.where(has, jnp.stack([e3, e3, e4, e4]), first[0]))
     kink_f = jnp.where(kinked, jnp.stack([f1, f1, f2, f2]), jnp.where(has, jnp.stack([f3, f3, f4, f4]), first[1]))
     kink_d = jnp.where(kinked, jnp.stack([s1, t1, t2, s2]), jnp.where(has, 0.0, first[2]))
+    kink_e, kink_f, kink_d = (
+        jnp.where(smooth_top, a, b) for a, b in zip((*corners, corner_d), (kink_e, kink_f, kink_d))
+    )
     e_all = jnp.concatenate([down[:0:-1], grid, kink_e])
     f_all = jnp.concatenate([tension[1][:0:-1], f, kink_f])
     d_all = jnp.concatenate([tension[2][:0:-1], df, kink_d])
@@ -386,12 +412,12 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         e=e_all[order],
         f=f_all[order],
         df=d_all[order],
-        ok=ok & (~kinked | ((k1 >= 1) & (j > k1) & (j <= m_hi))),
-        kinked=kinked,
-        kinks=jnp.stack([e1, e2]),
+        ok=ok & (~kinked | ((k1 >= 1) & (j > k1) & (j <= m_hi))) & (~smooth_top | ((k1 >= 1) & (j2 <= m_hi))),
+        kinked=kinked | smooth_top,
+        kinks=jnp.where(smooth_top, jnp.stack([e1, e5]), jnp.stack([e1, e2])),
         turn_nodes=kink_e,
         phase0=tuple(
-            jnp.concatenate([t[:0:-1], u]) for t, u in zip((down, tension[1], tension[2]), (grid, up[1], up[2]))
+            jnp.concatenate([t[:0:-1], u]) for t, u in zip((down, tension[1], tension[2]), (grid, smooth[1], smooth[2]))
         ),
         phase1=(grid, top[1], top[2]),
         strain=(jnp.concatenate([down[:0:-1], grid]), *strains),

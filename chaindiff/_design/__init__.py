@@ -19,7 +19,7 @@ One concept per module:
 - `_verify`: the independent verification of the result (`evaluate`);
 - `_robust`: fabrication and motor error, and the Monte-Carlo check;
 - `_geometry`: a design in geometry (`vary: geometry`): the beams' dimensions as
-  parameters, their laws linearised where each step starts, and the designed beams'
+  parameters, their laws linearised near where each step starts, and the designed beams'
   table.
 
     problem = DesignProblem(chain, spec, solver)

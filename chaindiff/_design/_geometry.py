@@ -14,8 +14,10 @@ derivatives in u (forward mode through every equilibrium by the implicit functio
 theorem, one program for all tuned elements), so that inside the step the laws are
 L(u') = L(u) + dL/du (u' - u). At u' = u, where the step evaluates them, they and
 their derivatives are the beams' own, exactly: the step's loss and gradient are those
-of the beam model. Only the optimizer's step then moves u, and the next step starts
-from the laws recomputed there.
+of the beam model. Only the optimizer's step then moves u; the loop (`_loop.run`)
+recomputes the laws once u has moved far from where they were computed
+(`DesignSpec.relinearise`), and a step that meets the goals on laws from elsewhere is
+taken again on the beams' own.
 
 Units: mm, N, MPa.
 """

@@ -38,6 +38,7 @@ from pathlib import Path
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from .._programs import program
@@ -243,6 +244,7 @@ def _update(problem: DesignProblem, state: DesignState, roots, status, anchor):
         jnp.where(found, ROOT, jnp.where(status == ROOT, NONE, status)),
         anchor,
         cascades,
+        state.u_lin,
     )
     report = Report(value, terms, m[:s], obs.roots, found, narrowest, missing, clean_worst, met, finite, grad)
     # strongly typed, as `DesignState.init` makes them: the next step is the same program
@@ -304,15 +306,22 @@ def run(
     steps = problem.spec.steps if steps is None else steps
     every = problem.spec.checkpoint_every
     reason, met = f"step limit ({steps}) reached", False
+    lin = None if problem.beams is None else np.asarray(problem.beams.u_ref)  # where its beams are linearised
     try:
         while state.steps_taken < steps:
+            if problem.beams is not None:  # the laws recomputed where u has moved far from them
+                state = state.relinearised(problem.spec.relinearise)
+                if not np.array_equal(lin, np.asarray(state.u_lin)):
+                    problem, lin = problem.linearised(state.u_lin), np.asarray(state.u_lin)
             try:
-                problem = problem.linearised(state.u)  # a design in geometry: its beams' laws at u
                 new, report = step(problem, state)
             except eqx.EquinoxRuntimeError as err:  # a NaN met inside a solve
                 raise DesignError(f"{_not_finite(state)}: {_runtime_message(err)}") from None
             if not bool(report.finite):
                 raise DesignError(_not_finite(state))
+            if bool(report.met) and lin is not None and not np.array_equal(lin, np.asarray(state.u)):
+                state = state.at_own_laws()  # met on laws linearised elsewhere: the step again, on the beams' own
+                continue
             stop = callback(state, report) if callback is not None else None
             if bool(report.met):
                 state = state.with_history(state.history + (record(state, report),))

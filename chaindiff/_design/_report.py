@@ -32,13 +32,17 @@ class Report(eqx.Module):
 def record(state: DesignState, report: Report) -> dict:
     """The history record of the step taken from `state`."""
     margins = np.asarray(report.margins)
-    return {
+    out = {
         "step": state.steps_taken,
         "loss": float(report.loss),
         "worst_margin": float(np.min(margins)) if margins.size else float("nan"),
         "met": bool(report.met),
         "terms": {k: float(v) for k, v in report.terms.items()},
     }
+    off = np.abs(np.asarray(state.u) - np.asarray(state.u_lin))
+    if np.all(np.isfinite(off)):  # a design in geometry: how far u was from where its laws were computed
+        out["laws_off"] = float(np.max(off, initial=0.0))
+    return out
 
 
 def target_minima(problem: DesignProblem, report: Report) -> np.ndarray:

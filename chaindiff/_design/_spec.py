@@ -119,6 +119,10 @@ class Printer:
 
 # What a design in geometry may move, per tuned element (`DesignSpec.geometry`)
 GEOMETRY = ("apex", "thickness", "span", "width")
+# How far (the largest relative change of any tuned dimension) u may move from where
+# the beams' laws were last linearised before a step recomputes them (`_loop.run`,
+# docs/design.md, "How a step runs"): 0 recomputes them every step.
+RELINEARISE = 0.02
 
 
 @dataclass(frozen=True)
@@ -196,6 +200,7 @@ class DesignSpec:
     vary: str = "laws"
     geometry: tuple[str, ...] = ("apex", "thickness")
     printer: Printer = field(default_factory=Printer)
+    relinearise: float = RELINEARISE
 
     @property
     def in_geometry(self) -> bool:
@@ -208,7 +213,7 @@ class DesignSpec:
 _DESIGN_KEYS = {
     "tune", "targets", "cycles", "motor", "min_interval", "steps", "optimizer", "learning_rate",
     "margin", "samples", "checkpoint_every", "constraints", "intermediates", "robust", "basis", "degree", "rtol",
-    "handoffs", "vary", "geometry", "printer",
+    "handoffs", "vary", "geometry", "printer", "relinearise",
 }  # fmt: skip
 _PRINTER_KEYS = {"min_thickness", "max_span", "max_width", "strain", "distinct"}
 _TARGET_KEYS = {"direction", "element", "rates", "initial"}
@@ -323,8 +328,9 @@ def parse_design(
                 raise SceneError(f"design.{name}", "belongs to a design of polynomial laws, not vary: geometry")
         if robust is not None:
             _robust_in_mm(d["robust"], robust, kw.get("geometry", DesignSpec.geometry), tune, [*beams, *fitted])
-    elif "geometry" in d or "printer" in d:
-        raise SceneError("design.geometry" if "geometry" in d else "design.printer", "needs vary: geometry")
+    elif any(k in d for k in ("geometry", "printer", "relinearise")):
+        name = next(k for k in ("geometry", "printer", "relinearise") if k in d)
+        raise SceneError(f"design.{name}", "needs vary: geometry")
     elif robust is not None and robust.in_mm:
         name = robust.tolerances[0][0]
         raise SceneError(f"design.robust.{name}", "a tolerance in mm belongs to vary: geometry (curved beams)")
@@ -373,6 +379,11 @@ def _geometry(d: dict, number, keys, mapping) -> dict:
             raise SceneError("design.printer.strain", "must be true or false")
         kw["strain"] = p["strain"]
     out["printer"] = Printer(**kw)
+    if "relinearise" in d:
+        x = number(d["relinearise"], "design.relinearise")
+        if not 0 <= x <= 0.5:
+            raise SceneError("design.relinearise", "must be from 0 (every step) to 0.5 (a relative change of u)")
+        out["relinearise"] = x
     return out
 
 

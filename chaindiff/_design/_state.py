@@ -22,7 +22,7 @@ from .._files import write_atomically, write_text_atomically
 from ._goals import CycleStage
 from ._problem import DesignError, DesignProblem
 
-CHECKPOINT_VERSION = 3  # 3: the stages from moving handoffs
+CHECKPOINT_VERSION = 4  # 3: the stages from moving handoffs; 4: where the beams were linearised
 
 # What a pair's critical rate is, as far as the last step found.
 NONE, ROOT, SQUEEZED, ANCHORED = 0, 1, 2, 3
@@ -40,6 +40,8 @@ class DesignState(eqx.Module):
     - `status`: per pair, NONE, ROOT, SQUEEZED or ANCHORED (no root in its search
       range: `anchor` says which motor edge asks which candidate to win).
     - `cascades`: whether the cascade term is on (it stays on once it is).
+    - `u_lin`: a design in geometry: the u its beams' laws were last linearised at
+      (`DesignProblem.linearised`; NaN before the first step and in a design of laws).
     - `history`: one record (a dict) per step taken: loss, worst margin, met, terms.
     """
 
@@ -50,6 +52,7 @@ class DesignState(eqx.Module):
     status: Int[Array, " p"]
     anchor: Bool[Array, "p 2"]
     cascades: Bool[Array, ""]
+    u_lin: Float[Array, "t d"]
     history: tuple = eqx.field(static=True, default=())
 
     @staticmethod
@@ -65,6 +68,7 @@ class DesignState(eqx.Module):
             jnp.full(p, NONE),
             jnp.zeros((p, 2), bool),
             jnp.asarray(False),
+            jnp.full(problem.shape, jnp.nan, u.dtype),
         )
         # every array strongly typed, as the step returns them: a state with a weakly
         # typed leaf (a Python scalar made an array) would be another compilation
@@ -96,6 +100,19 @@ class DesignState(eqx.Module):
             ),
         )
         return grown.with_history(self.history)
+
+    def relinearised(self, radius: float) -> DesignState:
+        """This state with `u_lin` moved to `u` where u has moved from it by more than
+        `radius` in any entry (a relative change of a dimension), or it is not set: a
+        step from the state then recomputes the beams' laws (`_loop.run`)."""
+        near = np.all(np.abs(np.asarray(self.u) - np.asarray(self.u_lin)) <= radius)
+        return self if near else self.at_own_laws()
+
+    def at_own_laws(self) -> DesignState:
+        """This state with its beams' laws to be linearised at its own u."""
+        new = copy.copy(self)
+        object.__setattr__(new, "u_lin", self.u)
+        return new
 
     def with_history(self, history: tuple) -> DesignState:
         """This state with another history. Not `dataclasses.replace`: equinox's
