@@ -18,6 +18,7 @@ from ._cli_io import (
     RUN_ERROR,
     USAGE_ERROR,
     _floats,
+    _handoff_option,
     _out_dir,
     _print_json,
     _rates_option,
@@ -101,10 +102,20 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--extend-order", required=True, help="elements in snapping order, e.g. 3,2,4,1")
     plan.add_argument("--contract-order", help="elements in snapping order on the way back")
     _rates_option(plan, "motor")
+    _handoff_option(plan)
 
     atl = command("atlas", "every extension and contraction order: which of the (N!)^2 cycles one motor can drive")
     _rates_option(atl, "motor")
     atl.add_argument("--highlight", help="the cycle to highlight in the diagram, EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
+    _handoff_option(atl)
+    atl.add_argument(
+        "--cycles",
+        type=int,
+        default=20,
+        metavar="K",
+        help="with --handoff rest: plan and replay K cycles drawn at random among the achievable ones (default 20)",
+    )
+    atl.add_argument("--seed", type=int, default=0, help="with --handoff rest: the random seed of the drawn cycles")
     _workers_option(atl, "the contractions after each extension order", "chains of four or more elements")
 
     mech = command("mechanism", "complete cycles at given rates with the three-link mechanism's joint angles")

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ._files import write_text_atomically
 from ._provenance import comment
+from ._schedule import HANDOFFS
 
 USAGE_ERROR = 2
 RUN_ERROR = 1
@@ -107,6 +108,16 @@ def _workers_option(parser, what: str, worth: str) -> None:
         help=f"run {what} in K worker processes, each pinned to one CPU core (0: one per core; "
         f"default: in this process). Pays a start-up and a compilation per worker (~10-20 s); "
         f"worth it for {worth}",
+    )
+
+
+def _handoff_option(parser) -> None:
+    parser.add_argument(
+        "--handoff",
+        choices=HANDOFFS,
+        help="how each stage hands over to the next: moving (while the chain still moves) or rest (the motor "
+        "brings the chain to rest at zero force first, so a stage depends only on its state and rate); "
+        "default from the scene's motor.handoff, else moving",
     )
 
 

@@ -20,6 +20,8 @@ from ._provenance import comment
 def _plan(args, scene, initial) -> int:
     from ._plan import plan_cycle
     from ._plots import plot_response, plot_transitions, save
+    from ._rest import TOL as REST_TOL
+    from ._rest import plan_rest_cycle
     from ._scene import scene_dict, write_scene
 
     n = scene.chain.n
@@ -32,7 +34,12 @@ def _plan(args, scene, initial) -> int:
         + (f" / {','.join(map(str, con))}" if con else "")
         + f" for {scene.name} ..."
     )
-    plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp, alone=True)
+    if (args.handoff or scene.handoff) == "rest":
+        if scene.ramp > 0:
+            raise _UsageError("rest handoffs are planned for an ideal motor: this scene's motor.ramp must be 0")
+        plan = plan_rest_cycle(scene.chain, ext, con, motor, scene.solver)
+    else:
+        plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp, alone=True)
     _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
@@ -56,7 +63,7 @@ def _plan(args, scene, initial) -> int:
         ),
         "scene": str(
             write_scene(
-                scene_dict(scene, schedule=plan.schedule, duration=float(plan.replay.times[-1])),
+                scene_dict(scene, schedule=plan.schedule, duration=plan.duration),
                 out / f"{tag}.yaml",
                 header=f"# {scene.name} driven by the verified plan {' -> '.join(plan.states)}\n{comment(args.provenance)}",
             )
@@ -68,12 +75,18 @@ def _plan(args, scene, initial) -> int:
     else:
         print(f"verified plan: {' -> '.join(plan.states)}")
         print(f"  motor travel (stroke): L from {plan.stroke[0]:.4g} to {plan.stroke[1]:.4g} mm")
+        if plan.handoff == "rest":
+            print(
+                f"  rest handoffs: {plan.handoff_time:.4g} s of the cycle's {plan.duration:.4g} s (the motor to each "
+                f"state's zero-force length at {motor[0]:g} mm/s, then held until every node moves slower than "
+                f"{REST_TOL:g} mm/s)"
+            )
         for k, st in enumerate(plan.stages, 1):
             lo, hi = sorted(abs(r) for r in st.rates)
+            alone = "" if st.alone is None else f", alone in [{abs(st.alone[0]):.3f}, {abs(st.alone[1]):.3f}]"
             print(
                 f"  stage {k}: element {st.element} {st.state} -> {st.next_state}: v = {st.rate:+8.3f} mm/s "
-                f"(wins for |v| in [{lo:.3f}, {hi:.3f}], alone in [{abs(st.alone[0]):.3f}, {abs(st.alone[1]):.3f}]), "
-                f"t = {st.t_start:.4f} .. {st.t_end:.4f} s"
+                f"(wins for |v| in [{lo:.3f}, {hi:.3f}]{alone}), t = {st.t_start:.4f} .. {st.t_end:.4f} s"
             )
         for name, path in files.items():
             print(f"wrote {path}  ({name})")
@@ -92,6 +105,8 @@ def _atlas(args, scene, initial) -> int:
             raise _UsageError("--highlight must be EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
         n = scene.chain.n
         wanted = tuple(tuple(_order(part, "--highlight", n)) for part in parts)
+    if (args.handoff or scene.handoff) == "rest":
+        return _rest_atlas(args, scene, motor, wanted)
     t0 = time.perf_counter()
     _say(
         f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
@@ -135,6 +150,67 @@ def _atlas(args, scene, initial) -> int:
         print("extension orders not achievable: " + (", ".join(",".join(map(str, o)) for o in bad) if bad else "none"))
         print(f"wrote {fig}")
         print(f"wrote {table}  (every cycle, its stages and rates)")
+    return 0
+
+
+def _rest_atlas(args, scene, motor, wanted) -> int:
+    from ._plan import PlanError
+    from ._plots import plot_transitions, save
+    from ._rest import plan_rest_cycle
+    from ._rest_atlas import rest_atlas
+
+    if args.cycles < 0:
+        raise _UsageError(f"--cycles must be >= 0, got {args.cycles}")
+    n = scene.chain.n
+    t0 = time.perf_counter()
+    _say(
+        f"atlas of {scene.name} with rest handoffs: every stage from rest in its {2**n} states, both ways, within "
+        f"|v| in [{motor[0]:g}, {motor[1]:g}] mm/s, then {args.cycles} cycles drawn and replayed ..."
+    )
+    result = rest_atlas(scene.chain, motor, scene.solver, cycles=args.cycles, seed=args.seed, progress=True)
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    table = result.write_table(out / "rest_stages.csv.gz")
+    highlight = next((c.plan for c in result.drawn if c.plan is not None), None)
+    if wanted is not None:
+        try:
+            highlight = plan_rest_cycle(scene.chain, *wanted, result.motor, scene.solver, edges=result.edges)
+        except PlanError as err:
+            highlight = None
+            _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable: {err}")
+    path = [(s.state, s.next_state) for s in highlight.stages] if highlight is not None else []
+    fig = save(plot_transitions(n, result.edge_labels(), path), out / "rest_atlas_diagram.png")
+    doc = {**result.to_dict(), "files": {"diagram": str(fig), "table": str(table)}}
+    if args.json:
+        _print_json(args, doc)
+    else:
+        print(
+            f"{result.cycles_achievable} of {result.cycles_total} cycles achievable with rest handoffs within |v| in "
+            f"[{motor[0]:g}, {motor[1]:g}] mm/s ({result.extension_orders} extension orders x "
+            f"{result.contraction_orders} contraction orders)"
+        )
+        narrow = doc["narrowest_interval"]
+        if narrow:
+            print(
+                f"narrowest stage interval: {narrow['width']:.3f} mm/s (element {narrow['element']} from rest in "
+                f"{narrow['state']}, {narrow['direction']}ing)"
+            )
+        proved = [c for c in result.drawn if c.verified]
+        print(f"drawn cycles planned with rest handoffs and replayed: {len(proved)} of {len(result.drawn)}")
+        for c in result.drawn:
+            if not c.verified:
+                print(f"  {','.join(map(str, c.extend))} / {','.join(map(str, c.contract))}: {c.reason}")
+        if proved:
+            lo, hi = doc["stroke"]
+            times = [c.plan.duration for c in proved]
+            spent = [c.plan.handoff_time for c in proved]
+            print(
+                f"  motor travel L from {lo:.4g} to {hi:.4g} mm; a cycle takes {min(times):.4g}-{max(times):.4g} s, "
+                f"of which the handoffs {min(spent):.4g}-{max(spent):.4g} s"
+            )
+        print(f"wrote {fig}")
+        print(f"wrote {table}  (every stage from rest, its interval and rate)")
     return 0
 
 

@@ -73,6 +73,15 @@ class Plan:
     stages: list[Stage]
     replay: Simulation | None
     verified: bool = True
+    handoff: str = "moving"  # how each stage hands over to the next: "moving" or "rest" (`_rest`)
+    handoff_time: float = 0.0  # s the rest handoffs took (0 for moving ones)
+    end: float | None = None  # s: where the cycle ends, at rest, after its last handoff (rest handoffs)
+
+    @property
+    def duration(self) -> float:
+        """How long (s) the cycle takes: to the end of its last stage, with rest
+        handoffs to the end of the last one (the chain at rest at zero force)."""
+        return self.schedule.end if self.end is None else self.end
 
     @property
     def stroke(self) -> tuple[float, float]:
@@ -100,6 +109,9 @@ class Plan:
                 for s in self.stages
             ],
             "stroke": list(self.stroke),
+            "handoff": self.handoff,
+            "duration": self.duration,
+            "handoff_time": self.handoff_time,
             "verified": self.verified,
         }
 
@@ -287,10 +299,7 @@ def plan_cycle(
     if the schedule does not replay.
     """
     n = chain.n
-    orders = [(list(extend_order), EXTEND)] + ([(list(contract_order), CONTRACT)] if contract_order is not None else [])
-    for order, d in orders:
-        if sorted(order) != list(range(1, n + 1)):
-            raise ChainDiffError(f"{Direction(d)} order must be a permutation of 1..{n}, got {order}")
+    orders = check_orders(n, extend_order, contract_order)
     runner = StageRunner(chain, motor, solver, ramp)
     start = Handoff(chain.rest_state(), (0,) * n)
     t, stages, v, starts = 0.0, [], 0.0, []
@@ -309,6 +318,16 @@ def plan_cycle(
         return plan
     around = alone_around(chain, starts, stages, runner.motor, solver)
     return dataclasses.replace(plan, stages=[dataclasses.replace(s, alone=a) for s, a in zip(stages, around)])
+
+
+def check_orders(n: int, extend_order, contract_order=None) -> list[tuple[list[int], int]]:
+    """`[(extend_order, EXTEND), (contract_order, CONTRACT)]` (the second where given),
+    each checked to be a permutation of 1..`n`."""
+    orders = [(list(extend_order), EXTEND)] + ([(list(contract_order), CONTRACT)] if contract_order is not None else [])
+    for order, d in orders:
+        if sorted(order) != list(range(1, n + 1)):
+            raise ChainDiffError(f"{Direction(d)} order must be a permutation of 1..{n}, got {order}")
+    return orders
 
 
 def _rate_reached(v_from: float, stage: Stage, ramp: float) -> float:

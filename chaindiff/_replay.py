@@ -101,8 +101,9 @@ def _replay_batch(chains: Chain, extrema, bounds, y0, t_end, rate, solver: Solve
     return jax.vmap(one)(chains, extrema, bounds, y0, t_end, rate)
 
 
-def replay_states(chain: Chain, schedules: list[Schedule], durations, solver: Solver = Solver()):
-    """The states each of `schedules` drives `chain` through from rest at e = 0, run
+def replay_states(chain: Chain, schedules: list[Schedule], durations, solver: Solver = Solver(), starts=None):
+    """The states each of `schedules` drives `chain` through from rest at e = 0 (or
+    from `starts[k]`, full ODE states `(len(schedules), chain.state_size)`), run
     until `durations[k]` (s), as `simulate` visits them (`Simulation.states`: the
     start and the state after every phase change): a list per schedule, or None where
     the batched replay could not answer (a solve failure, a stiff piece, or more than
@@ -123,11 +124,14 @@ def replay_states(chain: Chain, schedules: list[Schedule], durations, solver: So
     rate = np.array([[q.rate for q in p] for p in pieces])
     size = min(bucket(len(schedules), least=8), BATCH)
     members = Members(chain, size)
-    y0 = np.asarray(chain.state_from_elongations(np.zeros(chain.n)))
-    start = state_string(phase_of(np.asarray(chain.phase_coordinates(y0)), members.own[1]))
-    visited, count, result = in_batches(_replay_part, (members, y0, first_choice(solver)), (t_end, rate), size)
+    if starts is None:
+        y0 = np.asarray(chain.state_from_elongations(np.zeros(chain.n)))
+        starts = np.broadcast_to(y0, (len(schedules), y0.size))
+    starts = np.asarray(starts)
+    first = [state_string(phase_of(np.asarray(chain.phase_coordinates(y)), members.own[1])) for y in starts]
+    visited, count, result = in_batches(_replay_part, (members, first_choice(solver)), (starts, t_end, rate), size)
     ok = result == result_code("successful")
-    return [[start] + [state_string(v) for v in visited[k, : count[k]]] if ok[k] else None for k in range(len(ok))]
+    return [[first[k]] + [state_string(v) for v in visited[k, : count[k]]] if ok[k] else None for k in range(len(ok))]
 
 
 # Schedules per batch. A batch runs in lock step until its longest replay is done, so
@@ -137,10 +141,9 @@ def replay_states(chain: Chain, schedules: list[Schedule], durations, solver: So
 BATCH = 64
 
 
-def _replay_part(members: Members, y0, solver: Solver, part):
-    """`_replay_batch` of one batch `(t_end, rate)`, numpy out."""
-    t_end, rate = part
+def _replay_part(members: Members, solver: Solver, part):
+    """`_replay_batch` of one batch `(y0, t_end, rate)`, numpy out."""
+    y0, t_end, rate = part
     chains, extrema, bounds = members.shared
-    y0s = np.broadcast_to(y0, (members.size, y0.size))
-    visited, count, result = _replay_batch(chains, extrema, bounds, y0s, t_end, rate, solver)
+    visited, count, result = _replay_batch(chains, extrema, bounds, y0, t_end, rate, solver)
     return np.asarray(visited), np.asarray(count), codes(result)

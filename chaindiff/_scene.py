@@ -80,6 +80,7 @@ class Scene:
     ramp: float = 0.0
     fits: dict[int, FitReport] = field(default_factory=dict)
     beam_fits: dict = field(default_factory=dict)
+    handoff: str = "moving"
 
 
 def load_scene(path: str | Path) -> Scene:
@@ -110,7 +111,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
         raise SceneError("name", "must be a string")
     laws, elements, damping, masses, fits, beam_fits = _chain(top["chain"], base)
     laws = tuple(laws)
-    motor, ramp, stroke = _motor(top.get("motor"))
+    motor, ramp, stroke, handoff = _motor(top.get("motor"))
     try:
         chain = Chain(elements, damping, masses, stroke)
     except LawError as err:
@@ -129,5 +130,5 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
     mechanism = _mechanism(top["mechanism"]) if "mechanism" in top else None
     return Scene(
         chain, rate, schedule, duration, initial, solver, rates, motor, name, source, laws, spec, mechanism, ramp, fits,
-        beam_fits,
+        beam_fits, handoff,
     )  # fmt: skip

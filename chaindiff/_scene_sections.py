@@ -6,7 +6,7 @@ from __future__ import annotations
 from ._errors import SceneError
 from ._mechanism import ThreeLink
 from ._scene_values import _keys, _mapping, _number, _positive, _vector
-from ._schedule import DEFAULT_MOTOR, Schedule
+from ._schedule import DEFAULT_MOTOR, HANDOFFS, Schedule
 from ._solver import NAMES, Solver
 
 _INPUT = {"rate", "schedule", "duration", "initial"}
@@ -87,13 +87,21 @@ def _critical(value):
     return (lo, hi)
 
 
-def _motor(value) -> tuple[tuple[float, float], float, tuple[float, float] | None]:
-    """The motor's rates (|v| range, mm/s), ramp (s) and stroke (the range of the
-    chain's length it can drive, mm; None: unbounded)."""
+def _motor(value) -> tuple[tuple[float, float], float, tuple[float, float] | None, str]:
+    """The motor's rates (|v| range, mm/s), ramp (s), stroke (the range of the
+    chain's length it can drive, mm; None: unbounded) and how plans hand one stage to
+    the next ("moving" or "rest", `_rest`)."""
     if value is None:
-        return DEFAULT_MOTOR, 0.0, None
+        return DEFAULT_MOTOR, 0.0, None, "moving"
     m = _mapping(value, "motor")
-    _keys(m, "motor", required=set(), allowed={"rates", "ramp", "stroke"})
+    _keys(m, "motor", required=set(), allowed={"rates", "ramp", "stroke", "handoff"})
+    handoff = m.get("handoff", "moving")
+    if handoff not in HANDOFFS:
+        raise SceneError(
+            "motor.handoff",
+            f"must be one of {', '.join(HANDOFFS)}: moving hands each stage to the next while the chain moves, "
+            "rest brings it to rest at zero force first",
+        )
     ramp = 0.0
     if "ramp" in m:
         ramp = _number(m["ramp"], "motor.ramp")
@@ -112,14 +120,14 @@ def _motor(value) -> tuple[tuple[float, float], float, tuple[float, float] | Non
                 "motor.stroke", "must satisfy lo < 0 < hi (mm): the chain starts at rest at zero length, L = 0"
             )
     if "rates" not in m:
-        return DEFAULT_MOTOR, ramp, stroke
+        return DEFAULT_MOTOR, ramp, stroke, handoff
     r = m["rates"]
     if not isinstance(r, list) or len(r) != 2:
         raise SceneError("motor.rates", "must be [lo, hi] (|v| in mm/s)")
     lo, hi = _number(r[0], "motor.rates[0]"), _number(r[1], "motor.rates[1]")
     if not 0 < lo < hi:
         raise SceneError("motor.rates", "must satisfy 0 < lo < hi")
-    return (lo, hi), ramp, stroke
+    return (lo, hi), ramp, stroke, handoff
 
 
 def _mechanism(value) -> ThreeLink:

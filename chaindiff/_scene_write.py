@@ -98,6 +98,8 @@ def scene_dict(
     out["motor"] = {"rates": list(scene.motor)}
     if scene.ramp > 0:
         out["motor"]["ramp"] = scene.ramp
+    if scene.handoff != "moving":
+        out["motor"]["handoff"] = scene.handoff
     if chain.stroke is not None:
         out["motor"]["stroke"] = [float(x) for x in np.asarray(chain.stroke)]
     return out

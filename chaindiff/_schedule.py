@@ -22,6 +22,10 @@ from ._errors import InputError
 # The range of |v| (mm/s) a motor is assumed to drive when a scene does not say.
 DEFAULT_MOTOR = (1.0, 100.0)
 
+# How a plan hands one stage to the next: while the chain still moves, or at rest at
+# zero force (`_rest`).
+HANDOFFS = ("moving", "rest")
+
 
 @dataclass(frozen=True)
 class Segment:

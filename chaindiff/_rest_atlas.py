@@ -1,0 +1,318 @@
+"""The rest-handoff atlas: a chain's cycles as paths through a graph (docs/methods.md,
+"Rest handoffs").
+
+With rest handoffs (`_rest`) a stage's outcome depends only on (state, direction,
+rate), so the atlas needs each binary state's stages once, not once for every path
+that reaches it: N 2^(N-1) stages a direction, against the (N!)^2 cycles of the
+moving atlas's tree. `rest_atlas` computes them all, in the batched searches and
+stage solves the moving atlas uses (`_tree.options_of`, `_tree.runs_of`): an edge
+(state, direction, element) is achievable where its element wins somewhere in the
+motor range from rest in the state, snaps alone there, and the state it reaches has a
+rest at zero force.
+
+The achievable cycles are then counted exactly, without listing them, by dynamic
+programming over the hypercube: the number of extension orders is the number of paths
+from 0...0 to 1...1 along achievable extension edges, and likewise back; every
+pair is a cycle, because each stage starts from rest whatever came before.
+`RestAtlas.draw` draws cycles uniformly among the achievable ones, for plans that
+prove them by replay (`_rest.plan_rest_cycle`).
+
+Units: mm, s, mm/s.
+"""
+
+from __future__ import annotations
+
+import gzip
+import itertools
+from dataclasses import dataclass, field
+from math import factorial
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from ._chain import Chain
+from ._complete import RATE_POINTS
+from ._direction import Direction
+from ._errors import ChainDiffError
+from ._files import write_atomically
+from ._plan import CascadeError, Plan, PlanError, StageRunner
+from ._replay import replay_states
+from ._rest import TOL, RestEdge, handoff_schedule, no_rest, plan_rest_cycle, rest_start
+from ._schedule import DEFAULT_MOTOR
+from ._simulate import binary_states as binary_states_of
+from ._solver import Solver
+from ._stage import CONTRACT, EXTEND
+from ._tree import _runs_at, options_of
+
+
+def binary_states(n: int) -> list[str]:
+    """Every binary state of `n` elements ("00...0" to "11...1"), element 1 first."""
+    return ["".join(bits) for bits in itertools.product("01", repeat=n)]
+
+
+@dataclass(frozen=True)
+class DrawnCycle:
+    """A cycle drawn from the graph (1-based orders), its plan with rest handoffs,
+    or why it did not replay."""
+
+    extend: tuple[int, ...]
+    contract: tuple[int, ...]
+    plan: Plan | None
+    reason: str = ""
+
+    @property
+    def verified(self) -> bool:
+        return self.plan is not None
+
+    def to_dict(self) -> dict:
+        out = {"extend": list(self.extend), "contract": list(self.contract), "verified": self.verified}
+        if self.plan is not None:
+            out |= {
+                "stroke": list(self.plan.stroke),
+                "duration": self.plan.duration,
+                "handoff_time": self.plan.handoff_time,
+            }
+        return out | ({"reason": self.reason} if self.reason else {})
+
+
+@dataclass(frozen=True)
+class RestAtlas:
+    """Every stage from rest of a chain within a motor range (`edges`, keyed by
+    `(state, direction, element)`), and what they add up to."""
+
+    n: int
+    motor: tuple[float, float]
+    edges: dict[tuple[str, int, int], RestEdge]
+    drawn: list[DrawnCycle] = field(default_factory=list)
+
+    @property
+    def cycles_total(self) -> int:
+        return factorial(self.n) ** 2
+
+    def paths_to(self, direction: int) -> dict[str, int]:
+        """For each state, how many orders of achievable stages in `direction` lead
+        from it to the direction's end (1...1 extending, 0...0 contracting)."""
+        end = ("1" if direction == EXTEND else "0") * self.n
+        count = {end: 1}
+        # states by how many elements are left to snap: those nearest the end first
+        left = lambda s: s.count("0" if direction == EXTEND else "1")  # noqa: E731
+        for state in sorted(binary_states(self.n), key=left):
+            if state == end:
+                continue
+            count[state] = sum(
+                count[e.next_state] for e in self._out(state, direction) if e.achievable and e.next_state in count
+            )
+        return count
+
+    def paths_from(self, direction: int) -> dict[str, int]:
+        """For each state, how many orders of achievable stages in `direction` lead to
+        it from the direction's start."""
+        start = ("0" if direction == EXTEND else "1") * self.n
+        count = dict.fromkeys(binary_states(self.n), 0)
+        count[start] = 1
+        done = lambda s: s.count("1" if direction == EXTEND else "0")  # noqa: E731
+        for state in sorted(count, key=done):
+            for e in self._out(state, direction):
+                if e.achievable:
+                    count[e.next_state] += count[state]
+        return count
+
+    def _out(self, state: str, direction: int) -> list[RestEdge]:
+        return [self.edges[k] for k in ((state, direction, j + 1) for j in range(self.n)) if k in self.edges]
+
+    @property
+    def extension_orders(self) -> int:
+        return self.paths_to(EXTEND)["0" * self.n]
+
+    @property
+    def contraction_orders(self) -> int:
+        return self.paths_to(CONTRACT)["1" * self.n]
+
+    @property
+    def cycles_achievable(self) -> int:
+        """Exactly how many of the (N!)^2 cycles the motor can drive with rest handoffs."""
+        return self.extension_orders * self.contraction_orders
+
+    def on_cycles(self) -> list[RestEdge]:
+        """The achievable edges that lie on some achievable cycle."""
+        if self.cycles_achievable == 0:
+            return []
+        out = []
+        for d in (EXTEND, CONTRACT):
+            before, after = self.paths_from(d), self.paths_to(d)
+            out += [
+                e for e in self.edges.values()
+                if e.direction == d and e.achievable and before[e.state] and after.get(e.next_state, 0)
+            ]  # fmt: skip
+        return out
+
+    @property
+    def narrowest(self) -> RestEdge | None:
+        """The narrowest winning interval (|v|, mm/s) of any stage on an achievable cycle."""
+        edges = self.on_cycles()
+        return min(edges, key=lambda e: e.width) if edges else None
+
+    def draw(self, k: int, seed: int = 0) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
+        """`k` cycles drawn uniformly, with replacement, among the achievable ones
+        (1-based orders), with the random `seed`."""
+        if k > 0 and self.cycles_achievable == 0:
+            raise ChainDiffError("no achievable cycle to draw")
+        rng = np.random.default_rng(seed)
+        return [(self._draw_order(EXTEND, rng), self._draw_order(CONTRACT, rng)) for _ in range(k)]
+
+    def _draw_order(self, direction: int, rng) -> tuple[int, ...]:
+        count = self.paths_to(direction)
+        state, order = ("0" if direction == EXTEND else "1") * self.n, []
+        for _ in range(self.n):
+            edges = [e for e in self._out(state, direction) if e.achievable and count.get(e.next_state, 0)]
+            weights = np.array([count[e.next_state] for e in edges], dtype=float)
+            edge = edges[rng.choice(len(edges), p=weights / weights.sum())]
+            order.append(edge.element)
+            state = edge.next_state
+        return tuple(order)
+
+    def edge_labels(self) -> dict[tuple[str, str], tuple[float, float]]:
+        """`(state, next_state)` -> the |v| interval of every stage on an achievable cycle."""
+        return {(e.state, e.next_state): e.interval for e in self.on_cycles()}
+
+    def to_dict(self) -> dict:
+        narrow = self.narrowest
+        plans = [c.plan for c in self.drawn if c.plan is not None]
+        return {
+            "handoff": "rest",
+            "n": self.n,
+            "motor": list(self.motor),
+            "cycles_total": self.cycles_total,
+            "cycles_achievable": self.cycles_achievable,
+            "extension_orders": self.extension_orders,
+            "contraction_orders": self.contraction_orders,
+            "narrowest_interval": None if narrow is None else {**narrow.to_dict(), "width": narrow.width},
+            "stages": [e.to_dict() for e in self.edges.values()],
+            "drawn": [c.to_dict() for c in self.drawn],
+            "stroke": None if not plans else [min(p.stroke[0] for p in plans), max(p.stroke[1] for p in plans)],
+        }
+
+    def write_table(self, path: str | Path) -> Path:
+        """Every stage from rest, a row each, to the gzipped CSV `path`."""
+        rows = [["state", "direction", "element", "v_lo", "v_hi", "rate", "achievable", "reason"]]
+        for e in self.edges.values():
+            lo, hi = e.interval or ("", "")
+            rows.append([e.state, Direction(e.direction).word, e.element, lo, hi, e.rate or "", e.achievable, e.reason])
+        text = "".join(",".join(_cell(x) for x in row) + "\n" for row in rows)
+        data = gzip.compress(text.encode())
+        return write_atomically(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def _cell(x) -> str:
+    text = str(x)
+    if any(c in text for c in ',"\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def _stages(runner: StageRunner, wanted: list, direction: int) -> list:
+    """Each stage from rest of `wanted` (`(start, 0, element, interval)`, as
+    `_tree.runs_of` takes them) with its rest handoff: `(rate, duration)` of the first
+    of `RATE_POINTS` at which its element snaps alone and the handoff after it changes
+    no phase, or the `PlanError` of the first point tried. The stages of a point are
+    solved together (`_tree._runs_at`), then their handoffs replayed together, each from
+    its rest start (`_replay.replay_states`)."""
+    chain, slow = runner.chain, runner.motor[0]
+    out: list = [None] * len(wanted)
+    first: dict[int, PlanError] = {}
+    holds: dict[str, float] = {}
+    pending = list(range(len(wanted)))
+    for point in RATE_POINTS:
+        if not pending:
+            break
+        again, run = [], []
+        for k, result in zip(pending, _runs_at(runner, [wanted[k] for k in pending], direction, point)):
+            if isinstance(result, CascadeError):
+                first.setdefault(k, result)
+                again.append(k)
+            elif isinstance(result, PlanError):
+                out[k] = result
+            else:
+                run.append((k, result[1]))
+        schedules, durations = [], []
+        for _, stage in run:
+            edge = RestEdge(stage.state, direction, stage.element, None, None, 0.0)
+            schedule, hold = handoff_schedule(chain, edge, stage.rate, stage.t_end - stage.t_start, slow)
+            schedules.append(schedule)
+            durations.append(schedule.end + holds.setdefault(edge.next_state, hold))
+        starts = np.stack([np.asarray(wanted[k][0].y) for k, _ in run]) if run else None
+        visited = replay_states(chain, schedules, durations, runner.solver, starts) if run else []
+        for (k, stage), seen in zip(run, visited):
+            states = binary_states_of(seen) if seen is not None else None
+            if states == [stage.state, stage.next_state]:
+                out[k] = (stage.rate, stage.t_end - stage.t_start)
+                continue
+            why = "could not be replayed" if seen is None else "changed phases: " + " -> ".join(states)
+            first.setdefault(
+                k, PlanError(f"the rest handoff after the stage from {stage.state} at {stage.rate:g} mm/s {why}")
+            )
+            again.append(k)
+        pending = sorted(again)
+    for k in pending:
+        out[k] = PlanError(f"{first[k]} (and at every other rate tried in its interval)")
+    return out
+
+
+def rest_atlas(
+    chain: Chain,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+    cycles: int = 0,
+    seed: int = 0,
+    tol: float = TOL,
+    progress: bool = False,
+) -> RestAtlas:
+    """The rest-handoff atlas of `chain` within `motor` (|v| range, mm/s): every
+    stage from rest in every binary state, both ways, the exact count of achievable
+    cycles, and `cycles` of them drawn at random (`seed`) and planned with rest
+    handoffs, each proved by replay (`plan_rest_cycle`)."""
+    runner = StageRunner(chain, motor, solver)
+    n, edges = chain.n, {}
+    for d in tqdm((EXTEND, CONTRACT), desc="stages from rest", unit="direction", disable=not progress):
+        want = "0" if d == EXTEND else "1"
+        states, blocked = [], {}
+        for state in binary_states(n):
+            if want not in state:
+                continue
+            if why := no_rest(chain, state):
+                blocked[state] = why
+            else:
+                states.append(state)
+        for state, why in blocked.items():
+            for j in (j for j in range(n) if state[j] == want):
+                edges[(state, d, j + 1)] = RestEdge(state, d, j + 1, None, None, 0.0, why)
+        starts = [rest_start(chain, s) for s in states]
+        wanted, keys = [], []
+        for state, start, options in zip(states, starts, options_of(runner, starts, d)):
+            for element, (interval, reason) in options.items():
+                element = int(element)
+                if state[element - 1] != want:
+                    continue
+                key = (state, d, element)
+                after = RestEdge(state, d, element, interval, None, 0.0).next_state
+                if interval is None or (reason := reason or no_rest(chain, after)):
+                    edges[key] = RestEdge(state, d, element, interval, None, 0.0, reason)
+                    continue
+                wanted.append((start, 0.0, element, interval))
+                keys.append(key)
+        for key, (_, _, _, interval), result in zip(keys, wanted, _stages(runner, wanted, d)):
+            state, _, element = key
+            if isinstance(result, PlanError):
+                edges[key] = RestEdge(state, d, element, interval, None, 0.0, str(result))
+            else:
+                edges[key] = RestEdge(state, d, element, interval, *result)
+    edges = dict(sorted(edges.items(), key=lambda kv: (-kv[0][1], kv[0][0], kv[0][2])))
+    graph = RestAtlas(n, runner.motor, edges)
+    drawn = []
+    for ext, con in tqdm(graph.draw(cycles, seed), desc="drawn cycles", unit="cycle", disable=not progress):
+        try:
+            drawn.append(DrawnCycle(ext, con, plan_rest_cycle(chain, ext, con, runner.motor, solver, tol, edges)))
+        except PlanError as err:
+            drawn.append(DrawnCycle(ext, con, None, str(err)))
+    return RestAtlas(n, runner.motor, edges, drawn)

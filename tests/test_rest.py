@@ -1,0 +1,186 @@
+"""Rest handoffs (`_rest`) and the rest atlas's graph (`_rest_atlas`)."""
+
+import itertools
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import chaindiff as cd
+from chaindiff._plan import StageRunner
+from chaindiff._rest import TOL, RestEdge, plan_rest_cycle, rest_edge, rest_length, rest_start
+from chaindiff._rest_atlas import RestAtlas, binary_states, rest_atlas
+from chaindiff._start import next_state
+
+EXTEND, CONTRACT = 1, -1
+
+
+def _graph(n: int, seed: int) -> RestAtlas:
+    """A rest atlas on made-up edges: each stage achievable with probability 0.7, its
+    interval of random width."""
+    rng = np.random.default_rng(seed)
+    edges = {}
+    for d in (EXTEND, CONTRACT):
+        want = "0" if d == EXTEND else "1"
+        for state in binary_states(n):
+            for j in range(n):
+                if state[j] != want:
+                    continue
+                ok = rng.random() < 0.7
+                lo = float(rng.uniform(1, 50))
+                interval = (lo, lo + float(rng.uniform(0.5, 20)))
+                edges[(state, d, j + 1)] = RestEdge(state, d, j + 1, interval, d * lo if ok else None, 1.0)
+    return RestAtlas(n, (1.0, 100.0), edges)
+
+
+def _orders(graph: RestAtlas, d: int) -> list[tuple[int, ...]]:
+    """Every order whose stages are all achievable, listed one by one."""
+    out = []
+    for order in itertools.permutations(range(1, graph.n + 1)):
+        state, ok = ("0" if d == EXTEND else "1") * graph.n, True
+        for element in order:
+            edge = graph.edges[(state, d, element)]
+            ok = ok and edge.achievable
+            state = edge.next_state
+        if ok:
+            out.append(order)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_the_count_by_dynamic_programming_is_the_count_of_listed_paths(seed):
+    graph = _graph(5, seed)
+    ext, con = _orders(graph, EXTEND), _orders(graph, CONTRACT)
+    assert graph.extension_orders == len(ext) and graph.contraction_orders == len(con)
+    assert graph.cycles_achievable == len(ext) * len(con)
+    # the narrowest stage: over the stages of the listed cycles
+    on = set()
+    for d, orders in ((EXTEND, ext), (CONTRACT, con)):
+        for order in orders if ext and con else []:
+            state = ("0" if d == EXTEND else "1") * graph.n
+            for element in order:
+                on.add((state, d, element))
+                state = next_state(state, element - 1, d)
+    assert {(e.state, e.direction, e.element) for e in graph.on_cycles()} == on
+    if on:
+        assert graph.narrowest.width == min(graph.edges[k].width for k in on)
+
+
+def test_drawn_cycles_are_achievable_and_uniform():
+    graph = _graph(4, 5)
+    ext = _orders(graph, EXTEND)
+    assert len(ext) >= 4
+    drawn = graph.draw(4000, seed=1)
+    counts = Counter(e for e, _ in drawn)
+    assert set(counts) <= set(ext)
+    assert all(c in _orders(graph, CONTRACT) for _, c in drawn[:50])
+    # uniform over the achievable extension orders: each count within 5 standard
+    # deviations of 4000 / m (binomial); a draw weighted by edges, not paths, is not
+    m = len(ext)
+    sigma = (4000 * (1 / m) * (1 - 1 / m)) ** 0.5
+    assert all(abs(counts[o] - 4000 / m) < 5 * sigma for o in ext)
+
+
+@pytest.fixture(scope="module")
+def three():
+    return cd.load_scene("configs/three_element.yaml")
+
+
+def test_a_rest_handoff_leaves_the_chain_at_rest_at_zero_force(three):
+    chain = three.chain
+    plan = plan_rest_cycle(chain, (2, 1, 3), (3, 1, 2), three.motor, three.solver)
+    assert plan.handoff == "rest" and plan.states == ["000", "010", "110", "111", "110", "010", "000"]
+    assert 0 < plan.handoff_time < plan.duration
+    for stage in plan.stages[1:]:
+        # the replay, run to where the stage starts: every element at the zero of its
+        # branch in the stage's state. A node at speed below TOL (mm/s) relaxes by about
+        # TOL times the relaxation time (0.1 s here), so 1e-3 mm is a generous bound
+        run = cd.simulate(chain, plan.schedule, initial=np.zeros(3), duration=stage.t_start, solver=three.solver)
+        rest = np.asarray(chain.elongations(rest_start(chain, stage.state).y))
+        np.testing.assert_allclose(run.elongations[-1], rest, atol=1e-3)
+        assert abs(run.elongations[-1].sum() - rest_length(chain, stage.state)) < 1e-9  # the motor's length
+        assert np.abs(run.forces[-1]).max() < 1e-3 * 0.3  # N: f_max of element 1 is 0.3 N
+    # a cycle ends at rest at zero length
+    assert abs(plan.schedule.stroke()[0]) < 1e-9 or plan.schedule.stroke()[0] < 0
+    assert abs(sum(s.rate * (s.t_end - s.t_start) for s in plan.schedule.segments)) < 1e-9
+
+
+def _enumerate(scene, motor):
+    """How many of the chain's cycles plan with rest handoffs and replay, each planned
+    on its own: its stages searched one at a time (`rest_edge`: one critical-rate
+    search and one stage solve each, none of the atlas's batches), its handoffs run
+    and the whole schedule replayed (`plan_rest_cycle`)."""
+    chain, n = scene.chain, scene.chain.n
+    runner = StageRunner(chain, motor, scene.solver)
+    own = {}
+    for d in (EXTEND, CONTRACT):
+        for state in binary_states(n):
+            for j in range(n):
+                if state[j] == ("0" if d == EXTEND else "1"):
+                    own[(state, d, j + 1)] = rest_edge(runner, state, d, j + 1)
+    replayed = 0
+    for ext in itertools.permutations(range(1, n + 1)):
+        for con in itertools.permutations(range(1, n + 1)):
+            try:
+                plan_rest_cycle(chain, ext, con, motor, scene.solver, TOL, own)
+                replayed += 1
+            except cd.PlanError:
+                pass
+    return replayed
+
+
+def test_the_rest_atlas_counts_what_its_cycles_replay(three):
+    """N = 3: the graph's count against every one of the 36 cycles planned on its own
+    and replayed. At 6-100 mm/s element 1 never wins from 000 (element 2 wins below
+    8.25 mm/s), so some cycles are not achievable, and those must fail to plan."""
+    motor = (6.0, 100.0)
+    atlas = rest_atlas(three.chain, motor, three.solver)
+    assert 0 < atlas.cycles_achievable < 36
+    assert atlas.cycles_achievable == _enumerate(three, motor)
+
+
+@pytest.mark.slow
+def test_the_rest_atlas_of_four_elements_counts_what_its_cycles_replay():
+    """N = 4, all 576 cycles planned on their own and replayed (about a minute)."""
+    four = cd.load_scene("configs/four_element.yaml")
+    motor = (7.0, 100.0)
+    atlas = rest_atlas(four.chain, motor, four.solver)
+    assert 0 < atlas.cycles_achievable < 576
+    assert atlas.cycles_achievable == _enumerate(four, motor)
+
+
+def test_the_command_line_plans_and_counts_with_rest_handoffs(capsys, tmp_path):
+    import json
+
+    from chaindiff._cli import main
+
+    scene = tmp_path / "three.yaml"
+    text = (
+        open("configs/three_element.yaml").read().replace("rates: [1.0, 100.0]", "rates: [6.0, 100.0]\n  handoff: rest")
+    )
+    scene.write_text(text)
+    assert cd.load_scene(scene).handoff == "rest"
+    code = main(["atlas", str(scene), "--cycles", "2", "--json", "--out", str(tmp_path / "a")])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0 and doc["handoff"] == "rest"
+    assert doc["cycles_total"] == 36 and doc["cycles_achievable"] == doc["extension_orders"] * doc["contraction_orders"]
+    assert len(doc["stages"]) == 24 and [c["verified"] for c in doc["drawn"]] == [True, True]
+    assert doc["narrowest_interval"]["width"] > 0 and (tmp_path / "a" / "rest_stages.csv.gz").exists()
+    ext, con = doc["drawn"][0]["extend"], doc["drawn"][0]["contract"]
+    code = main([
+        "plan", str(scene), "--extend-order", ",".join(map(str, ext)), "--contract-order", ",".join(map(str, con)),
+        "--json", "--out", str(tmp_path / "p"),
+    ])  # fmt: skip
+    plan = json.loads(capsys.readouterr().out)
+    assert code == 0 and plan["handoff"] == "rest" and plan["verified"]
+    assert plan["duration"] == pytest.approx(doc["drawn"][0]["duration"], rel=1e-9)  # the same stages and handoffs
+    # the scene written beside the plan keeps its handoff, and replays the plan's schedule
+    assert cd.load_scene(Path(plan["files"]["scene"])).handoff == "rest"
+
+
+def test_a_scene_refuses_an_unknown_handoff():
+    law = {"law": "trilinear", "eps_max": 2.0, "f_max": 0.3, "eps_min": 6.0, "f_min": -0.3}
+    data = {"chain": {"damping": 0.015, "elements": [law, law]}, "motor": {"handoff": "still"}}
+    with pytest.raises(cd.SceneError, match="motor.handoff.*moving, rest"):
+        cd.parse_scene(data)
