@@ -68,6 +68,8 @@ from ._laws import (
     trilinear_approximation,
 )
 from ._plan import Plan, PlanError, Stage, plan_cycle
+from ._rest import RestEdge, plan_rest_cycle
+from ._rest_atlas import DrawnCycle, RestAtlas, distributed_rest_atlas, rest_atlas
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
@@ -121,6 +123,12 @@ __all__ = [
     "hessian_eigenvalues",
     "k_eq",
     "plan_cycle",
+    "DrawnCycle",
+    "RestAtlas",
+    "RestEdge",
+    "distributed_rest_atlas",
+    "plan_rest_cycle",
+    "rest_atlas",
     "scene_dict",
     "stable_states",
     "write_scene",

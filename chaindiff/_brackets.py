@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._batch import bucket
+from ._batch import bucket, in_batches
 from ._chain import Chain
 from ._programs import program
 from ._root import MAX_STEPS, newton_root
@@ -96,13 +96,29 @@ def critical_speeds(
     pairs, share one compilation)."""
     m = len(lo)
     guess = np.full(m, np.nan) if guess is None else guess
-    size = bucket(m, least=4) if size is None else size
     budget = np.broadcast_to(max_steps, (m,))
     args = [np.asarray(x) for x in (y0, mask, element, direction, lo, hi, guess, budget)]
+    if m > ROOTS_BATCH and size is None:
+        # many brackets (an atlas's level, a rest atlas's states): batches of
+        # ROOTS_BATCH side by side, not one batch that runs in lock step to its slowest
+        # member on one core
+        return in_batches(_roots_part, (chain, first_choice(solver)), tuple(args), ROOTS_BATCH)
+    size = bucket(m, least=4) if size is None else size
     args = [np.concatenate([x, np.repeat(x[-1:], size - m, axis=0)]) for x in args]
     args[-1][m:] = 0  # padded members take no step
     speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in args), first_choice(solver))
     return np.asarray(speed)[:m], np.asarray(converged)[:m]
+
+
+# The most brackets `critical_speeds` refines in one batch.
+ROOTS_BATCH = 256
+
+
+def _roots_part(chain, solver: Solver, part):
+    """`_roots_batch` of one batch of `critical_speeds` (`in_batches` pads it, the
+    padded members repeating the last), numpy out."""
+    speed, converged = _roots_batch(chain, *(jnp.asarray(x) for x in part), solver)
+    return np.asarray(speed), np.asarray(converged)
 
 
 def refine_brackets(chain: Chain, y0, mask, element, direction: int, lo, hi, stiff, solver: Solver) -> np.ndarray:

@@ -44,6 +44,7 @@ def _plan(args, scene, initial) -> int:
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
     tag = "plan_" + "".join(map(str, ext)) + ("_" + "".join(map(str, con)) if con else "")
+    tag += "_rest" if plan.handoff == "rest" else ""
     files = {
         "response": str(
             save(
@@ -167,11 +168,17 @@ def _rest_atlas(args, scene, motor, wanted) -> int:
         f"atlas of {scene.name} with rest handoffs: every stage from rest in its {2**n} states, both ways, within "
         f"|v| in [{motor[0]:g}, {motor[1]:g}] mm/s, then {args.cycles} cycles drawn and replayed ..."
     )
-    result = rest_atlas(scene.chain, motor, scene.solver, cycles=args.cycles, seed=args.seed, progress=True)
-    _say(f"done in {time.perf_counter() - t0:.1f} s")
     out = _out_dir(args, scene)
     out.mkdir(parents=True, exist_ok=True)
-    table = result.write_table(out / "rest_stages.csv.gz")
+    table = out / "rest_stages.csv.gz"
+    if table.exists():
+        _say(
+            f"{table} exists: the stages it holds for this atlas are read back, not computed (delete it to start anew)"
+        )
+    result = rest_atlas(
+        scene.chain, motor, scene.solver, cycles=args.cycles, seed=args.seed, progress=True, table=table
+    )
+    _say(f"done in {time.perf_counter() - t0:.1f} s")
     highlight = next((c.plan for c in result.drawn if c.plan is not None), None)
     if wanted is not None:
         try:

@@ -34,7 +34,7 @@ from ._errors import ChainDiffError
 from ._plan import Plan, PlanError, Stage, StageRunner, check_orders
 from ._programs import program
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
-from ._simulate import UNTIL, Pieces, binary_states, simulate
+from ._simulate import STROKE, UNTIL, Pieces, binary_states, simulate
 from ._solver import Solver
 from ._start import Handoff, next_state
 
@@ -210,7 +210,8 @@ class RestHandoffs:
         travel = rest_length(self.chain, state) - float(self.chain.length(run.y))
         if abs(travel) > 1e-12:
             rate = float(np.sign(travel)) * self.slow
-            run.advance(run.t + abs(travel) / self.slow, rate)
+            if run.advance(run.t + abs(travel) / self.slow, rate) == STROKE:
+                raise PlanError(f"the rest handoff after {what}: {run.stopped}")
             self.segments.append(Segment(t0, run.t, rate))
         held = 0.0
         while float(node_speed(self.chain, run.y)) > self.tol:

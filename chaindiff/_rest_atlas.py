@@ -22,8 +22,8 @@ Units: mm, s, mm/s.
 
 from __future__ import annotations
 
-import gzip
 import itertools
+import json
 from dataclasses import dataclass, field
 from math import factorial
 from pathlib import Path
@@ -31,14 +31,15 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from ._atlas_table import table_key
 from ._chain import Chain
 from ._complete import RATE_POINTS
-from ._direction import Direction
-from ._errors import ChainDiffError
+from ._errors import ChainDiffError, SolverError
 from ._files import write_atomically
 from ._plan import CascadeError, Plan, PlanError, StageRunner
 from ._replay import replay_states
 from ._rest import TOL, RestEdge, handoff_schedule, no_rest, plan_rest_cycle, rest_start
+from ._rest_table import RestTable
 from ._schedule import DEFAULT_MOTOR
 from ._simulate import binary_states as binary_states_of
 from ._solver import Solver
@@ -193,23 +194,6 @@ class RestAtlas:
             "stroke": None if not plans else [min(p.stroke[0] for p in plans), max(p.stroke[1] for p in plans)],
         }
 
-    def write_table(self, path: str | Path) -> Path:
-        """Every stage from rest, a row each, to the gzipped CSV `path`."""
-        rows = [["state", "direction", "element", "v_lo", "v_hi", "rate", "achievable", "reason"]]
-        for e in self.edges.values():
-            lo, hi = e.interval or ("", "")
-            rows.append([e.state, Direction(e.direction).word, e.element, lo, hi, e.rate or "", e.achievable, e.reason])
-        text = "".join(",".join(_cell(x) for x in row) + "\n" for row in rows)
-        data = gzip.compress(text.encode())
-        return write_atomically(path, lambda tmp: Path(tmp).write_bytes(data))
-
-
-def _cell(x) -> str:
-    text = str(x)
-    if any(c in text for c in ',"\n'):
-        return '"' + text.replace('"', '""') + '"'
-    return text
-
 
 def _stages(runner: StageRunner, wanted: list, direction: int) -> list:
     """Each stage from rest of `wanted` (`(start, 0, element, interval)`, as
@@ -259,6 +243,89 @@ def _stages(runner: StageRunner, wanted: list, direction: int) -> list:
     return out
 
 
+# States whose stages from rest one round computes (a direction at a time): a table
+# member, and a step of the progress bar.
+CHUNK = 128
+
+
+def rest_stages(
+    chain: Chain,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+    share: tuple[int, int] = (0, 1),
+    progress: bool = False,
+    table: str | Path | None = None,
+) -> dict[tuple[str, int, int], RestEdge]:
+    """Every stage from rest of `chain` within `motor` (|v| range, mm/s), both ways,
+    keyed by `(state, direction, element)`; with `share` = (i, k), only those from
+    the states i, i + k, ... of `binary_states` (a process's share of a split run).
+    With `table` (`_rest_table.RestTable`), each chunk of `CHUNK` states is written
+    there as it is computed, and the stages a table of the same atlas holds are read
+    back, not computed."""
+    runner = StageRunner(chain, motor, solver)
+    n = chain.n
+    index, count = share
+    store = RestTable(table, table_key(chain, runner.motor, solver)) if table is not None else None
+    edges = store.resume() if store is not None else {}
+    done = {(k[0], k[1]) for k in edges}
+    rounds = []
+    for d in (EXTEND, CONTRACT):
+        want = "0" if d == EXTEND else "1"
+        todo = [s for s in binary_states(n)[index::count] if want in s and (s, d) not in done]
+        rounds += [(d, todo[k : k + CHUNK]) for k in range(0, len(todo), CHUNK)]
+    total = sum(len(states) for _, states in rounds)
+    with tqdm(total=total, desc="stages from rest", unit="state", disable=not progress) as bar:
+        for d, states in rounds:
+            found = _stages_from(runner, states, d)
+            if store is not None:
+                store.append(list(found.values()))
+            edges.update(found)
+            bar.update(len(states))
+    edges = _sorted(edges)
+    if store is not None:
+        store.finish(edges)
+    return edges
+
+
+def _stages_from(runner: StageRunner, states: list[str], d: int) -> dict:
+    """The `RestEdge` of every candidate of every state of `states` in direction `d`."""
+    chain, n, edges = runner.chain, runner.chain.n, {}
+    want = "0" if d == EXTEND else "1"
+    rested = []
+    for state in states:
+        if why := no_rest(chain, state):
+            for j in (j for j in range(n) if state[j] == want):
+                edges[(state, d, j + 1)] = RestEdge(state, d, j + 1, None, None, 0.0, why)
+        else:
+            rested.append(state)
+    starts = [rest_start(chain, s) for s in rested]
+    wanted, keys = [], []
+    for state, start, options in zip(rested, starts, options_of(runner, starts, d)):
+        for element, (interval, reason) in options.items():
+            element = int(element)
+            if state[element - 1] != want:
+                continue
+            key = (state, d, element)
+            after = RestEdge(state, d, element, interval, None, 0.0).next_state
+            if interval is None or (reason := reason or no_rest(chain, after)):
+                edges[key] = RestEdge(state, d, element, interval, None, 0.0, reason)
+                continue
+            wanted.append((start, 0.0, element, interval))
+            keys.append(key)
+    for key, (_, _, _, interval), result in zip(keys, wanted, _stages(runner, wanted, d)):
+        state, _, element = key
+        if isinstance(result, PlanError):
+            edges[key] = RestEdge(state, d, element, interval, None, 0.0, str(result))
+        else:
+            edges[key] = RestEdge(state, d, element, interval, *result)
+    return _sorted(edges)
+
+
+def _sorted(edges: dict) -> dict:
+    """`edges` extension first, then by state and element."""
+    return dict(sorted(edges.items(), key=lambda kv: (-kv[0][1], kv[0][0], kv[0][2])))
+
+
 def rest_atlas(
     chain: Chain,
     motor: tuple[float, float] = DEFAULT_MOTOR,
@@ -267,52 +334,59 @@ def rest_atlas(
     seed: int = 0,
     tol: float = TOL,
     progress: bool = False,
+    edges: dict | None = None,
+    table: str | Path | None = None,
 ) -> RestAtlas:
     """The rest-handoff atlas of `chain` within `motor` (|v| range, mm/s): every
-    stage from rest in every binary state, both ways, the exact count of achievable
-    cycles, and `cycles` of them drawn at random (`seed`) and planned with rest
-    handoffs, each proved by replay (`plan_rest_cycle`)."""
-    runner = StageRunner(chain, motor, solver)
-    n, edges = chain.n, {}
-    for d in tqdm((EXTEND, CONTRACT), desc="stages from rest", unit="direction", disable=not progress):
-        want = "0" if d == EXTEND else "1"
-        states, blocked = [], {}
-        for state in binary_states(n):
-            if want not in state:
-                continue
-            if why := no_rest(chain, state):
-                blocked[state] = why
-            else:
-                states.append(state)
-        for state, why in blocked.items():
-            for j in (j for j in range(n) if state[j] == want):
-                edges[(state, d, j + 1)] = RestEdge(state, d, j + 1, None, None, 0.0, why)
-        starts = [rest_start(chain, s) for s in states]
-        wanted, keys = [], []
-        for state, start, options in zip(states, starts, options_of(runner, starts, d)):
-            for element, (interval, reason) in options.items():
-                element = int(element)
-                if state[element - 1] != want:
-                    continue
-                key = (state, d, element)
-                after = RestEdge(state, d, element, interval, None, 0.0).next_state
-                if interval is None or (reason := reason or no_rest(chain, after)):
-                    edges[key] = RestEdge(state, d, element, interval, None, 0.0, reason)
-                    continue
-                wanted.append((start, 0.0, element, interval))
-                keys.append(key)
-        for key, (_, _, _, interval), result in zip(keys, wanted, _stages(runner, wanted, d)):
-            state, _, element = key
-            if isinstance(result, PlanError):
-                edges[key] = RestEdge(state, d, element, interval, None, 0.0, str(result))
-            else:
-                edges[key] = RestEdge(state, d, element, interval, *result)
-    edges = dict(sorted(edges.items(), key=lambda kv: (-kv[0][1], kv[0][0], kv[0][2])))
-    graph = RestAtlas(n, runner.motor, edges)
+    stage from rest in every binary state, both ways (`rest_stages`, or `edges` where
+    given), the exact count of achievable cycles, and `cycles` of them drawn at random
+    (`seed`) and planned with rest handoffs, each proved by replay (`plan_rest_cycle`).
+    `table`: where the stages are written as they are computed, and read back from
+    to resume (`rest_stages`)."""
+    motor = StageRunner(chain, motor, solver).motor
+    edges = rest_stages(chain, motor, solver, progress=progress, table=table) if edges is None else edges
+    graph = RestAtlas(chain.n, motor, edges)
     drawn = []
     for ext, con in tqdm(graph.draw(cycles, seed), desc="drawn cycles", unit="cycle", disable=not progress):
         try:
-            drawn.append(DrawnCycle(ext, con, plan_rest_cycle(chain, ext, con, runner.motor, solver, tol, edges)))
-        except PlanError as err:
-            drawn.append(DrawnCycle(ext, con, None, str(err)))
-    return RestAtlas(n, runner.motor, edges, drawn)
+            drawn.append(DrawnCycle(ext, con, plan_rest_cycle(chain, ext, con, motor, solver, tol, edges)))
+        except (PlanError, SolverError) as err:  # (a solve that fails says so, and where)
+            drawn.append(DrawnCycle(ext, con, None, f"{type(err).__name__}: {err}"))
+    return RestAtlas(chain.n, motor, edges, drawn)
+
+
+def distributed_rest_atlas(
+    chain: Chain,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+    parts: str | Path = "rest_stages",
+    cycles: int = 0,
+    seed: int = 0,
+    tol: float = TOL,
+    progress: bool = False,
+) -> RestAtlas:
+    """`rest_atlas` split over the processes of a `jax.distributed` run (after
+    `initialize_distributed`, in every process with the same arguments): process i of
+    k computes the stages from the states i, i + k, ... on its own devices and writes
+    them to `parts`.<i>of<k>.json (on a file system they share); once all are written,
+    every process reads them all and returns the whole atlas. Process 0 plans and
+    replays the `cycles` drawn ones; the others draw none."""
+    import jax
+    from jax.experimental import multihost_utils
+
+    from ._sharding import local_devices_only
+
+    index, count = jax.process_index(), jax.process_count()
+    files = [Path(f"{parts}.{i}of{count}.json") for i in range(count)]
+    with local_devices_only():
+        mine = rest_stages(chain, motor, solver, (index, count), progress)
+    rows = [[*key, e.interval, e.rate, e.duration, e.reason] for key, e in mine.items()]
+    write_atomically(files[index], lambda tmp: Path(tmp).write_text(json.dumps(rows)))
+    multihost_utils.sync_global_devices("chaindiff rest atlas: every share written")
+    edges = {}
+    for path in files:
+        for state, d, element, interval, rate, duration, reason in json.loads(path.read_text()):
+            interval = tuple(interval) if interval is not None else None
+            edges[(state, d, element)] = RestEdge(state, d, element, interval, rate, duration, reason)
+    with local_devices_only():
+        return rest_atlas(chain, motor, solver, cycles if index == 0 else 0, seed, tol, progress, _sorted(edges))

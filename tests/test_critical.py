@@ -252,3 +252,18 @@ def test_critical_rate_gradient_three_elements():
     np.testing.assert_allclose(np.asarray(law.eps_max), fd_emax, rtol=1e-6, atol=1e-8 * scale)
     np.testing.assert_allclose(np.asarray(grad.damping), fd_c, rtol=1e-6, atol=1e-8 * scale)
     np.testing.assert_allclose(np.asarray(law.f_min), 0.0, atol=1e-8 * scale)
+
+
+def test_brackets_refined_in_several_batches_give_the_roots_of_one(monkeypatch):
+    """`critical_speeds` splits more than ROOTS_BATCH brackets into batches side by
+    side (an atlas's level, a rest atlas's states): the same roots, member by member
+    (the same arithmetic in a batch of another size: 1e-12 relative allows for its
+    vectorisation)."""
+    from chaindiff import _brackets
+
+    chain = cd.load_scene(Path(__file__).resolve().parents[1] / "configs" / "four_element.yaml").chain
+    one = cd.critical_rates(chain, "extend", rates=(1.0, 100.0))
+    monkeypatch.setattr(_brackets, "ROOTS_BATCH", 2)
+    split = cd.critical_rates(chain, "extend", rates=(1.0, 100.0))
+    assert len(one.rates) == 3
+    np.testing.assert_allclose(split.rates, one.rates, rtol=1e-12)

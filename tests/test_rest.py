@@ -1,6 +1,7 @@
 """Rest handoffs (`_rest`) and the rest atlas's graph (`_rest_atlas`)."""
 
 import itertools
+import json
 from collections import Counter
 from pathlib import Path
 
@@ -151,8 +152,6 @@ def test_the_rest_atlas_of_four_elements_counts_what_its_cycles_replay():
 
 
 def test_the_command_line_plans_and_counts_with_rest_handoffs(capsys, tmp_path):
-    import json
-
     from chaindiff._cli import main
 
     scene = tmp_path / "three.yaml"
@@ -184,3 +183,59 @@ def test_a_scene_refuses_an_unknown_handoff():
     data = {"chain": {"damping": 0.015, "elements": [law, law]}, "motor": {"handoff": "still"}}
     with pytest.raises(cd.SceneError, match="motor.handoff.*moving, rest"):
         cd.parse_scene(data)
+
+
+SPLIT = """
+import json, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+import chaindiff as cd
+cd.initialize_distributed(sys.argv[1], 2, int(sys.argv[2]))
+scene = cd.load_scene("configs/four_element.yaml")
+atlas = cd.distributed_rest_atlas(scene.chain, (7.0, 100.0), scene.solver, parts=sys.argv[3])
+print(json.dumps(atlas.to_dict()))
+"""
+
+
+@pytest.mark.slow  # two processes started and compiled: about a minute on 2 cores
+def test_two_processes_give_the_one_process_rest_atlas(tmp_path):
+    from conftest import run_processes
+
+    outs = run_processes(SPLIT, [tmp_path / "stages"])
+    four = cd.load_scene("configs/four_element.yaml")
+    one = rest_atlas(four.chain, (7.0, 100.0), four.solver).to_dict()
+    assert len(list(tmp_path.glob("stages.*of2.json"))) == 2
+    for stdout in outs:
+        got = json.loads(stdout.strip().splitlines()[-1])  # every process holds the whole atlas
+        assert got["cycles_achievable"] == one["cycles_achievable"] > 0
+        assert [s["achievable"] for s in got["stages"]] == [s["achievable"] for s in one["stages"]]
+        # the same stages solved in other batches: the intervals agree to the searches'
+        # own tolerance (critical rates verified to 1e-6 relative)
+        for a, b in zip(got["stages"], one["stages"]):
+            assert (a["state"], a["element"]) == (b["state"], b["element"])
+            if a["rates"] is not None:
+                np.testing.assert_allclose(a["rates"], b["rates"], rtol=1e-6)
+
+
+def test_an_interrupted_rest_atlas_resumes_from_its_table(three, tmp_path, monkeypatch):
+    from chaindiff import _rest_atlas
+    from chaindiff._rest_atlas import rest_stages
+
+    monkeypatch.setattr(_rest_atlas, "CHUNK", 2)  # a table member every two states
+    path = tmp_path / "rest_stages.csv.gz"
+    whole = rest_stages(three.chain, (6.0, 100.0), three.solver, table=path)
+    full = path.read_bytes()
+    # cut short in the middle of its stages (as Ctrl-C would), then run again
+    path.write_bytes(full[: len(full) // 2])
+    asked = []
+    original = _rest_atlas._stages_from
+    monkeypatch.setattr(
+        _rest_atlas, "_stages_from", lambda runner, states, d: asked.extend(states) or original(runner, states, d)
+    )
+    again = rest_stages(three.chain, (6.0, 100.0), three.solver, table=path)
+    assert 0 < len(asked) < 2 * 7  # 7 states with a candidate each way: some read back, not computed
+    assert again == whole and path.read_bytes() == full  # the same stages, the same file
+    # a table made for another motor range is not read back
+    asked.clear()
+    rest_stages(three.chain, (5.0, 100.0), three.solver, table=path)
+    assert len(asked) == 14
