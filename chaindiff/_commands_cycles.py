@@ -156,7 +156,7 @@ def _atlas(args, scene, initial) -> int:
 
 def _rest_atlas(args, scene, motor, wanted) -> int:
     from ._plan import PlanError
-    from ._plots import plot_transitions, save
+    from ._plots import DRAWN_STATES, plot_interval_widths, plot_transitions, save
     from ._rest import plan_rest_cycle
     from ._rest_atlas import rest_atlas
 
@@ -187,8 +187,12 @@ def _rest_atlas(args, scene, motor, wanted) -> int:
             highlight = None
             _say(f"chaindiff: note: the highlighted cycle {args.highlight} is not achievable: {err}")
     path = [(s.state, s.next_state) for s in highlight.stages] if highlight is not None else []
-    fig = save(plot_transitions(n, result.edge_labels(), path), out / "rest_atlas_diagram.png")
-    doc = {**result.to_dict(), "files": {"diagram": str(fig), "table": str(table)}}
+    if n <= DRAWN_STATES:
+        fig, what = save(plot_transitions(n, result.edge_labels(), path), out / "rest_atlas_diagram.png"), "diagram"
+    else:
+        title = f"{scene.name}: the {2**n} states' stages from rest on achievable cycles"
+        fig, what = save(plot_interval_widths(result.on_cycles(), title), out / "rest_atlas_widths.png"), "widths"
+    doc = {**result.to_dict(), "files": {what: str(fig), "table": str(table)}}
     if args.json:
         _print_json(args, doc)
     else:
@@ -197,6 +201,11 @@ def _rest_atlas(args, scene, motor, wanted) -> int:
             f"[{motor[0]:g}, {motor[1]:g}] mm/s ({result.extension_orders} extension orders x "
             f"{result.contraction_orders} contraction orders)"
         )
+        if result.failed:
+            print(
+                f"note: {len(result.failed)} stages could not be solved (their reasons are in the table): the count "
+                "is a lower bound"
+            )
         narrow = doc["narrowest_interval"]
         if narrow:
             print(

@@ -38,6 +38,11 @@ class PlanError(ChainDiffError):
     """An order that cannot be driven: names the first stage that fails and why."""
 
 
+class StageFailure(PlanError):
+    """A stage whose solve failed (`StageRunner.handoff`): the solver's, not the
+    chain's, answer; its message says where and why."""
+
+
 class CascadeError(PlanError):
     """A stage whose element did not snap alone at the rate tried: another element
     changed phase too (`StageRunner.handoff`). Another rate of the interval may do."""
@@ -248,7 +253,7 @@ class StageRunner:
         state = state_string(start.phases)
         if not bool(ok):
             why = stop_message(self.chain, result, y, rate, float(t))
-            raise PlanError(f"stage from {state} at {rate:g} mm/s never completed: {why}")
+            raise StageFailure(f"stage from {state} at {rate:g} mm/s never completed: {why}")
         phases = [int(x) for x in np.asarray(start.phases)]
         phases[element - 1] = 2 if direction == EXTEND else 0
         actual = np.asarray(self.chain.phases(y) if actual is None else actual)

@@ -10,7 +10,7 @@ branches), `_plots_design` (design laws, loss, fits), `_plots_diagram` (transiti
 
 from ._plot_style import COLORS, save
 from ._plots_design import plot_design_laws, plot_fit, plot_loss
-from ._plots_diagram import plot_transitions
+from ._plots_diagram import DRAWN_STATES, plot_interval_widths, plot_transitions
 from ._plots_plane import plot_equilibria, plot_laws, plot_plane
 from ._plots_time import plot_compare, plot_critical, plot_joint_angles, plot_response
 
@@ -27,5 +27,7 @@ __all__ = [
     "plot_plane",
     "plot_response",
     "plot_transitions",
+    "plot_interval_widths",
+    "DRAWN_STATES",
     "save",
 ]

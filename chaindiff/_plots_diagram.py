@@ -90,3 +90,33 @@ def plot_transitions(n: int, edges: dict, highlight=(), title: str = ""):
     what = "transitions and their rate intervals |v| (mm/s)" if n <= LABELLED else "transitions"
     ax.set_title(title or f"{what}: blue extension, orange contraction")
     return fig
+
+
+DRAWN_STATES = 8  # chains up to this many elements get the whole diagram; with more,
+# its 2^N states and N 2^N arrows are unreadable (ten elements: a 120 MB image)
+
+
+def plot_interval_widths(edges, title: str = ""):
+    """For a chain too long for its diagram: the widths (|v|, mm/s) of the winning
+    intervals of every stage on an achievable cycle (`RestAtlas.on_cycles()`), a
+    histogram a direction, log-spaced, the narrowest marked."""
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    widths = {d: np.array([e.width for e in edges if e.direction == d]) for d in (1, -1)}
+    every = np.concatenate(list(widths.values()))
+    if every.size:
+        bins = np.geomspace(every.min(), every.max() * 1.0001, 40) if every.max() > every.min() else 10
+        for d, label in ((1, "extension"), (-1, "contraction")):
+            if widths[d].size:
+                ax.hist(widths[d], bins=bins, histtype="step", lw=1.5, label=f"{label} ({widths[d].size} stages)")
+        ax.axvline(every.min(), color="k", lw=1, ls="--")
+        ax.annotate(f"narrowest {every.min():.3g} mm/s", (every.min(), 0.95), xycoords=("data", "axes fraction"),
+                    ha="left", va="top", fontsize=8)  # fmt: skip
+        ax.set_xscale("log")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("width of the stage's winning interval, |v| (mm/s)")
+    ax.set_ylabel("stages from rest")
+    ax.set_title(title or "stages on achievable cycles")
+    fig.tight_layout()
+    return fig

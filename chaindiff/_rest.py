@@ -119,7 +119,8 @@ class RestEdge:
     `state`. `interval`: its widest winning interval of |v| within the motor range
     (mm/s), None where it never wins; `rate`: the signed rate (mm/s) at which its
     stage from rest was run and snapped alone, None where none did; `duration` (s)
-    that stage's; `reason` why the edge is not achievable ("" where it is)."""
+    that stage's; `reason` why the edge is not achievable ("" where it is); `failed`:
+    where that is because a solve failed (`StageFailure`), not the chain's physics."""
 
     state: str
     direction: int
@@ -128,6 +129,7 @@ class RestEdge:
     rate: float | None
     duration: float
     reason: str = ""
+    failed: bool = False
 
     @property
     def achievable(self) -> bool:
@@ -150,6 +152,7 @@ class RestEdge:
             "rate": self.rate,
             "achievable": self.achievable,
             **({"reason": self.reason} if self.reason else {}),
+            **({"failed": True} if self.failed else {}),
         }
 
 
@@ -220,9 +223,10 @@ class RestHandoffs:
             step = max(5 * self.relax, held / 4)
             run.advance(run.t + step, 0.0)
             held += step
-        if len(run.states) != seen:
-            moved = " -> ".join(binary_states(run.states[seen - 1 :]) or run.states[seen - 1 :])
-            raise PlanError(f"the rest handoff after {what} changed phases: {moved}")
+        # (binary states, as the replay that proves the plan compares them: an element
+        # that enters its spinodal region and returns has not changed the state)
+        if (moved := binary_states(run.states[seen - 1 :])) != [state]:
+            raise PlanError(f"the rest handoff after {what} changed the state: {' -> '.join(moved)}")
         self.handoff_time += run.t - t0
 
 

@@ -36,7 +36,7 @@ from ._chain import Chain
 from ._complete import RATE_POINTS
 from ._errors import ChainDiffError, SolverError
 from ._files import write_atomically
-from ._plan import CascadeError, Plan, PlanError, StageRunner
+from ._plan import CascadeError, Plan, PlanError, StageFailure, StageRunner
 from ._replay import replay_states
 from ._rest import TOL, RestEdge, handoff_schedule, no_rest, plan_rest_cycle, rest_start
 from ._rest_table import RestTable
@@ -149,6 +149,12 @@ class RestAtlas:
         return out
 
     @property
+    def failed(self) -> list[RestEdge]:
+        """The stages whose solve failed: where there are any, `cycles_achievable` is a
+        lower bound (those stages are counted as not achievable)."""
+        return [e for e in self.edges.values() if e.failed]
+
+    @property
     def narrowest(self) -> RestEdge | None:
         """The narrowest winning interval (|v|, mm/s) of any stage on an achievable cycle."""
         edges = self.on_cycles()
@@ -186,6 +192,7 @@ class RestAtlas:
             "motor": list(self.motor),
             "cycles_total": self.cycles_total,
             "cycles_achievable": self.cycles_achievable,
+            "stages_failed": len(self.failed),
             "extension_orders": self.extension_orders,
             "contraction_orders": self.contraction_orders,
             "narrowest_interval": None if narrow is None else {**narrow.to_dict(), "width": narrow.width},
@@ -215,7 +222,7 @@ def _stages(runner: StageRunner, wanted: list, direction: int) -> list:
             if isinstance(result, CascadeError):
                 first.setdefault(k, result)
                 again.append(k)
-            elif isinstance(result, PlanError):
+            elif isinstance(result, PlanError):  # (a failed solve: `StageFailure`)
                 out[k] = result
             else:
                 run.append((k, result[1]))
@@ -315,7 +322,8 @@ def _stages_from(runner: StageRunner, states: list[str], d: int) -> dict:
     for key, (_, _, _, interval), result in zip(keys, wanted, _stages(runner, wanted, d)):
         state, _, element = key
         if isinstance(result, PlanError):
-            edges[key] = RestEdge(state, d, element, interval, None, 0.0, str(result))
+            failed = isinstance(result, StageFailure)
+            edges[key] = RestEdge(state, d, element, interval, None, 0.0, str(result), failed)
         else:
             edges[key] = RestEdge(state, d, element, interval, *result)
     return _sorted(edges)
@@ -380,13 +388,13 @@ def distributed_rest_atlas(
     files = [Path(f"{parts}.{i}of{count}.json") for i in range(count)]
     with local_devices_only():
         mine = rest_stages(chain, motor, solver, (index, count), progress)
-    rows = [[*key, e.interval, e.rate, e.duration, e.reason] for key, e in mine.items()]
+    rows = [[*key, e.interval, e.rate, e.duration, e.reason, e.failed] for key, e in mine.items()]
     write_atomically(files[index], lambda tmp: Path(tmp).write_text(json.dumps(rows)))
     multihost_utils.sync_global_devices("chaindiff rest atlas: every share written")
     edges = {}
     for path in files:
-        for state, d, element, interval, rate, duration, reason in json.loads(path.read_text()):
+        for state, d, element, interval, rate, duration, reason, failed in json.loads(path.read_text()):
             interval = tuple(interval) if interval is not None else None
-            edges[(state, d, element)] = RestEdge(state, d, element, interval, rate, duration, reason)
+            edges[(state, d, element)] = RestEdge(state, d, element, interval, rate, duration, reason, failed)
     with local_devices_only():
         return rest_atlas(chain, motor, solver, cycles if index == 0 else 0, seed, tol, progress, _sorted(edges))

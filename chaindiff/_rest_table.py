@@ -8,7 +8,7 @@ row, then one row a stage from rest: `state`, `direction` (extend / contract),
 `element` (1-based), `v_lo`, `v_hi` (its widest winning interval of |v| in the motor
 range, mm/s; empty where it never wins), `rate` (mm/s, signed, the rate its stage is
 held at; empty where not achievable), `duration` (s, its stage from rest), `achievable`
-(1 / 0) and `reason`. Numbers are written to every digit (`repr`).
+(1 / 0), `reason` and `failed` (1 where a solve failed, not the chain). Numbers are written to every digit (`repr`).
 
 The stages of one chunk of states (one direction) are one gzip member, flushed to disk
 when computed: an interrupted atlas loses at most the chunk in progress, and on resume
@@ -30,7 +30,7 @@ from ._files import write_atomically
 from ._rest import RestEdge
 
 MAGIC = "# chaindiff rest atlas table "
-COLUMNS = ["state", "direction", "element", "v_lo", "v_hi", "rate", "duration", "achievable", "reason"]
+COLUMNS = ["state", "direction", "element", "v_lo", "v_hi", "rate", "duration", "achievable", "reason", "failed"]
 
 
 class RestTable:
@@ -90,7 +90,7 @@ def _row(e: RestEdge) -> list[str]:
     lo, hi = e.interval or (None, None)
     return [
         e.state, Direction(e.direction).word, str(e.element), _number(lo), _number(hi), _number(e.rate),
-        repr(float(e.duration)), "1" if e.achievable else "0", e.reason,
+        repr(float(e.duration)), "1" if e.achievable else "0", e.reason, "1" if e.failed else "0",
     ]  # fmt: skip
 
 
@@ -98,4 +98,7 @@ def _edge(row: dict) -> RestEdge:
     interval = (float(row["v_lo"]), float(row["v_hi"])) if row["v_lo"] else None
     rate = float(row["rate"]) if row["rate"] else None
     direction = int(Direction.of(row["direction"]))
-    return RestEdge(row["state"], direction, int(row["element"]), interval, rate, float(row["duration"]), row["reason"])
+    return RestEdge(
+        row["state"], direction, int(row["element"]), interval, rate, float(row["duration"]), row["reason"],
+        row["failed"] == "1",
+    )  # fmt: skip

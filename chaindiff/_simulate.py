@@ -37,7 +37,6 @@ from ._stiffness import solve_stiff_again
 
 MAX_TRANSITIONS = 10_000
 SAMPLES = 2001  # uniform output times of a simulation
-EVENT_RETRY = 100.0  # a piece whose event root find fails is solved again this much looser
 
 
 def region_distances(p: Float[Array, " n"], phase: Int[Array, " n"], extrema: Extrema) -> Float[Array, " n"]:
@@ -301,15 +300,6 @@ class Pieces:
             ts, ys, t1, y1, j, event, ok, result = solve_stiff_again(
                 lambda chosen, a=args: _solve_piece(*a, self.grid, chosen, ramp), self.solver
             )
-            if not bool(ok) and result == RESULTS.nonlinear_max_steps_reached:
-                # the event's Newton root find ran out of steps (it can cycle where the
-                # smallest distance has a kink: two elements near their edges at once,
-                # seen on ten elements): the piece again, its crossing located to
-                # EVENT_RETRY times the tolerance (1e-10 s by default)
-                looser = eqx.tree_at(lambda s: s.event_tol, self.solver, self.solver.event_tol * EVENT_RETRY)
-                ts, ys, t1, y1, j, event, ok, result = solve_stiff_again(
-                    lambda chosen, a=args: _solve_piece(*a, self.grid, chosen, ramp), looser
-                )
             ts, ys = np.asarray(ts), np.asarray(ys)
             if not bool(ok):
                 if result == RESULTS.stroke_ended:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 
+import equinox as eqx
 import numpy as np
 
 from ._results import code, codes
@@ -83,8 +84,21 @@ def solve_stiff_again(solve, solver):
     """`solve(first_choice(solver))`, and where its result (the last of what it returns)
     failed as a stiff stage does and `solver` is "auto", `solve(fallback(solver))`
     instead: for one solve at a time (a simulation's pieces, a plan's stages)."""
-    out = solve(first_choice(solver))
+    used = first_choice(solver)
+    out = solve(used)
     again = fallback(solver)
     if again is not None and failed_as_stiff(out[-1]).any():
-        out = solve(again)
+        used = again
+        out = solve(used)
+    if np.isin(codes(out[-1]), EVENT_FAILURES).any():
+        # the event's Newton root find ran out of steps: it can cycle where the smallest
+        # distance has a kink (two elements near their edges at once; seen on ten
+        # elements). Again with the crossing located to EVENT_RETRY times the tolerance.
+        out = solve(eqx.tree_at(lambda s: s.event_tol, used, used.event_tol * EVENT_RETRY))
     return out
+
+
+# A solve whose event root find fails is solved again with its tolerance this much
+# looser (`solve_stiff_again`): 1e-10 s from the default 1e-12 s.
+EVENT_RETRY = 100.0
+EVENT_FAILURES = (code("nonlinear_max_steps_reached"),)

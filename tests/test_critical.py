@@ -265,5 +265,5 @@ def test_brackets_refined_in_several_batches_give_the_roots_of_one(monkeypatch):
     one = cd.critical_rates(chain, "extend", rates=(1.0, 100.0))
     monkeypatch.setattr(_brackets, "ROOTS_BATCH", 2)
     split = cd.critical_rates(chain, "extend", rates=(1.0, 100.0))
-    assert len(one.rates) == 3
-    np.testing.assert_allclose(split.rates, one.rates, rtol=1e-12)
+    assert len(one.critical_rates) == 3
+    np.testing.assert_allclose(split.critical_rates, one.critical_rates, rtol=1e-12)

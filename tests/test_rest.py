@@ -225,15 +225,26 @@ def test_an_interrupted_rest_atlas_resumes_from_its_table(three, tmp_path, monke
     path = tmp_path / "rest_stages.csv.gz"
     whole = rest_stages(three.chain, (6.0, 100.0), three.solver, table=path)
     full = path.read_bytes()
-    # cut short in the middle of its stages (as Ctrl-C would), then run again
-    path.write_bytes(full[: len(full) // 2])
-    asked = []
-    original = _rest_atlas._stages_from
+    path.unlink()
+    original, asked = _rest_atlas._stages_from, []
+
+    def interrupted(runner, states, d):
+        if len(asked) >= 4:
+            raise KeyboardInterrupt  # Ctrl-C in the third chunk
+        asked.extend(states)
+        return original(runner, states, d)
+
+    monkeypatch.setattr(_rest_atlas, "_stages_from", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rest_stages(three.chain, (6.0, 100.0), three.solver, table=path)
+    # a member cut short, as a kill in the middle of a write leaves it
+    path.write_bytes(path.read_bytes() + full[:40])
+    asked.clear()
     monkeypatch.setattr(
         _rest_atlas, "_stages_from", lambda runner, states, d: asked.extend(states) or original(runner, states, d)
     )
     again = rest_stages(three.chain, (6.0, 100.0), three.solver, table=path)
-    assert 0 < len(asked) < 2 * 7  # 7 states with a candidate each way: some read back, not computed
+    assert len(asked) == 2 * 7 - 4  # 7 states with a candidate each way, 4 read back
     assert again == whole and path.read_bytes() == full  # the same stages, the same file
     # a table made for another motor range is not read back
     asked.clear()
