@@ -41,7 +41,7 @@ d = a.to_dict()
 plans = [c.plan for c in a.drawn if c.plan is not None]
 print(json.dumps({
     "n": a.n, "motor": list(a.motor), "stages": len(edges), "cycles_total": a.cycles_total,
-    "cycles_achievable": a.cycles_achievable, "narrowest": d["narrowest_interval"]["width"],
+    "cycles_achievable": a.cycles_achievable, "failed": d["stages_failed"], "narrowest": d["narrowest_interval"]["width"],
     "drawn": len(a.drawn), "replayed": len(plans),
     "duration_max": max(p.duration for p in plans), "handoff_max": max(p.handoff_time for p in plans),
     "t_import": t_import, "t_stages": t_stages, "t_drawn": t_drawn, "wall": time.perf_counter() - t0,
@@ -77,6 +77,7 @@ def main() -> None:
             ("N", "{n}"),
             ("stages", "{stages}"),
             ("cycles achievable", "{cycles_achievable:,} of {cycles_total:,}"),
+            ("stages failed", "{failed}"),
             ("narrowest (mm/s)", "{narrowest:.3f}"),
             ("drawn, replayed", "{replayed} of {drawn}"),
             ("longest cycle (s)", "{duration_max:.1f}"),

@@ -68,7 +68,7 @@ from ._laws import (
     trilinear_approximation,
 )
 from ._plan import Plan, PlanError, Stage, plan_cycle
-from ._rest import RestEdge, plan_rest_cycle
+from ._rest import RestEdge, plan_auto_cycle, plan_rest_cycle
 from ._rest_atlas import DrawnCycle, RestAtlas, distributed_rest_atlas, rest_atlas
 from ._results import RESULTS
 from ._scene import Scene, load_scene, parse_scene, scene_dict, write_scene
@@ -128,6 +128,7 @@ __all__ = [
     "RestEdge",
     "distributed_rest_atlas",
     "plan_rest_cycle",
+    "plan_auto_cycle",
     "rest_atlas",
     "scene_dict",
     "stable_states",

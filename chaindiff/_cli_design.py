@@ -38,8 +38,8 @@ def _design(args, scene, initial) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     goals = f"{len(spec.targets)} targets" if spec.targets else "every cycle"
     _say(f"designing {scene.name}: {goals}, tuning elements {list(spec.tune)}, up to {spec.steps} steps ...")
-    if args.workers is None and spec.cycles and len(available_cores()) > 1:
-        args.workers = 0  # the atlases of a whole-cycle goal take most of the time
+    if args.workers is None and spec.cycles and spec.handoff == "moving" and len(available_cores()) > 1:
+        args.workers = 0  # the (moving) atlases of a whole-cycle goal take most of the time
     t0 = time.perf_counter()
     chain, fits = _start_beams(scene, spec)
     try:
@@ -169,8 +169,12 @@ def _design_text(result, doc: dict, seconds: float) -> None:
         print(
             f"  atlas (motor {a['motor'][0]:g}-{a['motor'][1]:g} mm/s): {b.get('cycles_achievable', '?')} -> "
             f"{a['cycles_achievable']} of {a['cycles_total']} cycles, narrowest interval {narrow:.2f} mm/s "
-            f"(asked {a['min_interval']:g})"
+            f"(asked {a['min_interval']:g})" + (f", {a['handoff']} handoffs" if a.get("handoff") == "rest" else "")
         )
+        if "drawn" in a:
+            print(f"  drawn cycles (rest handoffs): {a['replayed']} of {a['drawn']} planned and replayed")
+            for c in a["not_replayed"]:
+                print(f"    not replayed: {c['extend']} / {c['contract']}: {c.get('reason', '')}")
     if "monte_carlo" in result.verification:
         a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
         m = a["model"]

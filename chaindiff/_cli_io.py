@@ -115,9 +115,10 @@ def _handoff_option(parser) -> None:
     parser.add_argument(
         "--handoff",
         choices=HANDOFFS,
-        help="how each stage hands over to the next: moving (while the chain still moves) or rest (the motor "
-        "brings the chain to rest at zero force first, so a stage depends only on its state and rate); "
-        "default from the scene's motor.handoff, else moving",
+        help="how each stage hands over to the next: moving (while the chain still moves), rest (the motor "
+        "brings the chain to rest at zero force first, so a stage depends only on its state and rate) or, for "
+        "plan, auto (moving where that plan is proved, else rest); default from the scene's motor.handoff, "
+        "else moving",
     )
 
 

@@ -21,7 +21,7 @@ def _plan(args, scene, initial) -> int:
     from ._plan import plan_cycle
     from ._plots import plot_response, plot_transitions, save
     from ._rest import TOL as REST_TOL
-    from ._rest import plan_rest_cycle
+    from ._rest import plan_auto_cycle, plan_rest_cycle
     from ._scene import scene_dict, write_scene
 
     n = scene.chain.n
@@ -34,10 +34,13 @@ def _plan(args, scene, initial) -> int:
         + (f" / {','.join(map(str, con))}" if con else "")
         + f" for {scene.name} ..."
     )
-    if (args.handoff or scene.handoff) == "rest":
+    handoff = args.handoff or scene.handoff
+    if handoff == "rest":
         if scene.ramp > 0:
             raise _UsageError("rest handoffs are planned for an ideal motor: this scene's motor.ramp must be 0")
         plan = plan_rest_cycle(scene.chain, ext, con, motor, scene.solver)
+    elif handoff == "auto":
+        plan = plan_auto_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp)
     else:
         plan = plan_cycle(scene.chain, ext, con, motor, scene.solver, ramp=scene.ramp, alone=True)
     _say(f"planned and verified by replay in {time.perf_counter() - t0:.1f} s")
@@ -75,6 +78,8 @@ def _plan(args, scene, initial) -> int:
         _print_json(args, doc)
     else:
         print(f"verified plan: {' -> '.join(plan.states)}")
+        if plan.chosen:
+            print(f"  handoff: auto chose {plan.handoff} ({plan.chosen})")
         print(f"  motor travel (stroke): L from {plan.stroke[0]:.4g} to {plan.stroke[1]:.4g} mm")
         if plan.handoff == "rest":
             print(
@@ -106,7 +111,12 @@ def _atlas(args, scene, initial) -> int:
             raise _UsageError("--highlight must be EXTEND:CONTRACT, e.g. 3,2,4,1:1,2,3,4")
         n = scene.chain.n
         wanted = tuple(tuple(_order(part, "--highlight", n)) for part in parts)
-    if (args.handoff or scene.handoff) == "rest":
+    handoff = args.handoff or scene.handoff
+    if handoff == "auto":
+        raise _UsageError(
+            "an atlas counts cycles under one handoff: give --handoff moving or rest (auto chooses per plan)"
+        )
+    if handoff == "rest":
         return _rest_atlas(args, scene, motor, wanted)
     t0 = time.perf_counter()
     _say(

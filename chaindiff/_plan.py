@@ -81,6 +81,7 @@ class Plan:
     handoff: str = "moving"  # how each stage hands over to the next: "moving" or "rest" (`_rest`)
     handoff_time: float = 0.0  # s the rest handoffs took (0 for moving ones)
     end: float | None = None  # s: where the cycle ends, at rest, after its last handoff (rest handoffs)
+    chosen: str = ""  # handoff: auto: why this handoff (`_rest.plan_auto_cycle`); "" otherwise
 
     @property
     def duration(self) -> float:
@@ -117,6 +118,7 @@ class Plan:
             "handoff": self.handoff,
             "duration": self.duration,
             "handoff_time": self.handoff_time,
+            **({"handoff_chosen": self.chosen} if self.chosen else {}),
             "verified": self.verified,
         }
 

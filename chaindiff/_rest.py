@@ -31,7 +31,7 @@ import numpy as np
 from ._chain import Chain
 from ._direction import Direction
 from ._errors import ChainDiffError
-from ._plan import Plan, PlanError, Stage, StageRunner, check_orders
+from ._plan import Plan, PlanError, Stage, StageRunner, check_orders, plan_cycle
 from ._programs import program
 from ._schedule import DEFAULT_MOTOR, Schedule, Segment
 from ._simulate import STROKE, UNTIL, Pieces, binary_states, simulate
@@ -268,3 +268,32 @@ def plan_rest_cycle(
             f"the schedule does not replay: it visits {' -> '.join(replay.binary_states)} instead of {' -> '.join(wanted)}"
         )
     return Plan(schedule, wanted, run.stages, replay, handoff="rest", handoff_time=run.handoff_time, end=run.run.t)
+
+
+def plan_auto_cycle(
+    chain: Chain,
+    extend_order: Sequence[int],
+    contract_order: Sequence[int] | None = None,
+    motor: tuple[float, float] = DEFAULT_MOTOR,
+    solver: Solver = Solver(),
+    ramp: float = 0.0,
+    tol: float = TOL,
+) -> Plan:
+    """`handoff: auto`: the plan with moving handoffs (`plan_cycle`, every stage
+    snapping alone) where it is proved, the quicker one; else the plan with rest
+    handoffs (`plan_rest_cycle`, ideal motor only). `Plan.handoff` says which,
+    `Plan.chosen` why. Raises `PlanError` with both reasons where neither is proved."""
+    try:
+        return dataclasses.replace(
+            plan_cycle(chain, extend_order, contract_order, motor, solver, ramp=ramp, alone=True),
+            chosen="the plan with moving handoffs is proved by its replay",
+        )
+    except PlanError as err:
+        moving = str(err)
+    if ramp > 0:
+        raise PlanError(f"with moving handoffs: {moving}; rest handoffs are planned for an ideal motor (ramp 0)")
+    try:
+        plan = plan_rest_cycle(chain, extend_order, contract_order, motor, solver, tol)
+    except PlanError as err:
+        raise PlanError(f"with moving handoffs: {moving}; with rest handoffs: {err}") from None
+    return dataclasses.replace(plan, chosen=f"with moving handoffs: {moving}")

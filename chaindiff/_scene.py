@@ -126,7 +126,7 @@ def parse_scene(data: Any, source: str = "<scene>", base: Path | None = None) ->
         poly = [i + 1 for i, law in enumerate(laws) if isinstance(law, Polynomial)]
         beams = [i + 1 for i, law in enumerate(laws) if isinstance(law, CurvedBeam)]
         fitted = sorted(i + 1 for i in beam_fits if i + 1 not in beams)
-        spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping, beams, fitted)
+        spec = parse_design(top["design"], len(laws), poly, motor, _number, _keys, _mapping, beams, fitted, handoff)
     mechanism = _mechanism(top["mechanism"]) if "mechanism" in top else None
     return Scene(
         chain, rate, schedule, duration, initial, solver, rates, motor, name, source, laws, spec, mechanism, ramp, fits,

@@ -100,7 +100,8 @@ def _motor(value) -> tuple[tuple[float, float], float, tuple[float, float] | Non
         raise SceneError(
             "motor.handoff",
             f"must be one of {', '.join(HANDOFFS)}: moving hands each stage to the next while the chain moves, "
-            "rest brings it to rest at zero force first",
+            "rest brings it to rest at zero force first, auto plans with moving handoffs where that is proved and "
+            "with rest handoffs elsewhere",
         )
     ramp = 0.0
     if "ramp" in m:

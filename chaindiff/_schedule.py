@@ -24,7 +24,7 @@ DEFAULT_MOTOR = (1.0, 100.0)
 
 # How a plan hands one stage to the next: while the chain still moves, or at rest at
 # zero force (`_rest`).
-HANDOFFS = ("moving", "rest")
+HANDOFFS = ("moving", "rest", "auto")  # auto: a plan's moving handoffs where they are proved, else rest ones
 
 
 @dataclass(frozen=True)

@@ -250,3 +250,76 @@ def test_an_interrupted_rest_atlas_resumes_from_its_table(three, tmp_path, monke
     asked.clear()
     rest_stages(three.chain, (5.0, 100.0), three.solver, table=path)
     assert len(asked) == 14
+
+
+def _quintic_cycle_scene(handoff: str, **design) -> dict:
+    """Three quintics (the extrema of three_element.yaml), `cycles: all` at 5-60 mm/s."""
+    laws = [cd.polynomial_with_extrema(2.0, f, 6.0, -f) for f in (0.30, 0.33, 0.42)]
+    chain = {
+        "damping": 0.015,
+        "elements": [{"law": "polynomial", "coeffs": np.asarray(a.coeffs).tolist()} for a in laws],
+    }
+    section = {"cycles": "all", "motor": {"rates": [5.0, 60.0]}, "min_interval": 2.0, "steps": 2, **design}
+    return {"chain": chain, "motor": {"rates": [5.0, 60.0], "handoff": handoff}, "design": section}
+
+
+def test_a_rest_handoff_design_refuses_rounds_of_moving_handoffs():
+    with pytest.raises(cd.SceneError) as info:
+        cd.parse_scene(_quintic_cycle_scene("rest", handoffs={"rounds": 1}))
+    assert info.value.path == "design.handoffs" and "motor.handoff: moving" in info.value.message
+    assert cd.parse_scene(_quintic_cycle_scene("rest")).design.handoff == "rest"
+
+
+@pytest.mark.slow  # compiles the whole-cycle step: 2 min on 2 cores
+def test_a_rest_handoff_design_is_verified_by_the_rest_atlas():
+    """A whole-cycle design under `motor.handoff: rest` is verified by the graph atlas
+    of the stages from rest (its count that of `rest_atlas` on the designed chain, which
+    test_the_rest_atlas_counts_what_its_cycles_replay checks against listed plans) and
+    its drawn cycles, each planned and replayed; the moving atlas is not run."""
+    scene = cd.parse_scene(_quintic_cycle_scene("rest"))
+    result = cd.design(scene.chain, scene.design, scene.solver, log=lambda m: None)
+    report = result.verification["atlas"]
+    reference = rest_atlas(result.chain, (5.0, 60.0), scene.solver)
+    assert report["handoff"] == "rest" and report["drawn"] == 20
+    assert report["cycles_achievable"] == reference.cycles_achievable
+    assert report["narrowest_interval"]["width"] == pytest.approx(reference.narrowest.width, rel=1e-9)
+    assert report["replayed"] == 20 * (reference.cycles_achievable > 0)
+    assert report["met"] == (reference.cycles_achievable == 36 and reference.narrowest.width >= 2.0)
+    assert result.timings["handoff_atlases_s"] == 0.0
+
+
+def test_auto_handoff_plans_moving_where_proved_and_rest_elsewhere(three, monkeypatch):
+    """`plan_auto_cycle`: the moving plan where it is proved (the same schedule as
+    `plan_cycle`), the rest plan where the moving one fails (its failure forced here,
+    the rest plan then `plan_rest_cycle`'s), and both reasons where neither is proved
+    (element 1 never wins from 000 at 6-100 mm/s: the test above)."""
+    import chaindiff._rest as rest
+
+    chain, motor = three.chain, three.motor
+    auto = cd.plan_auto_cycle(chain, (2, 1, 3), (3, 1, 2), motor, three.solver)
+    moving = cd.plan_cycle(chain, (2, 1, 3), (3, 1, 2), motor, three.solver, alone=True)
+    assert auto.handoff == "moving" and auto.to_dict()["handoff_chosen"].startswith("the plan with moving")
+    assert auto.schedule.to_list() == moving.schedule.to_list()
+
+    def refuse(*args, **kw):
+        raise cd.PlanError("refused for the test")
+
+    monkeypatch.setattr(rest, "plan_cycle", refuse)
+    auto = cd.plan_auto_cycle(chain, (2, 1, 3), (3, 1, 2), motor, three.solver)
+    by_rest = plan_rest_cycle(chain, (2, 1, 3), (3, 1, 2), motor, three.solver)
+    assert auto.handoff == "rest" and auto.chosen == "with moving handoffs: refused for the test"
+    assert auto.schedule.to_list() == by_rest.schedule.to_list() and auto.states == by_rest.states
+    with pytest.raises(cd.PlanError, match="with moving handoffs: refused.*; with rest handoffs: .*element 1"):
+        cd.plan_auto_cycle(chain, (1, 2, 3), (3, 1, 2), (6.0, 100.0), three.solver)
+    with pytest.raises(cd.PlanError, match="ideal motor"):
+        cd.plan_auto_cycle(chain, (2, 1, 3), (3, 1, 2), motor, three.solver, ramp=0.01)
+
+
+def test_auto_is_refused_where_cycles_are_counted_under_one_handoff(capsys):
+    from chaindiff._cli import main
+
+    with pytest.raises(cd.SceneError) as info:
+        cd.parse_scene(_quintic_cycle_scene("auto"))
+    assert info.value.path == "motor.handoff" and "moving or rest" in info.value.message
+    assert main(["atlas", "configs/three_element.yaml", "--handoff", "auto"]) == 2
+    assert "an atlas counts cycles under one handoff" in capsys.readouterr().err

@@ -201,6 +201,7 @@ class DesignSpec:
     geometry: tuple[str, ...] = ("apex", "thickness")
     printer: Printer = field(default_factory=Printer)
     relinearise: float = RELINEARISE
+    handoff: str = "moving"  # the scene's motor.handoff: how the verification's atlas hands stages over
 
     @property
     def in_geometry(self) -> bool:
@@ -235,12 +236,13 @@ def parse_design(
     mapping,
     beams: list[int] = (),
     fitted: list[int] = (),
+    handoff: str = "moving",
 ) -> DesignSpec:
     """Validate a `design` section. `polynomial` and `beams` list the 1-based indices
     of the polynomial and the curved-beam elements, `fitted` those of the other
     elements that ask for the beam closest to their law (`fit: {beam: ...}`: a design
-    in geometry starts them from it); `number`, `keys`, `mapping` are the scene
-    parser's primitives."""
+    in geometry starts them from it); `handoff` is the scene's `motor.handoff`;
+    `number`, `keys`, `mapping` are the scene parser's primitives."""
     d = mapping(value, "design")
     keys(d, "design", required=set(), allowed=_DESIGN_KEYS)
     vary = d.get("vary", "laws")
@@ -337,7 +339,19 @@ def parse_design(
     if "handoffs" in d:
         if cycles != "all":
             raise SceneError("design.handoffs", "needs cycles: all (stages from an atlas's moving handoffs)")
+        if handoff == "rest":
+            raise SceneError(
+                "design.handoffs",
+                "rounds of stages from moving handoffs belong to motor.handoff: moving; with rest handoffs the "
+                "loss's stages from rest are the atlas's stages, and no round is needed",
+            )
         kw["handoffs"] = _handoffs(d["handoffs"], keys, mapping)
+    if handoff == "auto" and cycles == "all":
+        raise SceneError(
+            "motor.handoff",
+            "a whole-cycle design is verified under one handoff: moving or rest (auto chooses per plan)",
+        )
+    kw["handoff"] = handoff
     return DesignSpec(tuple(tune), tuple(targets), cycles == "all", motor, constraints=constraints, robust=robust, **kw)
 
 

@@ -34,6 +34,7 @@ CRITICAL_RATES = (0.0, 1000.0)  # |v| range `critical` is checked over: the scen
 VERIFY_BELOW = 0.5  # a stage's critical rates are searched from half its lowest target or motor rate (by hand)
 VERIFY_ABOVE = 1.5  # ... to 1.5 times its highest (by hand)
 CYCLE_SAMPLES = 2001  # output times of each cycle
+DRAWN_CYCLES = 20  # cycles a rest-handoff atlas draws, plans and replays (as `atlas --cycles` does by default)
 
 
 def evaluate(
@@ -85,7 +86,15 @@ def evaluate(
             }
         )
     if spec.cycles:
-        if atlas is None:
+        if atlas is None and spec.handoff == "rest":
+            from .._rest_atlas import rest_atlas
+
+            log(
+                "verifying the whole-cycle goal with a rest-handoff atlas (every stage from rest, "
+                f"{DRAWN_CYCLES} cycles drawn, planned and replayed) ..."
+            )
+            atlas = rest_atlas(chain, spec.motor, solver, cycles=DRAWN_CYCLES)
+        elif atlas is None:
             from .._atlas import atlas as _atlas
 
             log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
@@ -126,7 +135,8 @@ def atlas_report(atlas, spec: DesignSpec) -> dict:
     result = atlas.to_dict()
     narrow = result["narrowest_interval"]
     width = narrow["width"] if narrow else 0.0
-    return {
+    out = {
+        "handoff": spec.handoff,
         "cycles_total": result["cycles_total"],
         "cycles_achievable": result["cycles_achievable"],
         "narrowest_interval": narrow,
@@ -134,6 +144,14 @@ def atlas_report(atlas, spec: DesignSpec) -> dict:
         "min_interval": spec.min_interval,
         "met": result["cycles_achievable"] == result["cycles_total"] and width >= spec.min_interval,
     }
+    if "drawn" in result:  # a rest-handoff atlas (`RestAtlas`): its drawn cycles, each planned and replayed
+        drawn = result["drawn"]
+        replayed = sum(c["verified"] for c in drawn)
+        out.update(drawn=len(drawn), replayed=replayed, stages_failed=result["stages_failed"])
+        out["met"] = out["met"] and replayed == len(drawn)
+        out["not_replayed"] = [c for c in drawn if not c["verified"]][:3]  # (the first few, with their reasons)
+        out["longest_cycle_s"] = max((c["duration"] for c in drawn if c["verified"]), default=None)
+    return out
 
 
 def prepare(chain: Chain, motor: tuple[float, float], solver: Solver = Solver()) -> None:
