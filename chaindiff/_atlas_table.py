@@ -131,15 +131,7 @@ class CycleTable:
     def _rows(self) -> list[dict] | None:
         """The rows of the table (those before a part-written tail), or None where it
         was made for another atlas or cannot be read as a table."""
-        text = _read_members(self.path)
-        lines = text.split("\n")
-        if not lines or lines[0] != MAGIC + json.dumps(self.key, sort_keys=True):
-            return None
-        complete = "\n".join(lines[1:]) if text.endswith("\n") else "\n".join(lines[1:-1])
-        reader = csv.DictReader(io.StringIO(complete))
-        if reader.fieldnames != self.columns:
-            return None
-        return [row for row in reader if None not in row.values()]
+        return read_rows(self.path, MAGIC + json.dumps(self.key, sort_keys=True), self.columns)
 
     def _row(self, cycle) -> list[str]:
         row = [" ".join(map(str, cycle.extend)), " ".join(map(str, cycle.contract)), "1" if cycle.verified else "0"]
@@ -168,6 +160,22 @@ class CycleTable:
 
 def _order(text: str) -> tuple[int, ...]:
     return tuple(int(x) for x in text.split())
+
+
+def read_rows(path: Path, header: str, columns: list[str]) -> list[dict] | None:
+    """The rows of a table written as gzip members (`header` its first line, then CSV
+    with `columns`), those before a part-written tail; None where its header or columns
+    differ (a table for another atlas) or it cannot be read. The atlas's and the rest
+    atlas's tables (`_rest_table`) share it."""
+    text = _read_members(path)
+    lines = text.split("\n")
+    if not lines or lines[0] != header:
+        return None
+    complete = "\n".join(lines[1:]) if text.endswith("\n") else "\n".join(lines[1:-1])
+    reader = csv.DictReader(io.StringIO(complete))
+    if reader.fieldnames != columns:
+        return None
+    return [row for row in reader if None not in row.values()]
 
 
 def _read_members(path: Path) -> str:

@@ -24,7 +24,7 @@ import json
 import os
 from pathlib import Path
 
-from ._atlas_table import _read_members
+from ._atlas_table import read_rows
 from ._direction import Direction
 from ._files import write_atomically
 from ._rest import RestEdge
@@ -71,15 +71,7 @@ class RestTable:
         return gzip.compress(buf.getvalue().encode(), mtime=0)
 
     def _rows(self) -> list[dict] | None:
-        text = _read_members(self.path)
-        lines = text.split("\n")
-        if not lines or lines[0] != MAGIC + json.dumps(self.key, sort_keys=True):
-            return None
-        complete = "\n".join(lines[1:]) if text.endswith("\n") else "\n".join(lines[1:-1])
-        reader = csv.DictReader(io.StringIO(complete))
-        if reader.fieldnames != COLUMNS:
-            return None
-        return [row for row in reader if None not in row.values()]
+        return read_rows(self.path, MAGIC + json.dumps(self.key, sort_keys=True), COLUMNS)
 
 
 def _number(x) -> str:
