@@ -122,13 +122,7 @@ def _atlas(args, scene, initial) -> int:
     _say(
         f"atlas of {scene.name}: all {scene.chain.n}! x {scene.chain.n}! cycles within |v| in [{motor[0]:g}, {motor[1]:g}] mm/s ..."
     )
-    out = _out_dir(args, scene)
-    out.mkdir(parents=True, exist_ok=True)
-    table = out / "cycles.csv.gz"
-    if table.exists():
-        _say(
-            f"{table} exists: the orders it holds for this atlas are read back, not computed (delete it to start anew)"
-        )
+    out, table = _table_in(args, scene, "cycles.csv.gz", "orders")
     with _workers(args) as workers:
         result = atlas(scene.chain, motor, scene.solver, progress=True, workers=workers, table=table)
     _say(f"done in {time.perf_counter() - t0:.1f} s")
@@ -164,6 +158,19 @@ def _atlas(args, scene, initial) -> int:
     return 0
 
 
+def _table_in(args, scene, name: str, what: str):
+    """The output folder (made) and the atlas's table in it, saying where a table from
+    an earlier run is read back."""
+    out = _out_dir(args, scene)
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / name
+    if table.exists():
+        _say(
+            f"{table} exists: the {what} it holds for this atlas are read back, not computed (delete it to start anew)"
+        )
+    return out, table
+
+
 def _rest_atlas(args, scene, motor, wanted) -> int:
     from ._plan import PlanError
     from ._plots import DRAWN_STATES, plot_interval_widths, plot_transitions, save
@@ -178,13 +185,7 @@ def _rest_atlas(args, scene, motor, wanted) -> int:
         f"atlas of {scene.name} with rest handoffs: every stage from rest in its {2**n} states, both ways, within "
         f"|v| in [{motor[0]:g}, {motor[1]:g}] mm/s, then {args.cycles} cycles drawn and replayed ..."
     )
-    out = _out_dir(args, scene)
-    out.mkdir(parents=True, exist_ok=True)
-    table = out / "rest_stages.csv.gz"
-    if table.exists():
-        _say(
-            f"{table} exists: the stages it holds for this atlas are read back, not computed (delete it to start anew)"
-        )
+    out, table = _table_in(args, scene, "rest_stages.csv.gz", "stages")
     result = rest_atlas(
         scene.chain, motor, scene.solver, cycles=args.cycles, seed=args.seed, progress=True, table=table
     )
