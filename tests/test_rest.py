@@ -286,6 +286,7 @@ def test_a_rest_handoff_design_is_verified_by_the_rest_atlas():
     assert report["replayed"] == 20 * (reference.cycles_achievable > 0)
     assert report["met"] == (reference.cycles_achievable == 36 and reference.narrowest.width >= 2.0)
     assert result.timings["handoff_atlases_s"] == 0.0
+    assert result.before["atlas"]["drawn"] == 0  # the starting chain's atlas only counts
 
 
 def test_auto_handoff_plans_moving_where_proved_and_rest_elsewhere(three, monkeypatch):

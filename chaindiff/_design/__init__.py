@@ -166,7 +166,8 @@ def design(
     # cycle simulations compile in one while the loop runs: XLA's compilation and the
     # solves leave the GIL, and a single compilation uses one core of the two.
     ahead = _background(_loop.prepare, problem, state)
-    before = evaluate(problem.chain0, spec, solver, log, rates=rates, safety=False, workers=workers)
+    # (the starting chain's count only: its rest atlas draws and replays no cycles)
+    before = evaluate(problem.chain0, spec, solver, log, rates=rates, safety=False, workers=workers, drawn=0)
     ahead.join()
     ahead = _background(_verify.prepare, problem.chain0, spec.motor, solver)
     t1 = time.perf_counter()

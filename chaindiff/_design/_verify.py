@@ -47,13 +47,15 @@ def evaluate(
     safety: bool = True,
     workers=None,
     atlas=None,
+    drawn: int = DRAWN_CYCLES,
 ) -> dict:
     """Check `chain` against `spec` with fresh solves (see the module docstring).
     `rates` is the scene's range of |v| for `critical`; `safety` runs the complete
     cycles and the critical-rate searches over it; `workers` (a `Workers` pool) runs
     the atlas of a whole-cycle goal in worker processes; `atlas`, an atlas of `chain`
     within `spec.motor` already computed (by the rounds of `design.handoffs`), is used
-    instead of computing it again."""
+    instead of computing it again; `drawn`: the cycles a rest-handoff atlas draws, plans
+    and replays (0 for the starting chain's, which only reports its count)."""
     out = {"targets": [], "stages": []}
     seen = set()
     lo_m, hi_m = spec.motor
@@ -91,9 +93,9 @@ def evaluate(
 
             log(
                 "verifying the whole-cycle goal with a rest-handoff atlas (every stage from rest, "
-                f"{DRAWN_CYCLES} cycles drawn, planned and replayed) ..."
+                f"{drawn} cycles drawn, planned and replayed) ..."
             )
-            atlas = rest_atlas(chain, spec.motor, solver, cycles=DRAWN_CYCLES)
+            atlas = rest_atlas(chain, spec.motor, solver, cycles=drawn)
         elif atlas is None:
             from .._atlas import atlas as _atlas
 
