@@ -80,6 +80,11 @@ SAMPLES = 17
 SIDE = 8  # rates tried between a plan stage's rate and each end of its interval (`alone_around`)
 SECTIONS, RESOLUTION = 8, 1e-6
 BATCH, IMPLICIT_BATCH = 64, 8
+# Where a batch of snaps spans more than SLOW_SPREAD in speed, its SLOW_BATCH slowest
+# run in a batch of their own: a slow stage's snap lingers by its fold (at 0.04 mm/s,
+# 35 s of stage time on benchmarks/_long_chain.py's four-element chain) and the rest
+# of a batch of BATCH would step in lock step with it (`_Stages._snaps`).
+SLOW_BATCH, SLOW_SPREAD = 8, 10.0
 
 
 def alone_margin(chain: Chain, y0, phases, speed, element, direction, solver: Solver, extrema: Extrema, adjoint=None):
@@ -325,7 +330,8 @@ class _Stages:
             return out
         _, phases, speeds, mask, direction = rows
         part = (y, phases[idx], speeds[idx], mask[idx], direction[idx])
-        after = in_batches(_entries, (self.chain, first_choice(self.solver)), part, self.size)
+        slowest = padded_size(SLOW_BATCH) if speeds[idx[-1]] > SLOW_SPREAD * speeds[idx[0]] else 0
+        after = in_batches(_entries, (self.chain, first_choice(self.solver)), part, self.size, slowest)
         stuck = np.flatnonzero(failed_as_stiff(after.code) & self.implicit)
         if len(stuck):
             again = in_batches(

@@ -191,17 +191,23 @@ def crossings_by_speed(
     return jax.tree.map(lambda x: x[inverse], out)
 
 
-def in_batches(fn, shared: tuple, members, size: int):
+def in_batches(fn, shared: tuple, members, size: int, first: int = 0):
     """`fn(*shared, part)` of the `members` (a PyTree of numpy arrays with one leading
     member axis) in batches of `size`, the last padded with its last member (a padded
     member runs in lock step with the rest), the batches side by side
     (`_workers.run_tasks`); `fn`'s outputs (a PyTree of arrays with the batch as their
-    leading axis) joined in the members' order, without the padding (numpy)."""
+    leading axis) joined in the members' order, without the padding (numpy).
+
+    `first`: the first `first` members (where there are more) in a batch of that size
+    of their own. Members sorted by speed put the slowest there, whose stages take the
+    most steps, so that the next ones do not step in lock step with them (`_alone`)."""
     m = len(jax.tree.leaves(members)[0])
+    spans = [(0, first)] if 0 < first < m else []
+    spans += [(a, size) for a in range(spans[0][1] if spans else 0, m, size)]
     parts = []
-    for first in range(0, m, size):
-        idx = np.arange(first, min(first + size, m))
-        idx = np.concatenate([idx, np.full(size - idx.size, idx[-1])])
+    for start, shape in spans:
+        idx = np.arange(start, min(start + shape, m))
+        idx = np.concatenate([idx, np.full(shape - idx.size, idx[-1])])
         parts.append(jax.tree.map(lambda x, idx=idx: x[idx], members))
     done = dict(run_tasks(None, fn, shared, parts))
     return jax.tree.map(

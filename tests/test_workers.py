@@ -95,6 +95,28 @@ def test_in_process_batches_side_by_side_equal_one_after_the_other(quintic_pair,
     assert json.dumps(side_by_side.to_dict()) == json.dumps(in_turn.to_dict())
 
 
+def test_batches_with_a_first_batch_of_its_own_keep_the_members_order():
+    # `in_batches(..., first=k)`: the first k members (the slowest, where the alone
+    # check sorts them by speed) run as a batch of shape k, the rest in batches of
+    # `size`; each batch is padded, and the outputs come back in the members' order.
+    from chaindiff._batch import in_batches
+
+    shapes = []
+
+    def fn(scale, part):
+        shapes.append(part[0].shape[0])
+        return {"twice": scale * part[0], "sum": part[0] + part[1]}
+
+    x, y = np.arange(21.0), np.arange(21.0) ** 2
+    out = in_batches(fn, (2.0,), (x, y), 8, first=4)
+    assert sorted(shapes) == [4, 8, 8, 8]  # 4, then 17 in three batches of 8 (one padded)
+    np.testing.assert_array_equal(out["twice"], 2.0 * x)
+    np.testing.assert_array_equal(out["sum"], x + y)
+    shapes.clear()
+    in_batches(fn, (2.0,), (x[:3], y[:3]), 8, first=4)  # no more members than `first`
+    assert shapes == [8]
+
+
 def test_tasks_that_hand_out_tasks_do_not_wait_on_themselves():
     # A task running on the pool's threads that calls run_tasks again (a sweep inside
     # an atlas task) runs its own tasks in its thread: with every pool thread waiting
