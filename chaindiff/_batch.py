@@ -202,8 +202,8 @@ def in_batches(fn, shared: tuple, members, size: int, first: int = 0):
     of their own. Members sorted by speed put the slowest there, whose stages take the
     most steps, so that the next ones do not step in lock step with them (`_alone`)."""
     m = len(jax.tree.leaves(members)[0])
-    spans = [(0, first)] if 0 < first < m else []
-    spans += [(a, size) for a in range(spans[0][1] if spans else 0, m, size)]
+    head = first if 0 < first < m else 0
+    spans = ([(0, head)] if head else []) + [(a, size) for a in range(head, m, size)]
     parts = []
     for start, shape in spans:
         idx = np.arange(start, min(start + shape, m))
