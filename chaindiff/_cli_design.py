@@ -160,10 +160,12 @@ def _design_text(result, doc: dict, seconds: float) -> None:
             f"  {'met    ' if t['met'] else 'NOT met'}  {t['target']}  (won at {100 * t['fraction_won']:.0f} % of 41 rates, margin {t['margin']:+.2e})"
         )
     for b, a in zip(result.before["stages"], result.verification["stages"]):
-        print(
-            f"  {a['direction']} from {a['initial_state']}: critical rates {_fmt(b['critical_rates'])} -> {_fmt(a['critical_rates'])} mm/s"
-        )
-    if "atlas" in result.verification:
+        after = f"FAILED: {a['error']}" if "error" in a else f"{_fmt(a['critical_rates'])} mm/s"
+        before = "failed" if "error" in b else _fmt(b["critical_rates"])
+        print(f"  {a['direction']} from {a['initial_state']}: critical rates {before} -> {after}")
+    if "error" in result.verification.get("atlas", {}):
+        print(f"  atlas FAILED: {result.verification['atlas']['error']}")
+    elif "atlas" in result.verification:
         a, b = result.verification["atlas"], result.before.get("atlas", {})
         narrow = (a["narrowest_interval"] or {}).get("width", 0.0)
         print(
@@ -175,16 +177,19 @@ def _design_text(result, doc: dict, seconds: float) -> None:
             print(f"  drawn cycles (rest handoffs): {a['replayed']} of {a['drawn']} planned and replayed")
             for c in a["not_replayed"]:
                 print(f"    not replayed: {c['extend']} / {c['contract']}: {c.get('reason', '')}")
-    if "monte_carlo" in result.verification:
+    if "error" in result.verification.get("monte_carlo", {}):
+        print(f"  Monte-Carlo check FAILED: {result.verification['monte_carlo']['error']}")
+    elif "monte_carlo" in result.verification:
         a, b = result.verification["monte_carlo"], result.before["monte_carlo"]
         m = a["model"]
         if "f_max" in m:
             errors = f"f_max/f_min +-{100 * m['f_max']:g}/{100 * m['f_min']:g} %"
         else:
             errors = ", ".join(f"{k[:-3]} +-{x:g} mm" for k, x in m.items() if k.endswith("_mm"))
+        start = f"{b['probability']:.3f}" if "probability" in b else "?"
         print(
             f"  Monte-Carlo ({a['count']} chains, {errors}, motor +-{m['motor']:g} mm/s): P(all targets met) "
-            f"{b['probability']:.3f} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
+            f"{start} -> {a['probability']:.3f} (+- {a['stderr']:.3f})"
         )
     if "safety" in result.verification:
         print(f"  {_safety_text(result.verification['safety'])}")

@@ -286,6 +286,32 @@ def test_design_command_writes_a_scene_other_commands_accept(capsys, tmp_path):
     np.testing.assert_allclose(crit["critical_rates"], doc["after"]["stages"][0]["critical_rates"], rtol=1e-8)
 
 
+def test_a_verification_that_fails_still_writes_the_designed_scene_and_says_why(capsys, tmp_path, monkeypatch):
+    """A critical-rate search of the verification that raises (demo 6 met "the
+    critical-rate iteration ... did not converge" after 300 steps) fails that check,
+    with its reason, and the run still writes the designed scene and its report: exit 1,
+    nothing lost."""
+    from chaindiff._design import _verify
+
+    def fails(*args, **kwargs):
+        raise cd.ChainDiffError("solver error: the critical-rate iteration between 1 and 2 mm/s did not converge")
+
+    monkeypatch.setattr(_verify, "critical_rates", fails)
+    scene = tmp_path / "d.yaml"
+    data = yaml.safe_load(POLY.read_text())
+    data["design"] = {**DESIGN, "steps": 1, "rtol": 1.0e-8}
+    scene.write_text(yaml.safe_dump(data))
+    out = tmp_path / "designed.yaml"
+    code = main(["design", str(scene), "--out", str(out)])
+    text = capsys.readouterr().out
+    assert code == 1 and "FAILED: solver error: the critical-rate iteration" in text
+    assert cd.load_scene(out).chain.n == 2
+    report = json.loads(out.with_suffix(".report.json").read_text())
+    assert not report["verified"] and "did not converge" in report["after"]["stages"][0]["error"]
+    assert report["after"]["stages"][0]["initial_state"] == "00"
+    assert not report["after"]["safety"]["critical"]["extend"]["ok"]
+
+
 @pytest.fixture(scope="module")
 def cycle_problem():
     """`cycles: all` on three quintics (the extrema of three_element.yaml)."""

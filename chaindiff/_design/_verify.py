@@ -78,7 +78,11 @@ def evaluate(
         seen.add(t.stage_key)
         lo = min(lo_m, min(x.rates[0] for x in spec.targets if x.stage_key == t.stage_key))
         hi = max(hi_m, max(x.rates[1] for x in spec.targets if x.stage_key == t.stage_key))
-        cr = critical_rates(chain, t.direction, init, rates=(VERIFY_BELOW * lo, VERIFY_ABOVE * hi), solver=solver)
+        try:
+            cr = critical_rates(chain, t.direction, init, rates=(VERIFY_BELOW * lo, VERIFY_ABOVE * hi), solver=solver)
+        except ChainDiffError as err:  # a search that fails fails the verification, and says why
+            out["stages"].append(_failed_stage(chain, t, err))
+            continue
         out["stages"].append(
             {
                 "direction": cr.direction,
@@ -88,27 +92,22 @@ def evaluate(
             }
         )
     if spec.cycles:
-        if atlas is None and spec.handoff == "rest":
-            from .._rest_atlas import rest_atlas
-
-            log(
-                "verifying the whole-cycle goal with a rest-handoff atlas (every stage from rest, "
-                f"{drawn} cycles drawn, planned and replayed) ..."
-            )
-            atlas = rest_atlas(chain, spec.motor, solver, cycles=drawn)
-        elif atlas is None:
-            from .._atlas import atlas as _atlas
-
-            log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
-            atlas = _atlas(chain, spec.motor, solver, workers=workers)
-        out["atlas"] = atlas_report(atlas, spec)
+        try:
+            out["atlas"] = atlas_report(_atlas_of(chain, spec, solver, log, workers, atlas, drawn), spec)
+        except ChainDiffError as err:
+            out["atlas"] = {"met": False, "error": str(err), "handoff": spec.handoff, "motor": list(spec.motor)}
+            log(f"the atlas failed: {err}")
     if spec.robust is not None:
         from ._robust import monte_carlo
 
         r = spec.robust
         what = "beams drawn within their tolerances (laws recomputed)" if r.in_mm else "chains"
         log(f"Monte-Carlo check: {r.mc} {what} with fabrication and motor error ...")
-        out["monte_carlo"] = monte_carlo(chain, spec.targets, r, solver).as_dict()
+        try:
+            out["monte_carlo"] = monte_carlo(chain, spec.targets, r, solver).as_dict()
+        except ChainDiffError as err:
+            out["monte_carlo"] = {"met": False, "error": str(err)}
+            log(f"the Monte-Carlo check failed: {err}")
         fabrication = {f"{k}_mm": x for k, x in r.tolerances} if r.in_mm else {"f_max": r.f_max, "f_min": r.f_min}
         out["monte_carlo"]["model"] = {**fabrication, "motor": r.motor}
     ext = jax.tree.map(np.asarray, chain.extrema())
@@ -123,11 +122,44 @@ def evaluate(
         out["beams"] = designed_beams(chain, spec, seen)
     out["met"] = (
         all(t["met"] for t in out["targets"])
+        and not any("error" in st for st in out["stages"])
+        and "error" not in out.get("monte_carlo", {})
         and out.get("atlas", {}).get("met", True)
         and out.get("safety", {}).get("met", True)
         and not any(b["printable"] for b in out.get("beams", []) if b["element"] in spec.tune)
     )
     return out
+
+
+def _failed_stage(chain: Chain, target, err: ChainDiffError) -> dict:
+    """A verification's stage whose critical-rate search failed (`err`): its direction,
+    start state and the reason, in place of its critical rates."""
+    from .._start import start_phases, start_state, state_string
+
+    d = Direction.of(target.direction)
+    init = None if target.initial is None else np.asarray(target.initial)
+    state = state_string(start_phases(chain, d, init, start_state(chain, d, init)))
+    return {"direction": d.word, "initial_state": state, "critical_rates": None, "intervals": [], "error": str(err)}
+
+
+def _atlas_of(chain: Chain, spec: DesignSpec, solver: Solver, log, workers, atlas, drawn: int):
+    """The atlas of a whole-cycle goal: `atlas` where already computed, else a
+    rest-handoff atlas (`drawn` cycles drawn, planned and replayed) or a moving one
+    (every cycle replayed), by `spec.handoff`."""
+    if atlas is not None:
+        return atlas
+    if spec.handoff == "rest":
+        from .._rest_atlas import rest_atlas
+
+        log(
+            "verifying the whole-cycle goal with a rest-handoff atlas (every stage from rest, "
+            f"{drawn} cycles drawn, planned and replayed) ..."
+        )
+        return rest_atlas(chain, spec.motor, solver, cycles=drawn)
+    from .._atlas import atlas as _atlas
+
+    log("verifying the whole-cycle goal with an atlas (every cycle replayed) ...")
+    return _atlas(chain, spec.motor, solver, workers=workers)
 
 
 def atlas_report(atlas, spec: DesignSpec) -> dict:
