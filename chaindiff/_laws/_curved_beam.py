@@ -224,23 +224,16 @@ class CurvedBeam(AbstractLaw):
         return both + turns, both, grid
 
     def force(self, eps):
-        return _evaluate(self.e, self.f, self.df, eps, self._counts(eps)[0])[0]
+        return _on_path(self, eps)[0]
 
     def stiffness(self, eps):
-        return _evaluate(self.e, self.f, self.df, eps, self._counts(eps)[0])[1]
-
-    def _branches(self, eps, branch):
-        path, both, grid = self._counts(eps)
-        own = _evaluate(self.e, self.f, self.df, eps, path)
-        b0 = _evaluate(*self.branch0, eps, both)
-        b1 = _evaluate(*self.branch1, eps, grid)
-        return [jnp.where(branch == 0, x, jnp.where(branch == 2, y, z)) for x, y, z in zip(b0, b1, own)]
+        return _on_path(self, eps)[1]
 
     def branch_force(self, eps, branch):
-        return self._branches(eps, branch)[0]
+        return _on_branches(self, eps, branch)[0]
 
     def branch_stiffness(self, eps, branch):
-        return self._branches(eps, branch)[1]
+        return _on_branches(self, eps, branch)[1]
 
     def extrema(self):
         start = jnp.argmax(self.e >= 0)
@@ -273,6 +266,30 @@ class CurvedBeam(AbstractLaw):
         ext = self.extrema()
         inside = (self.e >= float(ext.eps_max)) & (self.e <= float(ext.eps_min))
         return float(np.max(np.abs(np.asarray(self.df)[np.asarray(inside)])))
+
+
+# A law's force and stiffness, each one jitted function of the law's arrays. A stage's
+# vector field is traced about 15 times (the solver's stages, its loop's body twice),
+# each time under several transformations (vmap over members and over the stack of
+# laws, the loop, custom derivatives), where every jnp operation costs 1-2 ms to trace:
+# inlined, the path's interpolant made a 64-member stage program of two beams trace in
+# 7 s (4835 equations); as a call traced once and reused, 2 s (569), the same program
+# compiled and run (docs/development.md, "Tracing a beam's law once").
+@jax.jit
+def _on_path(law: CurvedBeam, eps):
+    """(F, dF/de) of the path at `eps` (mm, any shape)."""
+    return _evaluate(law.e, law.f, law.df, eps, law._counts(eps)[0])
+
+
+@jax.jit
+def _on_branches(law: CurvedBeam, eps, branch):
+    """(F, dF/de) at `eps` on `branch` (0 or 2: the smooth extension of that stable
+    branch; else the path itself)."""
+    path, both, grid = law._counts(eps)
+    own = _evaluate(law.e, law.f, law.df, eps, path)
+    b0 = _evaluate(*law.branch0, eps, both)
+    b1 = _evaluate(*law.branch1, eps, grid)
+    return tuple(jnp.where(branch == 0, x, jnp.where(branch == 2, y, z)) for x, y, z in zip(b0, b1, own))
 
 
 def beam_volume(geometry: BeamGeometry, segments: int = SEGMENTS) -> Float[Array, ""]:
