@@ -34,6 +34,8 @@ function theorem).
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -95,6 +97,10 @@ def _force(z, beams: int):
     return -2 * beams * z[-1]
 
 
+# One jitted function: `beam_curve` runs five branches of three kinds, and each kind's
+# continuation is then traced once, not once per branch (under `jax.jvp` and `vmap`
+# too: its transformed programs are reused as well).
+@functools.partial(jax.jit, static_argnames=("beams", "while_stable"))
 def _branch(rod: Rod, z_start, es, beams: int, probe, window=None, while_stable: bool = False):
     """Continuation from the equilibrium near `z_start` over the pushes `es` (mm):
     per node the equilibrium, force (N), slope (N/mm), whether converged, the unstable
