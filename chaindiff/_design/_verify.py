@@ -81,7 +81,16 @@ def evaluate(
         try:
             cr = critical_rates(chain, t.direction, init, rates=(VERIFY_BELOW * lo, VERIFY_ABOVE * hi), solver=solver)
         except ChainDiffError as err:  # a search that fails fails the verification, and says why
-            out["stages"].append(_failed_stage(chain, t, err))
+            d = Direction(t.direction).word
+            out["stages"].append(
+                {
+                    "direction": d,
+                    "initial_state": res.initial_state,
+                    "critical_rates": None,
+                    "intervals": [],
+                    "error": str(err),
+                }
+            )
             continue
         out["stages"].append(
             {
@@ -129,17 +138,6 @@ def evaluate(
         and not any(b["printable"] for b in out.get("beams", []) if b["element"] in spec.tune)
     )
     return out
-
-
-def _failed_stage(chain: Chain, target, err: ChainDiffError) -> dict:
-    """A verification's stage whose critical-rate search failed (`err`): its direction,
-    start state and the reason, in place of its critical rates."""
-    from .._start import start_phases, start_state, state_string
-
-    d = Direction.of(target.direction)
-    init = None if target.initial is None else np.asarray(target.initial)
-    state = state_string(start_phases(chain, d, init, start_state(chain, d, init)))
-    return {"direction": d.word, "initial_state": state, "critical_rates": None, "intervals": [], "error": str(err)}
 
 
 def _atlas_of(chain: Chain, spec: DesignSpec, solver: Solver, log, workers, atlas, drawn: int):
