@@ -60,3 +60,31 @@ def test_a_nearly_symmetric_profile_turns_smoothly_where_the_symmetric_one_kinks
     h = 1e-5
     fd = (float(f(4e-3 + h)[0][1]) - float(f(4e-3 - h)[0][1])) / (2 * h)
     np.testing.assert_allclose(float(jax.jit(jax.grad(f_max))(4e-3)), fd, rtol=1e-4)
+
+
+@pytest.mark.slow
+def test_a_profile_whose_two_continuations_turn_through_scales_exactly_with_its_width():
+    """Demo 6's fourth beam as a design run moved it, with t_3 = t_1 + 1e-3 mm. Both
+    symmetric branches' continuations turn through the imperfect pitchfork, each onto
+    another side of it (docs/beams.md, "The path"). The law is the inverted branch's,
+    with both corners where its tangents meet.
+
+    The width b enters the rod only through E b t^3 / 12 and E b t, so the law must
+    scale exactly with b. At widths 1, 1.0001 and 1.0005 times, the nodes agree to 1e-9
+    mm and the forces over b to 1e-9 relative. Before, the first corner was put at the
+    fold of the branch from rest, near e_min: at 5.7025, 5.7128 and 5.7828 mm at these
+    widths, and f_min / b changed by up to 14 %
+    (benchmarks/beam_width_scaling.py). Now the first corner lies below 1 mm, near
+    e_max, and before the second."""
+    t1, t2 = 0.45294216417441574, 0.4322990925306497
+    curve = jax.jit(beam_curve)
+    scales = (1.0, 1.0001, 1.0005)
+    laws = [
+        curve(BeamGeometry(80.0, 3.05054064466366, [t1, t2, t1 + 1e-3], 3.5615990995054645 * s, PLA)) for s in scales
+    ]
+    assert all(bool(c.ok) and bool(c.kinked) for c in laws)
+    for s, c in zip(scales, laws):
+        np.testing.assert_allclose(np.asarray(c.e), np.asarray(laws[0].e), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(c.f) / s, np.asarray(laws[0].f), rtol=1e-9, atol=1e-12)
+        kinks = np.asarray(c.kinks)
+        assert kinks[0] < 1.0 < kinks[1], kinks

@@ -376,12 +376,26 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     # turns too sharp for the symmetric branch's: its corners as kinks, the first where
     # the symmetric branch turns unstable (as a kink is found), the second where the
     # tangents of the nodes either side of the turn back onto the inverted branch meet
-    j2 = jnp.min(jnp.where((idx > k1) & (top[2] > 0), idx, m_hi + 1))
-    a3, b3 = jnp.clip(j2 - 1, 0, m_hi - 1), jnp.clip(j2, 1, m_hi)
-    fa, da, fb, db = top[1][a3], top[2][a3], top[1][b3], top[2][b3]
-    meet = (fb - fa + da * grid[a3] - db * grid[b3]) / jnp.where(da != db, da - db, 1.0)
-    e5 = jnp.clip(meet, grid[a3], grid[b3])
-    f5 = fa + da * (e5 - grid[a3])
+    # Both continuations can turn through (a profile 1e-4 to 1e-3 mm off symmetry),
+    # onto different sides of the pitchfork: the branch from rest then turns unstable
+    # only at its fold near the second turn, and the first corner is the inverted
+    # branch's own, where its tangents either side of its first maximum meet (as the
+    # second's are: docs/beams.md, "The path")
+    jr = jnp.min(jnp.where((idx > 0) & (top[2] <= 0), idx, m_hi + 1))  # the node after the first maximum
+    through = smooth_top & (k1 > jr)
+    k_turn = jnp.where(through, jr, k1)
+
+    def corner(i):  # where the tangents of the inverted branch's nodes i - 1 and i meet
+        a, b = jnp.clip(i - 1, 0, m_hi - 1), jnp.clip(i, 1, m_hi)
+        fa, da, fb, db = top[1][a], top[2][a], top[1][b], top[2][b]
+        meet = (fb - fa + da * grid[a] - db * grid[b]) / jnp.where(da != db, da - db, 1.0)
+        e = jnp.clip(meet, grid[a], grid[b])
+        return e, fa + da * (e - grid[a]), da, b
+
+    j2 = jnp.min(jnp.where((idx > k_turn) & (top[2] > 0), idx, m_hi + 1))
+    e5, f5, da, b3 = corner(j2)
+    e6, f6, d6, b6 = corner(jr)
+    e1, f1, s1, b1 = (jnp.where(through, x, y) for x, y in zip((e6, f6, d6, b6), (e1, f1, s1, b1)))
 
     def top_slope(e0, f0, i):  # the quadratic through a corner and the path's node i
         return 2 * (top[1][i] - f0) / (grid[i] - e0) - top[2][i]
