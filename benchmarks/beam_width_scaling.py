@@ -12,12 +12,14 @@ pitchfork). For each delta the law is computed at widths 3.5616 mm x (1 + k 1e-4
 k = 0..10, and compared with the law at k = 0 divided by the width ratio: the largest
 change of e_min (mm), of f_min / b and f_max / b (relative), and of any node's e (mm).
 
-Run: `python benchmarks/beam_width_scaling.py`. Writes benchmarks/out/beam_width_scaling.csv
-and .md. Takes about a minute on 2 CPU cores (the law compiles once).
+Run: `python benchmarks/beam_width_scaling.py [--deltas 0,1e-6,...]` (mm; default
+`DELTAS`). Writes benchmarks/out/beam_width_scaling.csv and .md. Takes about 2 minutes
+on 2 CPU cores for six offsets (the law compiles once).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -54,8 +56,11 @@ def law(delta: float, scale: float):
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--deltas", default=",".join(f"{d:g}" for d in DELTAS), help="t_3 - t_1 (mm), comma-separated")
+    deltas = [float(x) for x in parser.parse_args().deltas.split(",") if x]
     rows = []
-    for delta in DELTAS:
+    for delta in deltas:
         laws = [law(delta, s) for s in SCALES]
         e0, _, emin0, fmin0, fmax0 = laws[0]
         rows.append(

@@ -376,14 +376,13 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
     # turns too sharp for the symmetric branch's: its corners as kinks, the first where
     # the symmetric branch turns unstable (as a kink is found), the second where the
     # tangents of the nodes either side of the turn back onto the inverted branch meet
-    # Both continuations can turn through (a profile 1e-4 to 1e-3 mm off symmetry),
-    # onto different sides of the pitchfork: the branch from rest then turns unstable
-    # only at its fold near the second turn, and the first corner is the inverted
-    # branch's own, where its tangents either side of its first maximum meet (as the
-    # second's are: docs/beams.md, "The path")
+    # Both continuations can turn through (a profile about 1e-3 mm off symmetry), onto
+    # different sides of the pitchfork: the branch from rest then turns unstable only
+    # at its fold near the second turn, and the first corner is the inverted branch's
+    # own, where its tangents either side of its first maximum meet, as the second's
+    # do (docs/beams.md, "The path")
     jr = jnp.min(jnp.where((idx > 0) & (top[2] <= 0), idx, m_hi + 1))  # the node after the first maximum
     through = smooth_top & (k1 > jr)
-    k_turn = jnp.where(through, jr, k1)
 
     def corner(i):  # where the tangents of the inverted branch's nodes i - 1 and i meet
         a, b = jnp.clip(i - 1, 0, m_hi - 1), jnp.clip(i, 1, m_hi)
@@ -392,16 +391,15 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         e = jnp.clip(meet, grid[a], grid[b])
         return e, fa + da * (e - grid[a]), da, b
 
-    j2 = jnp.min(jnp.where((idx > k_turn) & (top[2] > 0), idx, m_hi + 1))
-    e5, f5, da, b3 = corner(j2)
-    e6, f6, d6, b6 = corner(jr)
-    e1, f1, s1, b1 = (jnp.where(through, x, y) for x, y in zip((e6, f6, d6, b6), (e1, f1, s1, b1)))
+    ec, fc, dc, bc = (jnp.where(through, x, y) for x, y in zip(corner(jr), (e1, f1, s1, b1)))  # the first corner
+    j2 = jnp.min(jnp.where((idx > jnp.where(through, jr, k1)) & (top[2] > 0), idx, m_hi + 1))
+    e5, f5, d5, b5 = corner(j2)  # the second
 
     def top_slope(e0, f0, i):  # the quadratic through a corner and the path's node i
         return 2 * (top[1][i] - f0) / (grid[i] - e0) - top[2][i]
 
-    corners = jnp.stack([e1, e1, e5, e5]), jnp.stack([f1, f1, f5, f5])
-    corner_d = jnp.stack([s1, top_slope(e1, f1, b1), da, top_slope(e5, f5, b3)])
+    corners = jnp.stack([ec, ec, e5, e5]), jnp.stack([fc, fc, f5, f5])
+    corner_d = jnp.stack([dc, top_slope(ec, fc, bc), d5, top_slope(e5, f5, b5)])
     # a smooth path's turning points (its first maximum, then minimum), solved (`_turn`)
     first = (down[-1], tension[1][-1], tension[2][-1])
     rise = (smooth[2][:-1] > 0) & (smooth[2][1:] <= 0)
@@ -434,7 +432,7 @@ def beam_curve(geometry: BeamGeometry, segments: int = SEGMENTS, nodes: int = NO
         df=d_all[order],
         ok=ok & (~kinked | ((k1 >= 1) & (j > k1) & (j <= m_hi))) & (~smooth_top | ((k1 >= 1) & (j2 <= m_hi))),
         kinked=kinked | smooth_top,
-        kinks=jnp.where(smooth_top, jnp.stack([e1, e5]), jnp.stack([e1, e2])),
+        kinks=jnp.where(smooth_top, jnp.stack([ec, e5]), jnp.stack([e1, e2])),
         turn_nodes=kink_e,
         phase0=tuple(
             jnp.concatenate([t[:0:-1], u]) for t, u in zip((down, tension[1], tension[2]), (grid, smooth[1], smooth[2]))
